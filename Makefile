@@ -1,0 +1,49 @@
+# aftc -- every target creates the virtual environment and installs what it needs.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+AFTC   := $(VENV)/bin/aftc
+OUT    ?= out/paper
+STAMP  := $(VENV)/.installed-dev
+
+.PHONY: demo test codegen check-generated verify embedded bench clean help
+
+help:
+	@echo "make demo             reproduce the paper's example into $(OUT) and print a summary"
+	@echo "make test             run the test suite"
+	@echo "make codegen          regenerate the C code in generated/"
+	@echo "make check-generated  regenerate into a temporary folder and fail on any difference"
+	@echo "make verify           compiled versus symbolic, as a table"
+	@echo "make embedded         host C example and Cortex-M4F build under QEMU, checked against Python"
+	@echo "make bench            the speed benchmarks of benchmarks/"
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $@
+
+demo: $(STAMP)
+	$(AFTC) reproduce --out $(OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+codegen: $(STAMP)
+	$(AFTC) codegen --out generated
+
+check-generated: $(STAMP)
+	$(AFTC) codegen --check generated
+
+verify: $(STAMP)
+	$(AFTC) verify
+
+embedded: $(STAMP)
+	$(PY) -m codegen.embedded
+
+bench: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[dev,bench]'
+	$(PY) benchmarks/run.py
+
+clean:
+	rm -rf out build .pytest_cache

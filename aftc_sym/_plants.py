@@ -1,0 +1,190 @@
+"""Plant descriptions of the class of Eq. (14) / Eq. (43), and the example plants.
+
+``X1' = X2``, ``X2' = F(X, t, p) + D(X, t, p) + G(X, t, p) U`` with ``G``
+nonsingular. ``F`` and ``G`` are known to the controller; the disturbance ``D``
+belongs to the simulated plant only. ``p`` are named parameters that a
+simulation can change per run (and a batch per trajectory); the controller is
+given the same ``p`` for ``F`` and ``G``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
+
+import casadi as ca
+import numpy as np
+
+from ._validate import ParameterError
+
+__all__ = ["Plant", "hps", "pendulum", "PLANTS"]
+
+_NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    """A second-order plant ``X1' = X2, X2' = F + D + G U`` (Eq. 14, Eq. 43).
+
+    Parameters
+    ----------
+    name : str
+        C identifier prefix for everything generated from this plant
+        (lower case, e.g. ``"hps"``).
+    n : int
+        Dimension of ``X1`` (and of ``U``).
+    params : mapping of str to float
+        Named parameters with their nominal values, in a fixed order.
+    f, g, d : callable
+        ``f(x1, x2, t, p)`` -> SX (n), ``g(x1, x2, t, p)`` -> SX (n x n),
+        ``d(x1, x2, t, p)`` -> SX (n). ``p`` is a dict name -> SX scalar.
+    x0 : sequence of float
+        Default initial state ``(X1(0), X2(0))``, length 2n.
+    d_bound : tuple of float, optional
+        Known true bound ``|D| <= b0 + b1 ||x|| (+ b2 ...)`` for the nominal
+        parameters, used by checks and documentation only, never by the controller.
+    description : str
+        One line for help texts.
+
+    Examples
+    --------
+    >>> p = hps()
+    >>> p.name, p.n, list(p.params)[:3]
+    ('hps', 1, ['a', 'b', 'q'])
+    """
+
+    name: str
+    n: int
+    params: Mapping[str, float]
+    f: Callable
+    g: Callable
+    d: Callable
+    x0: tuple = ()
+    d_bound: tuple = ()
+    description: str = ""
+    _sym: dict = field(init=False, repr=False)
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
+            raise ParameterError(f"name must match {_NAME_RE.pattern} (a C identifier prefix), got {self.name!r}")
+        if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 1:
+            raise ParameterError(f"n must be an integer >= 1, got {self.n!r}")
+        params = dict(self.params)
+        for k, v in params.items():
+            if not _NAME_RE.match(k):
+                raise ParameterError(f"parameter name must match {_NAME_RE.pattern}, got {k!r}")
+            if not np.isfinite(float(v)):
+                raise ParameterError(f"parameter {k} must be finite, got {v!r}")
+        object.__setattr__(self, "params", {k: float(v) for k, v in params.items()})
+        x0 = tuple(float(v) for v in self.x0) if len(self.x0) else (0.0,) * (2 * self.n)
+        if len(x0) != 2 * self.n:
+            raise ParameterError(f"x0 must have length 2n = {2 * self.n}, got {len(x0)}")
+        object.__setattr__(self, "x0", x0)
+        # Build the expressions once, on fixed symbols, and check their shapes.
+        x1 = ca.SX.sym("x1", self.n)
+        x2 = ca.SX.sym("x2", self.n)
+        t = ca.SX.sym("t")
+        p = ca.SX.sym("p", len(params))
+        pd = {k: p[i] for i, k in enumerate(params)}
+        exprs = {}
+        for key, shape in (("f", (self.n, 1)), ("g", (self.n, self.n)), ("d", (self.n, 1))):
+            e = ca.SX(getattr(self, key)(x1, x2, t, pd))
+            if e.shape != shape:
+                raise ParameterError(f"plant.{key} must have shape {shape}, got {e.shape}")
+            exprs[key] = e
+        object.__setattr__(self, "_sym", dict(x1=x1, x2=x2, t=t, p=p, **exprs))
+
+    @property
+    def n_params(self) -> int:
+        return len(self.params)
+
+    @property
+    def param_names(self) -> tuple:
+        return tuple(self.params)
+
+    @property
+    def p_nominal(self) -> np.ndarray:
+        return np.array(list(self.params.values()), dtype=float)
+
+    def param_vector(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
+        """Nominal parameters with ``overrides`` applied; unknown names are an error."""
+        p = dict(self.params)
+        for k, v in (overrides or {}).items():
+            if k not in p:
+                raise ParameterError(f"unknown parameter {k!r} for plant {self.name!r}; known: {list(p)}")
+            p[k] = float(v)
+        return np.array(list(p.values()), dtype=float)
+
+    def expressions(self, x1, x2, t, p):
+        """``(F, G, D)`` substituted at the given (symbolic) arguments."""
+        s = self._sym
+        out = ca.substitute([s["f"], s["g"], s["d"]], [s["x1"], s["x2"], s["t"], s["p"]], [x1, x2, t, p])
+        return tuple(out)
+
+    def open_loop_rhs(self, x, t, p, u=0):
+        """``x' `` of Eq. (14) with input ``u`` (0: uncontrolled) and the disturbance."""
+        x1, x2 = x[: self.n], x[self.n :]
+        f, g, d = self.expressions(x1, x2, t, p)
+        return ca.vertcat(x2, f + d + ca.mtimes(g, u * ca.DM.ones(self.n) if np.isscalar(u) else u))
+
+
+# -- the paper's example ------------------------------------------------------
+
+def hps() -> Plant:
+    """Chaotic horizontal platform system, Eq. (50), with the paper's disturbance.
+
+    ``x2' = -a x2 - b sin x1 + q cos x1 sin x1 + h cos(w t) + d + u``, ``g = 1``,
+    ``d = d_x2 sin(d_w1 t) x2 + d_0 cos(d_w0 t)`` = ``0.2 sin(3t) x2 + 0.1 cos(2t)``,
+    so ``|d| <= 0.1 + 0.2 ||x||``.
+    """
+
+    def f(x1, x2, t, p):
+        return -p["a"] * x2 - p["b"] * ca.sin(x1) + p["q"] * ca.cos(x1) * ca.sin(x1) + p["h"] * ca.cos(p["w"] * t)
+
+    def g(x1, x2, t, p):
+        return ca.SX(1)
+
+    def d(x1, x2, t, p):
+        return p["d_x2"] * ca.sin(p["d_w1"] * t) * x2 + p["d_0"] * ca.cos(p["d_w0"] * t)
+
+    return Plant(
+        name="hps",
+        n=1,
+        params={"a": 4 / 3, "b": 3.776, "q": 4.6e-6, "h": 34 / 3, "w": 1.8,
+                "d_x2": 0.2, "d_w1": 3.0, "d_0": 0.1, "d_w0": 2.0},
+        f=f, g=g, d=d,
+        x0=(-2.0, 1.0),
+        d_bound=(0.1, 0.2),
+        description="chaotic horizontal platform system, Eq. (50)",
+    )
+
+
+def pendulum() -> Plant:
+    """Damped pendulum with input gain: ``x2' = -(g0/l) sin x1 - c x2 + u/(m l^2) + d``.
+
+    ``G = 1/(m l^2)`` is not 1, so the ``-G^-1`` of Eq. (29) is exercised.
+    ``d = d_0 sin(d_w t) + d_x2 x2 cos(t)``, so ``|d| <= d_0 + d_x2 ||x||``.
+    """
+
+    def f(x1, x2, t, p):
+        return -(p["g0"] / p["l"]) * ca.sin(x1) - p["c"] * x2
+
+    def g(x1, x2, t, p):
+        return 1 / (p["m"] * p["l"] ** 2)
+
+    def d(x1, x2, t, p):
+        return p["d_0"] * ca.sin(p["d_w"] * t) + p["d_x2"] * x2 * ca.cos(t)
+
+    return Plant(
+        name="pendulum",
+        n=1,
+        params={"g0": 9.81, "l": 0.5, "m": 0.8, "c": 0.1, "d_0": 0.3, "d_w": 2.0, "d_x2": 0.1},
+        f=f, g=g, d=d,
+        x0=(1.0, 0.0),
+        d_bound=(0.3, 0.1),
+        description="damped pendulum with input gain 1/(m l^2)",
+    )
+
+
+PLANTS = {"hps": hps, "pendulum": pendulum}

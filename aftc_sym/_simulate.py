@@ -1,0 +1,125 @@
+"""Reference simulations of the symbolic closed loop.
+
+Two integrators, both evaluating the CasADi Functions themselves:
+
+* ``method="rk4"``: fixed-step classical RK4, the time loop inside CasADi
+  (``mapaccum``). It integrates the exact ``sign`` law (each step simply sees a
+  discontinuous right-hand side) and is the reference the compiled code is
+  checked against.
+* ``method="cvodes"``: SUNDIALS CVODES (BDF, Newton with the exact Jacobian
+  CasADi provides) on an output grid. It needs a right-hand side that is at
+  least continuous: with the exact ``sign`` law it stalls once sliding begins
+  (on the paper's example near t = 0.76 s, "mxstep steps taken before reaching
+  tout"), so it is offered only for the boundary layer of Remark 2.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ._closed_loop import ClosedLoop
+from ._trajectory import Trajectory
+from ._validate import ParameterError, check_finite_scalar, reject_unknown
+
+__all__ = ["simulate", "SignLawNotSupported", "METHODS"]
+
+METHODS = ("rk4", "cvodes")
+
+
+class SignLawNotSupported(ParameterError):
+    """CVODES was asked to integrate the discontinuous ``sign`` law."""
+
+
+def _grid(t_final: float, dt: float) -> np.ndarray:
+    n_steps = int(round(t_final / dt))
+    if n_steps < 1 or abs(n_steps * dt - t_final) > 1e-9 * max(1.0, t_final):
+        raise ParameterError(f"t_final must be a positive whole multiple of dt = {dt}, got t_final = {t_final}")
+    return np.arange(n_steps + 1) * dt
+
+
+def _outputs(cl: ClosedLoop, t: np.ndarray, xa: np.ndarray, p: np.ndarray):
+    out = cl.output_function().map(t.size)
+    u, s = out(ca.DM(t).T, ca.DM(xa.T), ca.repmat(ca.DM(p), 1, t.size))
+    return np.asarray(u).T.reshape(t.size, cl.n), np.asarray(s).T.reshape(t.size, cl.n)
+
+
+def _trajectory(cl: ClosedLoop, t, xa, p, info) -> Trajectory:
+    u, s = _outputs(cl, t, xa, p)
+    x1, x2, z, bh = cl.split(xa)
+    return Trajectory(t=t, x=np.hstack([x1, x2]), z=z, s=s, u=u, b_hat=bh, info=info)
+
+
+def simulate(cl: ClosedLoop, *, x0=None, t_final: float = 10.0, dt: float = 1e-4,
+             method: str = "rk4", params=None, **options) -> Trajectory:
+    """Simulate the closed loop from ``x0`` over ``[0, t_final]``.
+
+    Parameters
+    ----------
+    cl : ClosedLoop
+    x0 : sequence of float, optional
+        Plant initial state ``(X1(0), X2(0))``; the plant's default if omitted.
+        ``Z(0) = 0`` and ``Bh(0) = law.b_hat0``.
+    t_final : float
+        Horizon, a whole multiple of ``dt``.
+    dt : float
+        RK4 step; for CVODES the spacing of the output grid.
+    method : {"rk4", "cvodes"}
+    params : mapping of str to float, optional
+        Plant parameter overrides (e.g. ``{"h": 11.0}``).
+    reltol, abstol, max_num_steps : optional, CVODES only
+        Defaults 1e-10, 1e-12, 100000.
+
+    Returns
+    -------
+    Trajectory
+
+    Raises
+    ------
+    SignLawNotSupported
+        ``method="cvodes"`` with the exact ``sign`` law.
+
+    Examples
+    --------
+    >>> from aftc_sym import paper_closed_loop
+    >>> tr = simulate(paper_closed_loop(), t_final=0.01, dt=1e-3)
+    >>> tr.x.shape, tr.info["method"]
+    ((11, 2), 'rk4')
+    """
+    if method not in METHODS:
+        raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
+    allowed = {"reltol", "abstol", "max_num_steps"} if method == "cvodes" else set()
+    reject_unknown(f"simulate(method={method!r})", options, allowed)
+    t_final = check_finite_scalar("t_final", t_final, low=0)
+    dt = check_finite_scalar("dt", dt, low=0)
+    t = _grid(t_final, dt)
+    xa0 = cl.initial_state(x0)
+    p = cl.plant.param_vector(params)
+    info = dict(model=cl.name, method=method, switch=cl.law.switch, rho=cl.law.rho, dt=dt,
+                t_final=t_final, x0=xa0[: 2 * cl.n].tolist(), params=dict(zip(cl.plant.param_names, p.tolist())))
+
+    if method == "rk4":
+        step = cl.rk4_step_function()
+        xa_s, t_s, p_s, dt_s = ca.MX.sym("xa", cl.nxa), ca.MX.sym("t"), ca.MX.sym("p", p.size), ca.MX.sym("dt")
+        acc = ca.Function("acc", [xa_s, t_s, p_s, dt_s], [step(t_s, xa_s, p_s, dt_s)]).mapaccum(t.size - 1)
+        traj = acc(ca.DM(xa0), ca.DM(t[:-1]).T, ca.DM(p), dt)
+        xa = np.vstack([xa0, np.asarray(traj).T])
+        info["integrator"] = "casadi rk4 (mapaccum)"
+        return _trajectory(cl, t, xa, p, info)
+
+    if cl.law.switch == "sign":
+        raise SignLawNotSupported(
+            "CVODES cannot integrate the exact sign law: once sliding begins (near t = 0.76 s on the "
+            "paper's example) it stops with 'mxstep steps taken before reaching tout'. Use "
+            "switch='boundary' (Remark 2, s/(|s|+rho)) with CVODES, or method='rk4' for the exact law."
+        )
+    opts = {"reltol": 1e-10, "abstol": 1e-12, "max_num_steps": 100000}
+    opts.update(options)
+    rhs = cl.rhs_function()
+    ts, xs, ps = ca.SX.sym("t"), ca.SX.sym("xa", cl.nxa), ca.SX.sym("p", p.size)
+    dae = {"t": ts, "x": xs, "p": ps, "ode": rhs(ts, xs, ps)}
+    integ = ca.integrator(f"{cl.name}_cvodes", "cvodes", dae, 0.0, t[1:], opts)
+    res = integ(x0=xa0, p=p)
+    xa = np.vstack([xa0, np.asarray(res["xf"]).T])
+    info["integrator"] = f"cvodes reltol={opts['reltol']:g} abstol={opts['abstol']:g}"
+    return _trajectory(cl, t, xa, p, info)

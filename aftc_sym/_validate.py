@@ -1,0 +1,86 @@
+"""Parameter validation shared by the symbolic layer.
+
+Every check raises a subclass of ``ValueError`` or ``TypeError`` whose message
+names the parameter, the allowed range and the value received, e.g.
+``"alpha1 must be in (0, 1), got 1.2"``. Nothing is clamped.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable
+
+import numpy as np
+
+__all__ = ["ParameterError", "as_vector", "check_positive", "check_open_unit", "reject_unknown"]
+
+
+class ParameterError(ValueError):
+    """A parameter is outside its allowed range or has the wrong shape."""
+
+
+def _fmt(value) -> str:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return repr(float(arr))
+    return np.array2string(arr, separator=", ")
+
+
+def as_vector(name: str, value, n: int) -> np.ndarray:
+    """Broadcast a scalar or a length-``n`` sequence to a float vector of length ``n``."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number or a sequence of {n} numbers, got {value!r}") from None
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    elif arr.ndim != 1 or arr.size != n:
+        raise ParameterError(
+            f"inconsistent information to determine size of {name}; "
+            f"expected 1 or {n} values, received {arr.size}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(f"{name} must be finite, got {_fmt(arr)}")
+    return arr.copy()
+
+
+def check_positive(name: str, value) -> None:
+    arr = np.asarray(value, dtype=float)
+    if not np.all(arr > 0):
+        raise ParameterError(f"{name} must be > 0, got {_fmt(value)}")
+
+
+def check_nonnegative(name: str, value) -> None:
+    arr = np.asarray(value, dtype=float)
+    if not np.all(arr >= 0):
+        raise ParameterError(f"{name} must be >= 0, got {_fmt(value)}")
+
+
+def check_open_unit(name: str, value) -> None:
+    arr = np.asarray(value, dtype=float)
+    if not np.all((arr > 0) & (arr < 1)):
+        raise ParameterError(f"{name} must be in (0, 1), got {_fmt(value)}")
+
+
+def check_finite_scalar(name: str, value, *, low=None, high=None, low_open=True) -> float:
+    """Return ``value`` as float, checking it is finite and inside (low, high)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a real number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ParameterError(f"{name} must be finite, got {v!r}")
+    if low is not None and (v <= low if low_open else v < low):
+        bracket = "(" if low_open else "["
+        hi = "inf)" if high is None else f"{high}]"
+        raise ParameterError(f"{name} must be in {bracket}{low}, {hi}, got {v!r}")
+    if high is not None and v > high:
+        raise ParameterError(f"{name} must be <= {high}, got {v!r}")
+    return v
+
+
+def reject_unknown(where: str, kwargs: dict, allowed: Iterable[str]) -> None:
+    """Reject keywords that ``where`` does not know, listing the ones it does."""
+    unknown = sorted(set(kwargs) - set(allowed))
+    if unknown:
+        raise TypeError(f"{where} got unknown keyword(s) {unknown}; allowed: {sorted(allowed)}")

@@ -1,0 +1,138 @@
+"""Compile C sources into a shared library, cached by a hash of everything that matters.
+
+The cache key is the SHA-256 of the sources' bytes, the compiler's identity
+(``cc --version``) and the flags, so a library is rebuilt only when the model,
+the generator output or the flags change. Each build folder keeps
+``build.json`` with the exact command, so the flags are recorded and shown.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["BuildError", "CompilerNotFound", "Library", "compile_shared", "find_compiler", "cache_root",
+           "DEFAULT_CFLAGS"]
+
+#: Flags for CasADi's generated code: strict C99, all warnings, optimised.
+DEFAULT_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic")
+
+
+class BuildError(RuntimeError):
+    """The C compiler failed; the message carries its command and output."""
+
+
+class CompilerNotFound(BuildError):
+    """No C compiler on this machine."""
+
+
+def find_compiler(cc: str | None = None) -> str:
+    """The C compiler to use: ``cc``, else ``$CC``, else ``cc``/``gcc`` on PATH."""
+    candidates = [cc] if cc else ([os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc"])
+    for c in candidates:
+        path = shutil.which(c)
+        if path:
+            return path
+    raise CompilerNotFound(
+        f"no C compiler found (looked for {', '.join(candidates)} on PATH); install one "
+        "(Debian: apt-get install gcc) or set CC to its path"
+    )
+
+
+def _compiler_id(cc: str) -> str:
+    out = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
+    return out.stdout.splitlines()[0] if out.stdout else cc
+
+
+def cache_root() -> Path:
+    """``$AFTC_CACHE_DIR``, else ``$XDG_CACHE_HOME/aftc``, else ``~/.cache/aftc``."""
+    if os.environ.get("AFTC_CACHE_DIR"):
+        return Path(os.environ["AFTC_CACHE_DIR"])
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    return base / "aftc"
+
+
+@dataclass(frozen=True)
+class Library:
+    """A built shared library and how it was built."""
+
+    path: Path
+    command: tuple
+    compiler: str
+    flags: tuple
+    key: str
+    cached: bool
+
+    def describe(self) -> str:
+        return f"{self.path.name}: {self.compiler}; flags {' '.join(self.flags)}"
+
+
+def compile_shared(sources, *, name: str, flags=DEFAULT_CFLAGS, ldflags=("-lm",), cc: str | None = None,
+                   include_dirs=(), cache_dir: Path | None = None, force: bool = False) -> Library:
+    """Compile ``sources`` into ``lib<name>.so`` in a hash-named cache folder.
+
+    Parameters
+    ----------
+    sources : sequence of path
+        C files. Headers they include should be listed in ``include_dirs``;
+        their bytes join the hash when they sit beside a source.
+    name : str
+        Library stem; also the folder prefix in the cache.
+    flags : sequence of str
+        Compiler flags; ``-fPIC -shared`` are added.
+    force : bool
+        Rebuild even if a cached library exists.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = (d / "one.c").write_text("double one(void) { return 1.0; }\\n")
+    >>> lib = compile_shared([d / "one.c"], name="one", cache_dir=d / "cache")
+    >>> lib.path.name, lib.cached
+    ('libone.so', False)
+    """
+    cc_path = find_compiler(cc)
+    sources = [Path(s).resolve() for s in sources]
+    flags, ldflags = tuple(flags), tuple(ldflags)
+    h = hashlib.sha256()
+    h.update(_compiler_id(cc_path).encode())
+    h.update("\0".join(flags + ldflags).encode())
+    seen = set()
+    for src in sources:
+        for f in [src, *sorted(src.parent.glob("*.h"))]:
+            if f not in seen:
+                seen.add(f)
+                h.update(f.name.encode())
+                h.update(f.read_bytes())
+    for inc in include_dirs:
+        for f in sorted(Path(inc).glob("*.h")):
+            if f not in seen:
+                seen.add(f)
+                h.update(f.read_bytes())
+    key = h.hexdigest()[:16]
+    folder = (cache_dir or cache_root()) / f"{name}-{key}"
+    lib = folder / f"lib{name}.so"
+
+    def command(out: Path) -> list:
+        return [cc_path, *flags, "-fPIC", "-shared", *[f"-I{Path(i).resolve()}" for i in include_dirs],
+                *map(str, sources), "-o", str(out), *ldflags]
+
+    cmd = command(lib)
+    if lib.exists() and not force:
+        return Library(lib, tuple(cmd), _compiler_id(cc_path), flags, key, cached=True)
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = lib.with_suffix(f".so.tmp{os.getpid()}")
+    proc = subprocess.run(command(tmp), capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise BuildError(f"compilation failed ({' '.join(cmd)}):\n{proc.stderr}")
+    os.replace(tmp, lib)  # atomic: a concurrent loader never sees half a library
+    (folder / "build.json").write_text(json.dumps(
+        {"command": cmd, "compiler": _compiler_id(cc_path), "flags": list(flags), "warnings": proc.stderr},
+        indent=2) + "\n")
+    return Library(lib, tuple(cmd), _compiler_id(cc_path), flags, key, cached=False)
