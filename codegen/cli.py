@@ -14,6 +14,8 @@ import sys
 
 from aftc_sym import __version__
 
+from ._build import BuildError
+
 # Modules that define register(subparsers); imported lazily so that a missing
 # optional piece cannot break the commands that do not need it.
 COMMAND_MODULES = (
@@ -49,8 +51,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, TypeError, RuntimeError, OSError) as exc:
-        # Validation errors are written for people: show the message, not a traceback.
+    except (ValueError, BuildError, OSError) as exc:
+        # Validation, build and file errors are written for people: show the
+        # message, not a traceback. Anything else is a bug and keeps its traceback.
         print(f"aftc {args.command}: error: {exc}", file=sys.stderr)
         return 2
 
