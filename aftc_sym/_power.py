@@ -22,6 +22,8 @@ from fractions import Fraction
 
 import casadi as ca
 
+from ._validate import ParameterError
+
 __all__ = ["signed_power", "safe_norm"]
 
 
@@ -70,7 +72,7 @@ def signed_power(x, a):
     n = x.numel()
     exps = [float(a)] * n if not hasattr(a, "__len__") else [float(v) for v in a]
     if len(exps) != n:
-        raise ValueError(f"signed_power: expected 1 or {n} exponents, received {len(exps)}")
+        raise ParameterError(f"signed_power: expected 1 or {n} exponents, received {len(exps)}")
     out = []
     for i in range(n):
         xi = x[i]
