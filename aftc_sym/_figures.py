@@ -1,0 +1,360 @@
+"""The paper's Figs. 1-5 and a generic trajectory plot, written as PNG files.
+
+Figures are built on :class:`matplotlib.figure.Figure` directly (Agg canvas),
+so nothing here touches pyplot's global state or needs a display.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ._trajectory import Trajectory
+
+__all__ = [
+    "fig1_open_loop_phase",
+    "fig2_open_loop_states",
+    "fig3_states_control",
+    "fig4_sliding_surface",
+    "fig5_estimates",
+    "plot_trajectory",
+]
+
+_DPI = 120
+
+
+def _save(fig: Figure, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=_DPI)
+    return path
+
+
+def _run_label(tr: Trajectory) -> str:
+    """`` (sign law, RK4 dt = 0.0001 s)`` from the trajectory's options, or nothing."""
+    sw, dt = tr.info.get("switch"), tr.info.get("dt")
+    if sw is None:
+        return ""
+    law = "sign law" if sw == "sign" else f"boundary layer rho = {tr.info.get('rho'):g}"
+    if dt is None:
+        return f"\n({law})"
+    if tr.info.get("method") == "cvodes":
+        return f"\n({law}, CVODES, output every {dt:g} s)"
+    return f"\n({law}, RK4 dt = {dt:g} s)"
+
+
+def _check_xy(t, x):
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if t.ndim != 1 or x.ndim != 2 or x.shape[0] != t.size or x.shape[1] < 2:
+        raise ValueError(f"t must be (N,) and x (N, 2n), got t {t.shape} and x {x.shape}")
+    return t, x
+
+
+def fig1_open_loop_phase(t, x, path, *, section=None, section_label="once per forcing period",
+                         title_plant="HPS") -> Path:
+    """Fig. 1: phase portrait ``x1`` vs ``x2`` of the uncontrolled plant.
+
+    Parameters
+    ----------
+    t, x : arrays
+        Open-loop samples, ``(N,)`` and ``(N, 2)`` (e.g. from
+        :func:`open_loop_trajectory`).
+    path : path-like
+        PNG file to write.
+    section : (M, 2) array, optional
+        States sampled once per forcing period (a stroboscopic Poincare
+        section), drawn in a second panel: a chaotic motion scatters them over
+        a folded, layered set, a periodic one collapses them onto a few points.
+    section_label : str
+        Legend text for ``section``.
+    title_plant : str
+        Name in the title.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, os
+    >>> t = np.linspace(0, 10, 101); x = np.column_stack([np.sin(t), np.cos(t)])
+    >>> p = fig1_open_loop_phase(t, x, os.path.join(tempfile.mkdtemp(), "f1.png"))
+    >>> p.stat().st_size > 0
+    True
+    """
+    t, x = _check_xy(t, x)
+    if section is not None:
+        section = np.asarray(section, dtype=float)
+        if section.ndim != 2 or section.shape[1] < 2:
+            raise ValueError(f"section must be (M, 2), got {section.shape}")
+    fig = Figure(figsize=(12.0, 5.2) if section is not None else (6.4, 5.2))
+    axes = fig.subplots(1, 2 if section is not None else 1, squeeze=False)[0]
+    ax = axes[0]
+    ax.plot(x[:, 0], x[:, 1], lw=0.3, color="tab:blue", alpha=0.8, label=f"trajectory, t = 0 to {t[-1]:.4g} s")
+    ax.plot(x[0, 0], x[0, 1], "o", color="tab:red", ms=6, label=f"x(0) = ({x[0, 0]:g}, {x[0, 1]:g})")
+    ax.set_title(f"Fig. 1. Uncontrolled {title_plant} (u = 0, disturbance on)\n(a) phase portrait")
+    if section is not None:
+        b = axes[1]
+        b.plot(section[:, 0], section[:, 1], ".", color="black", ms=1.5,
+               label=f"{section_label} ({section.shape[0]} points)")
+        b.set_title("(b) stroboscopic Poincare section (zoomed)")
+    for a in axes:
+        a.set_xlabel("x1 (rad)")
+        a.set_ylabel("x2 (rad/s)")
+        a.grid(True, lw=0.3)
+        a.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def fig2_open_loop_states(t, x, path, *, t_show=None, title_plant="HPS") -> Path:
+    """Fig. 2: the uncontrolled states ``x1(t)`` and ``x2(t)``.
+
+    Parameters
+    ----------
+    t, x : arrays
+        Open-loop samples, ``(N,)`` and ``(N, 2)``.
+    path : path-like
+        PNG file to write.
+    t_show : float, optional
+        Plot only ``t <= t_show`` (s); everything if omitted.
+    title_plant : str
+        Name in the title.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, os
+    >>> t = np.linspace(0, 10, 101); x = np.column_stack([np.sin(t), np.cos(t)])
+    >>> fig2_open_loop_states(t, x, os.path.join(tempfile.mkdtemp(), "f2.png")).suffix
+    '.png'
+    """
+    t, x = _check_xy(t, x)
+    if t_show is not None:
+        keep = t <= t_show
+        t, x = t[keep], x[keep]
+    fig = Figure(figsize=(8.0, 5.2))
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    ax1.plot(t, x[:, 0], lw=0.7, color="tab:blue", label="x1")
+    ax1.set_ylabel("x1 (rad)")
+    ax2.plot(t, x[:, 1], lw=0.7, color="tab:orange", label="x2")
+    ax2.set_ylabel("x2 (rad/s)")
+    ax2.set_xlabel("t (s)")
+    for ax in (ax1, ax2):
+        ax.grid(True, lw=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    ax1.set_title(f"Fig. 2. Uncontrolled {title_plant} (u = 0, disturbance on): states")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def fig3_states_control(tr: Trajectory, path, *, settle_time=None) -> Path:
+    """Fig. 3: closed-loop states (a) and control input (b).
+
+    Parameters
+    ----------
+    tr : Trajectory
+    path : path-like
+        PNG file to write.
+    settle_time : float, optional
+        Marked with a vertical line (s).
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> from aftc_sym import paper_closed_loop, simulate
+    >>> tr = simulate(paper_closed_loop(), t_final=0.1, dt=1e-3)
+    >>> fig3_states_control(tr, os.path.join(tempfile.mkdtemp(), "f3.png")).name
+    'f3.png'
+    """
+    n = tr.n
+    fig = Figure(figsize=(8.0, 6.0))
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    for i in range(n):
+        sfx = "" if n == 1 else f"_{i}"
+        ax1.plot(tr.t, tr.x1[:, i], lw=1.2, label=f"x1{sfx} (rad)")
+        ax1.plot(tr.t, tr.x2[:, i], lw=1.2, ls="--", label=f"x2{sfx} (rad/s)")
+        ax2.plot(tr.t, tr.u[:, i], lw=0.8, color="tab:green", label=f"u{sfx}")
+    if settle_time is not None and np.isfinite(settle_time):
+        for ax in (ax1, ax2):
+            ax.axvline(settle_time, color="gray", lw=0.8, ls=":")
+        ax1.plot([], [], color="gray", lw=0.8, ls=":", label=f"||x|| < 1e-3 from t = {settle_time:.3g} s")
+    ax1.set_ylabel("states (rad, rad/s)")
+    ax1.set_title(f"Fig. 3. Closed loop under the AFTC law{_run_label(tr)}: (a) states")
+    ax2.set_ylabel("u (rad/s^2)")
+    ax2.set_xlabel("t (s)")
+    ax2.set_title("(b) control input u, Eq. (29)")
+    for ax in (ax1, ax2):
+        ax.grid(True, lw=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def fig4_sliding_surface(tr: Trajectory, path, *, tol: float = 1e-2, reach_time=None) -> Path:
+    """Fig. 4: sliding variable ``s(t)`` (a), and ``|s|`` on a log scale (b).
+
+    The log panel is the zoom: it shows how close to 0 ``s`` stays after
+    reaching, which a linear axis scaled by ``s(0)`` cannot.
+
+    Parameters
+    ----------
+    tr : Trajectory
+    path : path-like
+        PNG file to write.
+    tol : float
+        Neighbourhood of 0 drawn in (b).
+    reach_time : float, optional
+        Marked with a vertical line (s).
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> from aftc_sym import paper_closed_loop, simulate
+    >>> tr = simulate(paper_closed_loop(), t_final=0.1, dt=1e-3)
+    >>> fig4_sliding_surface(tr, os.path.join(tempfile.mkdtemp(), "f4.png")).name
+    'f4.png'
+    """
+    fig = Figure(figsize=(8.0, 6.0))
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    s_abs = tr.s_norm
+    ax1.plot(tr.t, tr.s[:, 0] if tr.n == 1 else s_abs, lw=1.0, color="tab:purple",
+             label="s = x2 + z, Eq. (16)" if tr.n == 1 else "||S||")
+    ax1.axhline(0.0, color="black", lw=0.5)
+    ax1.set_ylabel("s (rad/s)")
+    ax1.set_title(f"Fig. 4. Sliding variable{_run_label(tr)}: (a) s(t)")
+    # Exact zeros (the sign law can land on s = 0) have no logarithm; show them at a floor.
+    floor = max(np.min(s_abs[s_abs > 0]) if np.any(s_abs > 0) else 1e-16, 1e-16)
+    ax2.semilogy(tr.t, np.maximum(s_abs, floor), lw=0.6, color="tab:purple", label="|s|")
+    ax2.axhline(tol, color="tab:red", lw=0.8, ls="--", label=f"|s| = {tol:g}")
+    if reach_time is not None and np.isfinite(reach_time):
+        for ax in (ax1, ax2):
+            ax.axvline(reach_time, color="gray", lw=0.8, ls=":")
+        ax2.plot([], [], color="gray", lw=0.8, ls=":", label=f"|s| < {tol:g} from t = {reach_time:.3g} s")
+    ax2.set_ylabel("|s| (rad/s, log scale)")
+    ax2.set_xlabel("t (s)")
+    ax2.set_title("(b) |s| on a log scale: s stays near 0 after reaching")
+    ax1.grid(True, lw=0.3)
+    ax1.legend(loc="upper right", fontsize=8)
+    ax2.grid(True, lw=0.3)
+    # Headroom above the data so the legend covers none of it.
+    ax2.set_ylim(top=1e3 * max(float(np.max(s_abs)), tol))
+    ax2.legend(loc="upper right", fontsize=8, framealpha=0.9, ncol=3)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def fig5_estimates(tr: Trajectory, path, *, true_bounds=None, labels=None) -> Path:
+    """Fig. 5: adaptive estimates ``b0_hat(t)``, ``b1_hat(t)`` (Eqs. 30-31).
+
+    Parameters
+    ----------
+    tr : Trajectory
+    path : path-like
+        PNG file to write.
+    true_bounds : sequence of float, optional
+        The true disturbance bounds (HPS: ``b0 = 0.1``, ``b1 = 0.2``), drawn dashed.
+    labels : sequence of str, optional
+        Regressor labels for the units, default ``("1", "||x||")``.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> from aftc_sym import paper_closed_loop, simulate
+    >>> tr = simulate(paper_closed_loop(), t_final=0.1, dt=1e-3)
+    >>> fig5_estimates(tr, os.path.join(tempfile.mkdtemp(), "f5.png"), true_bounds=(0.1, 0.2)).name
+    'f5.png'
+    """
+    nb = tr.b_hat.shape[1]
+    labels = tuple(labels) if labels is not None else ("1", "||x||", "||X2||")[:nb]
+    units = {"1": "rad/s^2", "||x||": "rad/s^2 per unit of ||x||"}
+    fig = Figure(figsize=(8.0, 4.6))
+    ax = fig.add_subplot()
+    colors = ("tab:blue", "tab:orange", "tab:green", "tab:red")
+    for i in range(nb):
+        unit = units.get(labels[i], "")
+        ax.plot(tr.t, tr.b_hat[:, i], lw=1.4, color=colors[i % 4],
+                label=f"b{i}_hat, estimate ({unit})" if unit else f"b{i}_hat, estimate")
+        if true_bounds is not None and i < len(true_bounds):
+            ax.axhline(true_bounds[i], color=colors[i % 4], lw=1.0, ls="--",
+                       label=f"true bound b{i} = {true_bounds[i]:g}")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("bound estimates (see legend for units)")
+    ax.set_title(f"Fig. 5. Adaptive estimates of the disturbance bound, Eqs. (30)-(31){_run_label(tr)}")
+    ax.grid(True, lw=0.3)
+    top = max(float(np.max(tr.b_hat)), max(true_bounds) if true_bounds is not None else 0.0)
+    ax.set_ylim(-0.05 * top, 1.45 * top)
+    ax.legend(loc="upper right", fontsize=8, ncol=2, framealpha=0.9)
+    if true_bounds is not None:
+        ax.text(0.99, 0.5, "b_hat_i' = kappa_i |s| phi_i vanishes as s -> 0: the estimates\n"
+                "level off and need not reach the true bounds", transform=ax.transAxes,
+                ha="right", va="center", fontsize=8, color="dimgray")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_trajectory(tr: Trajectory, path, *, title: str = "closed loop") -> Path:
+    """Four panels of one closed-loop run: states, control, sliding variable, estimates.
+
+    Parameters
+    ----------
+    tr : Trajectory
+    path : path-like
+        PNG file to write.
+    title : str
+        Figure title.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> from aftc_sym import paper_closed_loop, simulate
+    >>> tr = simulate(paper_closed_loop(), t_final=0.1, dt=1e-3)
+    >>> plot_trajectory(tr, os.path.join(tempfile.mkdtemp(), "run.png")).name
+    'run.png'
+    """
+    fig = Figure(figsize=(9.0, 7.5))
+    axes = fig.subplots(2, 2, sharex=True)
+    (a, b), (c, d) = axes
+    for i in range(tr.n):
+        sfx = "" if tr.n == 1 else f"_{i}"
+        a.plot(tr.t, tr.x1[:, i], lw=1.0, label=f"x1{sfx}")
+        a.plot(tr.t, tr.x2[:, i], lw=1.0, ls="--", label=f"x2{sfx}")
+        b.plot(tr.t, tr.u[:, i], lw=0.7, label=f"u{sfx}")
+    floor = 1e-16
+    c.semilogy(tr.t, np.maximum(tr.s_norm, floor), lw=0.6, color="tab:purple", label="|s|")
+    for i in range(tr.b_hat.shape[1]):
+        d.plot(tr.t, tr.b_hat[:, i], lw=1.2, label=f"b{i}_hat")
+    a.set_ylabel("states (x1 rad, x2 rad/s)")
+    b.set_ylabel("u (plant input units)")
+    c.set_ylabel("|s| (rad/s, log scale)")
+    d.set_ylabel("estimates")
+    for ax in (c, d):
+        ax.set_xlabel("t (s)")
+    for ax in axes.ravel():
+        ax.grid(True, lw=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
