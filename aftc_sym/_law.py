@@ -25,7 +25,7 @@ import numpy as np
 
 from ._power import safe_norm
 from ._surface import NTSMSurface, _sym
-from ._validate import ParameterError, as_vector, check_nonnegative, check_positive
+from ._validate import ParameterError, as_vector, check_finite_scalar, check_nonnegative, check_positive
 
 __all__ = ["AFTCLaw", "REGRESSORS", "SWITCHES"]
 
@@ -87,7 +87,7 @@ class AFTCLaw:
         n = self.surface.n
         if self.switch not in SWITCHES:
             raise ParameterError(f"switch must be one of {SWITCHES}, got {self.switch!r}")
-        if self.regressors not in REGRESSORS:
+        if not isinstance(self.regressors, str) or self.regressors not in REGRESSORS:
             raise ParameterError(f"regressors must be one of {tuple(REGRESSORS)}, got {self.regressors!r}")
         nb = len(REGRESSORS[self.regressors][0])
         eta = as_vector("eta", self.eta, n)
@@ -96,10 +96,7 @@ class AFTCLaw:
         check_positive("kappa", kappa)
         b0 = np.zeros(nb) if self.b_hat0 is None else as_vector("b_hat0", self.b_hat0, nb)
         check_nonnegative("b_hat0", b0)
-        rho = float(self.rho)
-        check_positive("rho", rho)
-        if not np.isfinite(rho):
-            raise ParameterError(f"rho must be finite, got {rho!r}")
+        rho = check_finite_scalar("rho", self.rho, low=0)
         for name in ("u_min", "u_max"):
             v = getattr(self, name)
             if v is not None:
