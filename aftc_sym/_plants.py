@@ -16,7 +16,7 @@ from typing import Callable, Mapping
 import casadi as ca
 import numpy as np
 
-from ._validate import ParameterError
+from ._validate import ParameterError, check_finite_scalar
 
 __all__ = ["Plant", "hps", "pendulum", "PLANTS"]
 
@@ -68,16 +68,16 @@ class Plant:
     def __post_init__(self):
         if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
             raise ParameterError(f"name must match {_NAME_RE.pattern} (a C identifier prefix), got {self.name!r}")
-        if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 1:
+        if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
             raise ParameterError(f"n must be an integer >= 1, got {self.n!r}")
+        object.__setattr__(self, "n", int(self.n))
         params = dict(self.params)
         for k, v in params.items():
-            if not _NAME_RE.match(k):
+            if not isinstance(k, str) or not _NAME_RE.match(k):
                 raise ParameterError(f"parameter name must match {_NAME_RE.pattern}, got {k!r}")
-            if not np.isfinite(float(v)):
-                raise ParameterError(f"parameter {k} must be finite, got {v!r}")
-        object.__setattr__(self, "params", {k: float(v) for k, v in params.items()})
-        x0 = tuple(float(v) for v in self.x0) if len(self.x0) else (0.0,) * (2 * self.n)
+            params[k] = check_finite_scalar(f"parameter {k}", v)
+        object.__setattr__(self, "params", params)
+        x0 = tuple(check_finite_scalar("x0", v) for v in self.x0) if len(self.x0) else (0.0,) * (2 * self.n)
         if len(x0) != 2 * self.n:
             raise ParameterError(f"x0 must have length 2n = {2 * self.n}, got {len(x0)}")
         object.__setattr__(self, "x0", x0)
@@ -113,7 +113,7 @@ class Plant:
         for k, v in (overrides or {}).items():
             if k not in p:
                 raise ParameterError(f"unknown parameter {k!r} for plant {self.name!r}; known: {list(p)}")
-            p[k] = float(v)
+            p[k] = check_finite_scalar(f"parameter {k}", v)
         return np.array(list(p.values()), dtype=float)
 
     def expressions(self, x1, x2, t, p):
