@@ -86,6 +86,8 @@ def simulate(cl: ClosedLoop, *, x0=None, t_final: float = 10.0, dt: float = 1e-4
     >>> tr.x.shape, tr.info["method"]
     ((11, 2), 'rk4')
     """
+    if not isinstance(cl, ClosedLoop):
+        raise TypeError(f"cl must be a ClosedLoop, got {type(cl).__name__}")
     if method not in METHODS:
         raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
     allowed = {"reltol", "abstol", "max_num_steps"} if method == "cvodes" else set()
@@ -114,7 +116,14 @@ def simulate(cl: ClosedLoop, *, x0=None, t_final: float = 10.0, dt: float = 1e-4
             "switch='boundary' (Remark 2, s/(|s|+rho)) with CVODES, or method='rk4' for the exact law."
         )
     opts = {"reltol": 1e-10, "abstol": 1e-12, "max_num_steps": 100000}
-    opts.update(options)
+    for name in ("reltol", "abstol"):
+        if name in options:
+            opts[name] = check_finite_scalar(name, options[name], low=0)
+    if "max_num_steps" in options:
+        m = options["max_num_steps"]
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
+            raise ParameterError(f"max_num_steps must be an integer >= 1, got {m!r}")
+        opts["max_num_steps"] = int(m)
     rhs = cl.rhs_function()
     ts, xs, ps = ca.SX.sym("t"), ca.SX.sym("xa", cl.nxa), ca.SX.sym("p", p.size)
     dae = {"t": ts, "x": xs, "p": ps, "ode": rhs(ts, xs, ps)}
