@@ -189,7 +189,8 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
     stages.run("figures", f"figures 1-5 into {out}", figures)
 
     db = np.diff(tr.b_hat, axis=0)
-    after = tr.t >= reach if math.isfinite(reach) else np.zeros(tr.t.size, bool)
+    # |s| once the state has settled: the width of the band s stays in while sliding.
+    after = tr.t >= settle if math.isfinite(settle) else np.zeros(tr.t.size, bool)
     summary = {
         "settle_time": _nan_to_none(settle),
         "settle_tol": SETTLE_TOL,
@@ -200,7 +201,7 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
         "u_max": float(np.max(np.abs(tr.u))),
         "x_final": tr.x[-1].tolist(),
         "x_norm_final": float(tr.x_norm[-1]),
-        "s_max_after_reach": float(np.max(tr.s_norm[after])) if np.any(after) else None,
+        "s_max_after_settle": float(np.max(tr.s_norm[after])) if np.any(after) else None,
         "lyapunov_exponent_open_loop": est.exponent if est is not None else None,
         "lyapunov_drift": float(est.drift[0]) if est is not None else None,
         "lyapunov_t_final": lyapunov_t_final if est is not None else None,
@@ -244,6 +245,7 @@ def format_summary(summary: dict) -> str:
                                   f"{summary['disturbance_bound_true'][1]:g})"),
         ("max |u|", f"{summary['u_max']:.3f}"),
         ("||x(t_final)||", f"{summary['x_norm_final']:.3e}"),
+        ("max |s| after settling", num(summary["s_max_after_settle"], ".3e")),
         ("estimates non-decreasing", str(summary["b_hat_nondecreasing"])),
         ("open-loop Lyapunov exponent", num(summary["lyapunov_exponent_open_loop"], ".4f") + " 1/s"
          + ("" if summary["lyapunov_drift"] is None else f"  (drift {summary['lyapunov_drift']:.3f})")),
