@@ -1,0 +1,150 @@
+#!/usr/bin/env python3
+"""How a batch back end scales with the batch size and with threads.
+
+Runs the paper's closed loop (exact sign law, RK4, dt = 1e-3) for each batch
+size and thread count and prints the time per trajectory-step, best and median
+of the repeats. Large batches run fewer steps so that each measurement stays
+near ``--max-work`` trajectory-steps (the time per trajectory-step does not
+depend on the number of steps; it does depend on the batch size through the
+memory the states occupy, which is what this measures).
+
+Benchmarks, not tests: nothing here asserts on time.
+
+Examples
+--------
+    python benchmarks/scaling.py
+    python benchmarks/scaling.py --sizes 100,10000,1000000 --threads 1,2 --repeats 5
+    python benchmarks/scaling.py --backend compiled --quick
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+from _machine import cores, format_machine, machine_info  # noqa: E402
+from _problem import Problem  # noqa: E402
+from _timing import repeat  # noqa: E402
+from peers import CodegenBatch, HandwrittenC, Unavailable  # noqa: E402
+
+BACKENDS = {
+    "simd-native": lambda th: CodegenBatch(f"simd-native-{th}", "SIMD kernel, native", threads=th,
+                                           cls_name="SimdBatch"),
+    "simd-portable": lambda th: CodegenBatch(f"simd-portable-{th}", "SIMD kernel, portable", threads=th,
+                                             cls_name="SimdBatch", options={"portable": True}),
+    "compiled": lambda th: CodegenBatch(f"compiled-{th}", "compiled batch (CasADi C)", threads=th,
+                                        cls_name="CompiledModel"),
+    # One thread only: it runs one trajectory after another.
+    "handwritten": lambda th: HandwrittenC("handwritten", "hand-written C", threads=1,
+                                           cflags=("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic")),
+}
+
+
+def _int_list(text: str) -> list:
+    try:
+        vals = [int(float(v)) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not vals or min(vals) < 1:
+        raise argparse.ArgumentTypeError(f"expected integers >= 1, got {text!r}")
+    return vals
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(
+        prog="benchmarks/scaling.py",
+        description="ns per trajectory-step of a batch back end against batch size and threads "
+                    "(the paper's closed loop, exact sign law, RK4).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--backend", choices=sorted(BACKENDS), default="simd-native", help="what to measure")
+    ap.add_argument("--sizes", type=_int_list, default=[100, 1_000, 10_000, 100_000, 1_000_000],
+                    help="batch sizes, comma-separated")
+    ap.add_argument("--threads", type=_int_list, default=None, help="thread counts, comma-separated "
+                                                                    "(None: 1 and all cores)")
+    ap.add_argument("--steps", type=int, default=10_000, help="RK4 steps at most")
+    ap.add_argument("--min-steps", type=int, default=500, help="RK4 steps at least")
+    ap.add_argument("--max-work", type=float, default=1e9,
+                    help="trajectory-steps per measurement; larger batches run fewer steps")
+    ap.add_argument("--dt", type=float, default=1e-3, help="RK4 step")
+    ap.add_argument("--seed", type=int, default=20240601, help="seed of the initial states (box [-3, 3]^2)")
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs per point")
+    ap.add_argument("--quick", action="store_true", help="smoke run: sizes 100,1000,10000, 200 steps, 1 repeat")
+    ap.add_argument("--out", type=Path, help="write the measurements as JSON here")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.sizes, args.steps, args.min_steps, args.repeats = [100, 1_000, 10_000], 200, 200, 1
+    if args.threads is None:
+        args.threads = sorted({1, cores()})
+    for name in ("steps", "min_steps", "repeats"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    machine = machine_info()
+    problem = Problem(n_traj=max(args.sizes), n_steps=args.steps, dt=args.dt, seed=args.seed)
+    rows = []
+    t_start = time.perf_counter()
+    seen = set()
+    for th in args.threads:
+        peer = BACKENDS[args.backend](th)
+        if peer.threads in seen:  # a back end without threads
+            continue
+        seen.add(peer.threads)
+        try:
+            peer.setup(problem)
+        except Unavailable as exc:
+            rows.append({"threads": th, "status": str(exc)})
+            print(f"threads {th}: {exc}", file=sys.stderr)
+            continue
+        for n in args.sizes:
+            steps = int(min(args.steps, max(args.min_steps, args.max_work // n)))
+            work = peer.bind(problem, problem.x0[:n], steps)
+            _, timing = repeat(work, args.repeats)
+            scale = 1e9 / (n * steps)
+            row = {"n_traj": n, "n_steps": steps, "threads": peer.threads, "status": "ok", "runs_s": timing.runs,
+                   "ns_best": timing.best * scale, "ns_median": timing.median * scale, "flags": peer.flags}
+            rows.append(row)
+            print(f"  n={n:>9,} threads={peer.threads} steps={steps:>6,}: best {row['ns_best']:.2f} ns, "
+                  f"median {row['ns_median']:.2f} ns", file=sys.stderr, flush=True)
+
+    one = {r["n_traj"]: r["ns_best"] for r in rows if r["status"] == "ok" and r["threads"] == 1}
+    lines = [f"Scaling of {args.backend}: the paper's closed loop, exact sign law, RK4, dt = {args.dt:g}; "
+             f"best and median of {args.repeats} runs.", "", format_machine(machine), "",
+             "| trajectories | steps | threads | best ns per traj-step | median ns | speed-up over 1 thread "
+             "| trajectories per second (10 s horizon) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["status"] != "ok":
+            lines.append(f"| - | - | {r['threads']} | {r['status']} | - | - | - |")
+            continue
+        speed = one.get(r["n_traj"])
+        speed_txt = f"{speed / r['ns_best']:.2f}x" if speed else "-"
+        per_s = 1e9 / (r["ns_best"] * round(10.0 / args.dt))
+        lines.append(f"| {r['n_traj']:,} | {r['n_steps']:,} | {r['threads']} | {r['ns_best']:.2f} | "
+                     f"{r['ns_median']:.2f} | {speed_txt} | {per_s:,.0f} |")
+    flags = sorted({r["flags"] for r in rows if r.get("flags")})
+    if flags:
+        lines += ["", "Flags: " + "; ".join(flags)]
+    lines += ["", f"total wall time {time.perf_counter() - t_start:.1f} s"]
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"machine": machine, "options": {k: str(v) if isinstance(v, Path) else v
+                                                                         for k, v in vars(args).items()},
+                                        "rows": rows, "table": text}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
