@@ -189,6 +189,14 @@ def fig3_states_control(tr: Trajectory, path, *, settle_time=None) -> Path:
         for ax in (ax1, ax2):
             ax.axvline(settle_time, color="gray", lw=0.8, ls=":")
         ax1.plot([], [], color="gray", lw=0.8, ls=":", label=f"||x|| < 1e-3 from t = {settle_time:.3g} s")
+    # Inset: ||x|| on a log scale, where settling below 1e-3 is visible at all.
+    ins = ax1.inset_axes([0.3, 0.32, 0.36, 0.55])
+    ins.semilogy(tr.t, np.maximum(tr.x_norm, 1e-16), lw=0.6, color="black")
+    ins.axhline(1e-3, color="tab:red", lw=0.7, ls="--")
+    ins.set_title("||x|| (log scale), dashed: 1e-3", fontsize=7)
+    ins.tick_params(labelsize=7)
+    ins.set_xlabel("t (s)", fontsize=7, labelpad=1)
+    ins.grid(True, lw=0.3)
     ax1.set_ylabel("states (rad, rad/s)")
     ax1.set_title(f"Fig. 3. Closed loop under the AFTC law{_run_label(tr)}: (a) states")
     ax2.set_ylabel("u (rad/s^2)")

@@ -173,8 +173,9 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
                          lambda: largest_lyapunov_exponent(plant, t_final=lyapunov_t_final, dt=lyapunov_dt,
                                                            renorm_every=renorm, transient=transient))
 
-    settle = tr.first_time_below(tr.x_norm, SETTLE_TOL)
-    reach = tr.first_time_below(tr.s_norm, REACH_TOL)
+    # Grid times are k * dt; rounding drops the last-digit noise of the product.
+    settle = round(tr.first_time_below(tr.x_norm, SETTLE_TOL), 12)
+    reach = round(tr.first_time_below(tr.s_norm, REACH_TOL), 12)
 
     def figures():
         from . import _figures          # matplotlib is imported only when figures are drawn
