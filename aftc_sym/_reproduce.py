@@ -150,7 +150,8 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
     out = Path(out_dir)
     stages = _Stages(4 if lyapunov else 3, verbose)
 
-    tr = stages.run("closed_loop", f"closed loop: {method}, dt = {dt:g} s, t_final = {t_final:g} s, {switch} law",
+    law = "sign law" if switch == "sign" else f"boundary layer rho = {rho:g}"
+    tr = stages.run("closed_loop", f"closed loop: {method}, dt = {dt:g} s, t_final = {t_final:g} s, {law}",
                     lambda: simulate(cl, t_final=t_final, dt=dt, method=method))
 
     period = 2 * math.pi / plant.params["w"]
