@@ -236,3 +236,22 @@ def test_hps_plant_expressions_match_numpy(paper):
         assert F == pytest.approx(paper.hps_f(tt, a, b), rel=1e-14, abs=1e-14)
         assert G == 1.0
         assert D == pytest.approx(paper.hps_d(tt, a, b), rel=1e-14, abs=1e-15)
+
+
+def test_actuator_limits_clip_the_law(paper):
+    # u_min/u_max are an explicit clip of Eq. (29)'s u, nothing else changes
+    lo, hi = -3.0, 4.0
+    cl = paper_closed_loop(switch="boundary", u_min=lo, u_max=hi)
+    out = cl.output_function()
+    _, control = paper.make_closed_loop_rhs("hps", "boundary", 0.01)
+    rng = np.random.default_rng(3)
+    clipped = 0
+    for _ in range(50):
+        pt = np.concatenate([rng.uniform(-2, 2, 3), rng.uniform(0, 1, 2)])
+        tt = rng.uniform(0, 10)
+        u, s = (float(np.asarray(v).item()) for v in out(tt, pt, cl.plant.p_nominal))
+        u_ref, s_ref = control(tt, pt)
+        assert s == pytest.approx(s_ref, rel=1e-14, abs=1e-15)
+        assert u == pytest.approx(float(np.clip(u_ref, lo, hi)), rel=1e-13, abs=1e-13)
+        clipped += not lo <= u_ref <= hi
+    assert clipped > 10           # the limits were active at many of the points
