@@ -132,10 +132,12 @@ CASES = {
     "simulate unknown param": (lambda: simulate(_cl(), t_final=0.01, dt=1e-3, params={"zz": 1.0}), ParameterError,
                                r"unknown parameter 'zz' for plant 'hps'; known: \["),
     "simulate rk4 with cvodes option": (lambda: simulate(_cl(), t_final=0.01, dt=1e-3, reltol=1e-6), TypeError,
-                                        r"simulate\(method='rk4'\) got unknown keyword\(s\) \['reltol'\]; allowed: \[\]"),
+                                        r"simulate\(method='rk4'\) got unknown keyword\(s\) \['reltol'\]; "
+                                        r"allowed: \[\]"),
     "simulate unknown keyword": (lambda: simulate(_cl(switch="boundary"), method="cvodes", t_final=0.01, dt=1e-3,
                                                   rtol=1e-6), TypeError,
-                                 r"got unknown keyword\(s\) \['rtol'\]; allowed: \['abstol', 'max_num_steps', 'reltol'\]"),
+                                 r"got unknown keyword\(s\) \['rtol'\]; "
+                                 r"allowed: \['abstol', 'max_num_steps', 'reltol'\]"),
     "simulate reltol": (lambda: simulate(_cl(switch="boundary"), method="cvodes", t_final=0.01, dt=1e-3, reltol=-1.0),
                         ParameterError, r"reltol must be in \(0, inf\), got -1\.0"),
     "simulate abstol": (lambda: simulate(_cl(switch="boundary"), method="cvodes", t_final=0.01, dt=1e-3, abstol=0.0),
