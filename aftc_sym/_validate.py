@@ -21,9 +21,11 @@ class ParameterError(ValueError):
 
 def _fmt(value) -> str:
     arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        return repr(float(arr))
-    return np.array2string(arr, separator=", ")
+    # a scalar broadcast to n = 1 is reported as the scalar the caller gave
+    if arr.size == 1:
+        return repr(float(arr.ravel()[0]))
+    # full precision, no column padding: the message shows exactly what was received
+    return "[" + ", ".join(repr(float(v)) for v in arr.ravel()) + "]"
 
 
 def as_vector(name: str, value, n: int) -> np.ndarray:
