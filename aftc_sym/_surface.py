@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from ._power import signed_power
-from ._validate import ParameterError, as_vector, check_open_unit, check_positive
+from ._validate import ParameterError, _fmt, as_vector, check_open_unit, check_positive
 
 __all__ = ["NTSMSurface"]
 
@@ -74,7 +74,7 @@ class NTSMSurface:
             a2 = as_vector("alpha2", self.alpha2, self.n)
             if not np.allclose(a2, a2_required, rtol=0, atol=1e-12):
                 raise ParameterError(
-                    f"alpha2 must equal 2*alpha1/(1+alpha1) = {a2_required.tolist()}, got {a2.tolist()}"
+                    f"alpha2 must equal 2*alpha1/(1+alpha1) = {_fmt(a2_required)}, got {_fmt(a2)}"
                 )
         object.__setattr__(self, "alpha1", a1)
         object.__setattr__(self, "alpha2", a2_required)
