@@ -38,8 +38,12 @@
 extern "C" {
 #endif
 
-/* The generated code's real type: double, or float under HPS_AFTC_F32. */
-typedef casadi_real hps_aftc_real;
+/* The generated controller's real type: double, or float under HPS_AFTC_F32. */
+#ifdef HPS_AFTC_F32
+typedef float hps_aftc_real;
+#else
+typedef double hps_aftc_real;
+#endif
 
 /* C99 has no zero-length arrays; a generated function may need no iw or w. */
 #define HPS_AFTC_ATLEAST1(n) ((n) > 0 ? (n) : 1)
