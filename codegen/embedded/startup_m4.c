@@ -16,6 +16,18 @@ extern uint32_t __stack_top, __bss_start__, __bss_end__;
 
 void hps_m4_reset_handler(void);
 void hps_m4_fault_handler(void);
+void _init(void);
+void _fini(void);
+
+/* With -nostartfiles there is no crti.o; newlib's exit() may still call
+ * these (__libc_fini_array). There are no constructors to run. */
+void _init(void)
+{
+}
+
+void _fini(void)
+{
+}
 
 static void semihosting_fail(void)
 {
