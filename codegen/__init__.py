@@ -3,6 +3,30 @@
 Builds on :mod:`aftc_sym` (never the other way round).
 """
 
-from ._build import BuildError, CompilerNotFound, Library, compile_shared, find_compiler
+from ._batch_result import SETTLE_TOL, BatchResult
+from ._build import BuildError, CompilerNotFound, Library, compile_shared, find_compiler, openmp_flags
+from ._functions import default_model_name, model_functions
+from ._generate import GENERATORS, Difference, GeneratedFile, GenerationContext, check_generated, generate, model_hash
+from ._wrapper import CompiledModel, ShapeError
 
-__all__ = ["BuildError", "CompilerNotFound", "Library", "compile_shared", "find_compiler"]
+__all__ = [
+    "BatchResult",
+    "BuildError",
+    "CompiledModel",
+    "CompilerNotFound",
+    "Difference",
+    "GENERATORS",
+    "GeneratedFile",
+    "GenerationContext",
+    "Library",
+    "SETTLE_TOL",
+    "ShapeError",
+    "check_generated",
+    "compile_shared",
+    "default_model_name",
+    "find_compiler",
+    "generate",
+    "model_functions",
+    "model_hash",
+    "openmp_flags",
+]

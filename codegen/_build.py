@@ -8,16 +8,18 @@ the generator output or the flags change. Each build folder keeps
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
 import shutil
 import subprocess
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = ["BuildError", "CompilerNotFound", "Library", "compile_shared", "find_compiler", "cache_root",
-           "DEFAULT_CFLAGS"]
+           "DEFAULT_CFLAGS", "openmp_flags"]
 
 #: Flags for CasADi's generated code: strict C99, all warnings, optimised.
 DEFAULT_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic")
@@ -136,3 +138,26 @@ def compile_shared(sources, *, name: str, flags=DEFAULT_CFLAGS, ldflags=("-lm",)
         {"command": cmd, "compiler": _compiler_id(cc_path), "flags": list(flags), "warnings": proc.stderr},
         indent=2) + "\n")
     return Library(lib, tuple(cmd), _compiler_id(cc_path), flags, key, cached=False)
+
+
+_OPENMP_PROBE = """#include <omp.h>
+int aftc_openmp_probe(void) { return omp_get_max_threads(); }
+"""
+
+
+@functools.lru_cache(maxsize=None)
+def openmp_flags(cc: str | None = None) -> tuple:
+    """``("-fopenmp",)`` if the compiler builds and links an OpenMP library, else ``()``.
+
+    Examples
+    --------
+    >>> openmp_flags() in (("-fopenmp",), ())
+    True
+    """
+    cc_path = find_compiler(cc)
+    with tempfile.TemporaryDirectory(prefix="aftc-omp-") as tmp:
+        src = Path(tmp) / "probe.c"
+        src.write_text(_OPENMP_PROBE)
+        proc = subprocess.run([cc_path, "-fopenmp", "-fPIC", "-shared", str(src), "-o", str(Path(tmp) / "probe.so")],
+                              capture_output=True, text=True, check=False)
+    return ("-fopenmp",) if proc.returncode == 0 else ()
