@@ -47,7 +47,8 @@ class CodegenBatch(Peer):
         if cls is None:
             raise Unavailable(f"codegen.{self.cls_name} not available in this checkout")
         try:
-            self._model = cls(problem.cl, **self.options)
+            make = getattr(cls, "for_closed_loop", cls)  # CompiledModel generates into its cache
+            self._model = make(problem.cl, **self.options)
             # Build (or load from cache) and touch every code path once, untimed.
             self._model.batch(problem.x0[:4], t_final=10 * problem.dt, dt=problem.dt, threads=self.threads,
                               progress=False)
