@@ -39,19 +39,17 @@ int {name}_batch_openmp(void);
 """
 
 
-def batch_source(name: str, *, time_fn: ca.Function, core_fn: ca.Function, nx: int) -> str:
+def batch_source(name: str, *, time_fn: ca.Function, core_fn: ca.Function, nx: int, work) -> str:
     """C source of ``<name>_batch`` for the given split RK4 step.
 
     ``nx`` is the length of the plant state at the front of ``xa`` (``2n``),
-    whose norm decides the settle time.
+    whose norm decides the settle time; ``work`` the generated C's work sizes
+    of the two functions (dicts with ``sz_arg``, ``sz_res``, ``sz_iw``, ``sz_w``).
     """
     nxa = core_fn.nnz_in(core_fn.index_in("xa"))
     n_p = core_fn.nnz_in(core_fn.index_in("p"))
     ntt = core_fn.nnz_in(core_fn.index_in("tt"))
-    sz_arg = max(time_fn.sz_arg(), core_fn.sz_arg())
-    sz_res = max(time_fn.sz_res(), core_fn.sz_res())
-    sz_iw = max(1, time_fn.sz_iw(), core_fn.sz_iw())
-    sz_w = max(1, time_fn.sz_w(), core_fn.sz_w())
+    sz_arg, sz_res, sz_iw, sz_w = (max([1] + [w[k] for w in work]) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w"))
     ti = {n: time_fn.index_in(n) for n in time_fn.name_in()}
     ci = {n: core_fn.index_in(n) for n in core_fn.name_in()}
     if set(ti) != {"t", "p", "dt"} or set(ci) != {"t", "xa", "p", "dt", "tt"}:

@@ -33,6 +33,7 @@ import difflib
 import hashlib
 import importlib
 import json
+import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -172,14 +173,30 @@ def model_hash(cl: ClosedLoop, *, name: str | None = None, chunk: int = CHUNK) -
 
 # -- the CasADi generator -------------------------------------------------------
 
-def _io(f: ca.Function) -> dict:
+def _io(f: ca.Function, work: dict) -> dict:
     def side(n, names, sp):
         return [{"name": names[i], "shape": [sp(i).size1(), sp(i).size2()], "nnz": sp(i).nnz()} for i in range(n)]
     return {
         "inputs": side(f.n_in(), f.name_in(), f.sparsity_in),
         "outputs": side(f.n_out(), f.name_out(), f.sparsity_out),
-        "work": {"sz_arg": f.sz_arg(), "sz_res": f.sz_res(), "sz_iw": f.sz_iw(), "sz_w": f.sz_w()},
+        "work": work,
     }
+
+
+_SZ_MACRO = re.compile(r"^#define (\w+)_SZ_(ARG|RES|IW|W) (\d+)$", re.MULTILINE)
+
+
+def _work_sizes(header: str) -> dict:
+    """``{function: {"sz_arg": .., "sz_res": .., "sz_iw": .., "sz_w": ..}}`` as the generated C needs them.
+
+    These are what the C code's ``<f>_work`` reports, not the sizes CasADi's
+    virtual machine uses (``Function.sz_w()``): SX code keeps its scalars in
+    locals and needs no ``w`` at all.
+    """
+    sizes: dict = {}
+    for fname, kind, value in _SZ_MACRO.findall(header):
+        sizes.setdefault(fname, {})[f"sz_{kind.lower()}"] = int(value)
+    return sizes
 
 
 _CLOSE_EXTERN = '#ifdef __cplusplus\n} /* extern "C" */\n#endif\n'
@@ -192,8 +209,13 @@ def _before_close(text: str, insert: str) -> str:
     return text[:i] + insert + "\n" + text[i:]
 
 
-def _casadi_files(ctx: GenerationContext, base: str, funcs, *, real: str, extra_c: str = "",
-                  extra_h: str = "", extra_functions=None) -> list:
+def _casadi_files(ctx: GenerationContext, base: str, funcs, *, real: str, extra_c=None, extra_h: str = "",
+                  extra_functions=None) -> list:
+    """One CasADi-generated ``.c``/``.h`` pair with the passes of :mod:`codegen._c_rewrite` applied.
+
+    ``extra_c``, if given, is called with the work sizes the generated C
+    reports and returns C to append inside the file's ``extern "C"`` block.
+    """
     with tempfile.TemporaryDirectory(prefix="aftc-cg-") as tmp:
         cg = ca.CodeGenerator(f"{base}.c", {"with_header": True, "casadi_int": CASADI_INT, "casadi_real": real})
         for f in funcs:
@@ -201,17 +223,19 @@ def _casadi_files(ctx: GenerationContext, base: str, funcs, *, real: str, extra_
         cg.generate(str(Path(tmp)) + "/")
         c_text = (Path(tmp) / f"{base}.c").read_text()
         h_text = (Path(tmp) / f"{base}.h").read_text()
+    work = _work_sizes(h_text)
     c_text = make_helpers_static(c_text)
     c_text, _ = rewrite_third_powers(c_text, base)
     if real == "float":
         c_text = to_single_precision(c_text)
-    if extra_c:
-        c_text = _before_close(c_text, extra_c)
+    if extra_c is not None:
+        c_text = _before_close(c_text, extra_c(work))
     c_text = silence_unused_parameters(c_text)
     if extra_h:
         h_text = _before_close(h_text, extra_h)
     h_text = harden_header(h_text, guard=f"{base.upper()}_H", real=real)
-    info = {f.name(): {"file": f"{base}.c", "header": f"{base}.h", "casadi_real": real, **_io(f)} for f in funcs}
+    info = {f.name(): {"file": f"{base}.c", "header": f"{base}.h", "casadi_real": real, **_io(f, work[f.name()])}
+            for f in funcs}
     info.update(extra_functions or {})
     return [
         GeneratedFile(f"{base}.c", ctx.header(f"{base}.c") + c_text, "casadi", info),
@@ -231,10 +255,13 @@ def casadi_generator(ctx: GenerationContext) -> list:
         "uses": [mf.rk4_time.name(), mf.rk4_core.name()],
         "n_tt": mf.split.n_tt, "time_params": time_params,
     }}
-    files += _casadi_files(
-        ctx, f"{m}_sim", [mf.rk4, mf.out, mf.sim, mf.rk4_time, mf.rk4_core], real="double",
-        extra_c=batch_source(m, time_fn=mf.rk4_time, core_fn=mf.rk4_core, nx=ctx.model["nx"]),
-        extra_h=batch_prototypes(m), extra_functions=batch)
+
+    def batch_c(work):
+        return batch_source(m, time_fn=mf.rk4_time, core_fn=mf.rk4_core, nx=ctx.model["nx"],
+                            work=[work[mf.rk4_time.name()], work[mf.rk4_core.name()]])
+
+    files += _casadi_files(ctx, f"{m}_sim", [mf.rk4, mf.out, mf.sim, mf.rk4_time, mf.rk4_core], real="double",
+                           extra_c=batch_c, extra_h=batch_prototypes(m), extra_functions=batch)
     return files
 
 

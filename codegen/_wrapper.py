@@ -255,8 +255,12 @@ class CompiledModel:
 
     # -- construction helpers ---------------------------------------------------
     @classmethod
-    def for_closed_loop(cls, cl: ClosedLoop, *, name: str | None = None, cache_dir=None, **options):
+    def for_closed_loop(cls, cl: ClosedLoop, *, name: str | None = None, flags=None, openmp: bool = True,
+                        cc: str | None = None, cache_dir=None, force: bool = False) -> "CompiledModel":
         """Generate ``cl`` into the cache (once per model hash) and compile it.
+
+        The model folder goes to ``<cache>/models/<hash>/<name>/``; the other
+        options are those of the constructor.
 
         Examples
         --------
@@ -283,7 +287,7 @@ class CompiledModel:
                         raise
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
-        return cls(folder, cache_dir=cache_dir, **options)
+        return cls(folder, flags=flags, openmp=openmp, cc=cc, cache_dir=cache_dir, force=force)
 
     def _declare_batch(self):
         lib, m = self._lib, self.name

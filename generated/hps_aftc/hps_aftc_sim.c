@@ -2382,7 +2382,7 @@ CASADI_SYMBOL_EXPORT int hps_aftc_batch(casadi_int n_traj, casadi_int n_steps, c
     const casadi_real* arg[5];
     casadi_real* res[1];
     casadi_int iw[1];
-    casadi_real w[39];
+    casadi_real w[1];
     casadi_real tt[11];
     casadi_real xn[5], t, r2;
     casadi_int lo = b * block, hi = lo + block < n_traj ? lo + block : n_traj, i, j, k;

@@ -1,0 +1,72 @@
+"""``aftc verify``: compiled versus symbolic, as a table; exit 1 above tolerance.
+
+The comparisons are :func:`codegen._verify.run_verify`; this module only
+prints them.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["register", "cmd_verify", "format_table"]
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def format_table(rows) -> str:
+    """The verification rows as a fixed-width text table, one block per section and note."""
+    width = max([len(r.name) for r in rows] + [20])
+    head = f"  {'check':{width}s} {'n':>7s} {'max abs':>10s} {'max rel':>10s}  {'tolerance':18s} result"
+    out = []
+    group = None
+    for r in rows:
+        if (r.section, r.note) != group:
+            group = (r.section, r.note)
+            out += ["", f"[{r.section}]" + (f" {r.note}" if r.note else ""), head]
+        out.append(f"  {r.name:{width}s} {r.n:7d} {r.max_abs:10.2e} {r.max_rel:10.2e}  {r.tolerance:18s} "
+                   f"{'ok' if r.passed else 'FAIL'}")
+    return "\n".join(out).lstrip("\n")
+
+
+def cmd_verify(args) -> int:
+    from ._verify import run_verify
+
+    from ._cli_codegen import closed_loop_from_args
+
+    cl = closed_loop_from_args(args)
+    rep = run_verify(cl, points=args.points, seed=args.seed, generated=args.generated,
+                     cvodes=not args.no_cvodes)
+    print(f"verify {rep.model}: compiled code from {rep.source}; flags {' '.join(rep.flags)}")
+    print(format_table(rep.rows))
+    bad = rep.failures()
+    if bad:
+        print(f"\nFAILED: {len(bad)} of {len(rep.rows)} checks above tolerance")
+        return 1
+    print(f"\nall {len(rep.rows)} checks within tolerance")
+    return 0
+
+
+def register(subparsers) -> None:
+    from ._cli_codegen import add_model_arguments
+
+    p = subparsers.add_parser(
+        "verify", help="compare the compiled code with the symbolic model (table; exit 1 above tolerance)",
+        description="Each generated function compiled versus CasADi's evaluation of the symbolic one at "
+                    "random and awkward points; one whole trajectory versus aftc_sym's RK4; the batch "
+                    "entry versus separate symbolic runs; the boundary-layer run versus CVODES.")
+    p.add_argument("--points", type=_positive_int, default=100,
+                   help="random points per function, besides the awkward ones (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--generated", default="generated", metavar="DIR",
+                   help="verify DIR/<model> when present (default: generated); otherwise a fresh generation")
+    p.add_argument("--no-cvodes", action="store_true", help="skip the comparison with CVODES")
+    add_model_arguments(p)
+    p.set_defaults(func=cmd_verify)
