@@ -260,6 +260,19 @@ def test_embedded_command_host_only(capsys):
     assert "host double vs Python" in out and "all checks passed" in out
 
 
+@needs_cc
+def test_embedded_command_fails_on_a_perturbed_controller(tmp_path, capsys):
+    # u off by 1e-9 (relative ~3e-11 of max |u|) must already break the 1e-12 check.
+    gen = tmp_path / "hps_aftc"
+    shutil.copytree(GEN, gen)
+    step = gen / "hps_aftc_step.c"
+    code = step.read_text()
+    assert code.count("res[0][0]=") == 1
+    step.write_text(code.replace("res[0][0]=", "res[0][0]=1e-9+"))
+    assert embedded_main(["--host-only", "--generated", str(gen)]) == 1
+    assert "host double vs Python: u relative error" in capsys.readouterr().out
+
+
 # -- Cortex-M4F under QEMU ------------------------------------------------------
 
 @needs_m4
