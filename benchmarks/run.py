@@ -33,16 +33,13 @@ HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
-import numpy as np  # noqa: E402
-
-from _agreement import compare  # noqa: E402
+from _harness import check, log, measure  # noqa: E402
 from _machine import cores, format_machine, machine_info  # noqa: E402
 from _problem import Problem  # noqa: E402
 from _reference import SymbolicReference  # noqa: E402
 from _table import format_table  # noqa: E402
-from _timing import repeat  # noqa: E402
 from peers import (CasadiVM, CodegenBatch, ControlIOResponse, HandwrittenC, NumbaPrange,  # noqa: E402
-                   NumpyBatch, ScipyIVP, Unavailable)
+                   NumpyBatch, ScipyIVP)
 
 GROUPS = ("compiled", "simd", "handwritten", "numba", "numpy", "casadi-vm", "scipy", "control")
 
@@ -137,62 +134,6 @@ def parse_args(argv=None):
     return args
 
 
-def _log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
-
-
-def measure(peer, problem, repeats: int) -> dict:
-    n = min(problem.n_traj, peer.max_traj or problem.n_traj)
-    steps = min(problem.n_steps, peer.max_steps or problem.n_steps)
-    row = {"key": peer.key, "label": peer.label, "threads": peer.threads, "switch": peer.switch,
-           "n_traj": n, "n_steps": steps, "subset": (n, steps) != (problem.n_traj, problem.n_steps)}
-    try:
-        peer.setup(problem)
-        work = peer.bind(problem, problem.x0[:n], steps)
-        result, timing = repeat(work, repeats)
-    except Unavailable as exc:
-        row.update(status=str(exc), flags=peer.flags, note=peer.note)
-        return row
-    except Exception as exc:  # a broken peer is a row in the table, never a crash of the benchmark
-        row.update(status=f"failed: {type(exc).__name__}: {exc}", flags=peer.flags, note=peer.note)
-        return row
-    scale = 1e9 / (n * steps)
-    row.update(status="ok", runs_s=timing.runs, best_s=timing.best, median_s=timing.median,
-               ns_best=timing.best * scale, ns_median=timing.median * scale, flags=peer.flags,
-               note=peer.note, info=dict(peer.info))
-    row["_result"] = result
-    return row
-
-
-def check(rows, problem, reference, n_check: int) -> None:
-    """Fill each row's agreement against the symbolic model (and the compiled batch where both are full)."""
-    by_key = {r["key"]: r for r in rows}
-    compiled = by_key.get("compiled-1")
-    compiled_ok = compiled is not None and compiled["status"] == "ok" and not compiled["subset"]
-    for r in rows:
-        if r["status"] != "ok":
-            continue
-        res = r["_result"].xa_final
-        if r["key"].startswith("casadi-vm"):
-            r["check"] = "is the symbolic reference"
-            r["agreement"] = None
-            continue
-        m = min(r["n_traj"], n_check)
-        ref = reference.get(r["switch"], m, r["n_steps"])
-        a = compare(res[:m], ref, reference="CasADi VM" + (" boundary-layer RK4" if r["switch"] == "boundary"
-                                                           else ""),
-                    boundary=r["switch"] == "boundary", settle_tol=problem.settle_tol)
-        r["agreement"] = a.as_dict()
-        r["check"] = a.text()
-        if compiled_ok and r["key"] != "compiled-1" and not r["subset"] and r["switch"] == "sign":
-            b = compare(res, compiled["_result"].xa_final, reference="compiled batch", boundary=False,
-                        settle_tol=problem.settle_tol)
-            r["agreement_compiled"] = b.as_dict()
-            r["check"] += (f"; vs compiled batch: {b.n_identical}/{b.n} identical, {b.n_beyond} beyond "
-                           f"{b.tol:g}" + (f" (max dx {b.max_dx:.0e}, max db/b {b.max_db:.0e})" if b.n_beyond
-                                          else ""))
-
-
 def main(argv=None) -> int:
     args = parse_args(argv)
     n_cores = cores()
@@ -201,7 +142,7 @@ def main(argv=None) -> int:
     problem = Problem(n_traj=args.n, n_steps=args.steps, dt=args.dt, box=tuple(args.box), seed=args.seed,
                       rho=args.rho)
     peers = select(make_peers(args, n_cores), args.peers, args.skip)
-    _log(f"{len(peers)} peers, {args.n:,} trajectories x {args.steps:,} steps, {args.repeats} repeats")
+    log(f"{len(peers)} peers, {args.n:,} trajectories x {args.steps:,} steps, {args.repeats} repeats")
 
     rows = []
     hand_flags = None
@@ -213,17 +154,17 @@ def main(argv=None) -> int:
                 comp = next((r for r in rows if r["key"].startswith("compiled") and r["status"] == "ok"), None)
                 hand_flags = tuple(comp["flags"].split()) if comp and comp["flags"] else FALLBACK_CFLAGS
             peer.cflags = hand_flags
-        _log(f"  {peer.key} ...")
+        log(f"  {peer.key} ...")
         row = measure(peer, problem, args.repeats)
         if row["status"] == "ok":
-            _log(f"  {peer.key}: best {row['ns_best']:.2f} ns, median {row['ns_median']:.2f} ns per trajectory-step"
+            log(f"  {peer.key}: best {row['ns_best']:.2f} ns, median {row['ns_median']:.2f} ns per trajectory-step"
                  f" ({row['n_traj']} x {row['n_steps']})")
             if peer.key.startswith("casadi-vm"):
                 reference.offer(peer.switch, row["n_steps"], row["_result"].xa_final)
         else:
-            _log(f"  {peer.key}: {row['status']}")
+            log(f"  {peer.key}: {row['status']}")
         rows.append(row)
-    _log("checking agreement ...")
+    log("checking agreement ...")
     check(rows, problem, reference, args.check_traj)
 
     by_key = {r["key"]: r for r in rows}
@@ -283,7 +224,7 @@ def main(argv=None) -> int:
                    "table": text}
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(payload, indent=2, default=str) + "\n")
-        _log(f"wrote {args.out}")
+        log(f"wrote {args.out}")
     return 0
 
 

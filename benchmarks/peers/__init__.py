@@ -1,6 +1,7 @@
 """The implementations the benchmark compares, one module each."""
 
 from ._base import Peer, RunResult, Unavailable
+from ._casadi_c import PASSES, CasadiC
 from ._casadi_vm import CasadiVM, casadi_fold_map, initial_states
 from ._compiled import CodegenBatch
 from ._control_ivp import ControlIOResponse
@@ -9,5 +10,5 @@ from ._numba_loop import NumbaPrange
 from ._numpy_loop import NumpyBatch
 from ._scipy_ivp import ScipyIVP
 
-__all__ = ["CasadiVM", "CodegenBatch", "ControlIOResponse", "HandwrittenC", "NumbaPrange", "NumpyBatch",
+__all__ = ["PASSES", "CasadiC", "CasadiVM", "CodegenBatch", "ControlIOResponse", "HandwrittenC", "NumbaPrange", "NumpyBatch",
            "Peer", "RunResult", "ScipyIVP", "Unavailable", "casadi_fold_map", "initial_states"]
