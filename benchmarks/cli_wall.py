@@ -62,7 +62,9 @@ def main(argv=None) -> int:
     ap.add_argument("--box", type=float, nargs=2, default=(-3.0, 3.0), metavar=("LO", "HI"), help="initial box")
     ap.add_argument("--threads", type=int, default=None, help="--threads for aftc batch (None: its default)")
     ap.add_argument("--repeats", type=int, default=5, help="runs (the first may build the library)")
-    ap.add_argument("--extra", default="", help="more arguments for aftc batch, as one string")
+    ap.add_argument("--progress", action="store_true", help="let aftc batch draw its progress bar "
+                                                             "(default: --no-progress)")
+    ap.add_argument("--extra", default="", help="more arguments for aftc batch, as one string (--extra=\"...\")")
     ap.add_argument("--out", type=Path, help="write the measurements as JSON here")
     args = ap.parse_args(argv)
     if args.repeats < 1:
@@ -85,6 +87,8 @@ def main(argv=None) -> int:
                       "--out", str(out_file)]
         if args.threads:
             cmd += ["--threads", str(args.threads)]
+        if not args.progress:
+            cmd.append("--no-progress")
         cmd += args.extra.split()
         # Warm the build cache first so that every timed run is a user's second and later runs.
         warm_s, proc = timed(cmd, env)
