@@ -13,10 +13,13 @@ CasADi's code generator writes straight-line code, one assignment per SX node
   ``(arg, res, iw, w, mem)`` whether they use them or not, which
   ``-Wall -Wextra`` reports; a ``(void)`` cast marks each unused one.
 * :func:`rewrite_third_powers` -- CasADi has no cube root, so ``|x|^(2/3)``
-  (the paper's ``alpha2``) becomes ``pow``, several times slower than
-  ``cbrt``. Powers ``m/3`` of a positive base are rewritten with ``cbrt``
-  (``cbrt(x)^2`` for 2/3); any other base keeps ``pow``, so the result differs
-  from ``pow`` only by rounding and special values behave the same.
+  (the paper's ``alpha2``) becomes ``pow``. Powers ``m/3`` of a positive base
+  can be rewritten with ``cbrt`` (``cbrt(x)^2`` for 2/3); any other base keeps
+  ``pow``, so the result differs from ``pow`` only by rounding and special
+  values behave the same. Opt-in (``generate(..., cube_roots=True)``): with
+  glibc 2.36 ``cbrt`` costs as much as ``pow`` (it goes through ``frexp`` and
+  ``scalbn``; in the batch loop it took a third of the time, more than ``pow``),
+  so it pays only with a C library whose ``pow`` is slow.
 * :func:`to_single_precision` -- with ``casadi_real = float`` CasADi still
   calls the double-precision ``sin``, ``sqrt``, ...; a single-precision FPU
   would emulate them in software. They are renamed to ``sinf``, ``sqrtf``, ...

@@ -56,7 +56,7 @@ def cmd_codegen(args) -> int:
     cl = closed_loop_from_args(args)
     name = args.name or default_model_name(cl)
     if args.check is not None:
-        diffs = check_generated(cl, args.check, name=name)
+        diffs = check_generated(cl, args.check, name=name, cube_roots=args.cube_roots)
         if not diffs:
             print(f"{Path(args.check) / name}: identical to a fresh generation")
             return 0
@@ -65,7 +65,7 @@ def cmd_codegen(args) -> int:
         for d in diffs:
             print(d)
         return 1
-    manifest = generate(cl, args.out, name=name)
+    manifest = generate(cl, args.out, name=name, cube_roots=args.cube_roots)
     folder = Path(args.out) / name
     print(f"wrote {folder}/ ({len(manifest['files'])} files + {MANIFEST_NAME}), model hash {manifest['hash'][:16]}")
     for fname in manifest["files"]:
@@ -90,5 +90,7 @@ def register(subparsers) -> None:
                       help="regenerate into a temporary folder and exit 1 on any difference with DIR/<model>")
     p.add_argument("--name", default=None,
                    help="model name and C symbol prefix (default: hps_aftc, hps_aftc_sat with limits)")
+    p.add_argument("--cube-roots", action="store_true",
+                   help="write |x|^(m/3) with cbrt instead of pow (pays only where the C library's pow is slow)")
     add_model_arguments(p)
     p.set_defaults(func=cmd_codegen)

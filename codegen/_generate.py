@@ -134,9 +134,9 @@ def model_info(cl: ClosedLoop, name: str) -> dict:
     }
 
 
-def _options(chunk: int) -> dict:
-    return {"chunk": chunk, "casadi_int": CASADI_INT, "passes": ["cse", "static_helpers", "cbrt_thirds",
-                                                                  "f32_math", "hoist_time"]}
+def _options(chunk: int, cube_roots: bool) -> dict:
+    passes = ["cse", "static_helpers", "f32_math", "hoist_time"] + (["cube_roots"] if cube_roots else [])
+    return {"chunk": chunk, "casadi_int": CASADI_INT, "passes": passes}
 
 
 def _hash(functions: ModelFunctions, model: dict, options: dict) -> str:
@@ -147,18 +147,20 @@ def _hash(functions: ModelFunctions, model: dict, options: dict) -> str:
     return h.hexdigest()
 
 
-def _context(cl: ClosedLoop, name: str | None, chunk: int) -> GenerationContext:
+def _context(cl: ClosedLoop, name: str | None, chunk: int, cube_roots: bool = False) -> GenerationContext:
     name = default_model_name(cl) if name is None else name
     if not name.isidentifier() or not name.islower():
         raise ValueError(f"name must be a lower-case C identifier, got {name!r}")
     functions = model_functions(cl, name=name, chunk=chunk)
     model = model_info(cl, name)
-    options = _options(chunk)
+    if not isinstance(cube_roots, bool):
+        raise TypeError(f"cube_roots must be True or False, got {cube_roots!r}")
+    options = _options(chunk, cube_roots)
     return GenerationContext(cl=cl, name=name, functions=functions, options=options, model=model,
                              hash=_hash(functions, model, options))
 
 
-def model_hash(cl: ClosedLoop, *, name: str | None = None, chunk: int = CHUNK) -> str:
+def model_hash(cl: ClosedLoop, *, name: str | None = None, chunk: int = CHUNK, cube_roots: bool = False) -> str:
     """SHA-256 of the model's exported Functions, layout and generation options.
 
     Examples
@@ -168,7 +170,7 @@ def model_hash(cl: ClosedLoop, *, name: str | None = None, chunk: int = CHUNK) -
     >>> len(h), h == model_hash(paper_closed_loop()), h == model_hash(paper_closed_loop(eta=14))
     (64, True, False)
     """
-    return _context(cl, name, chunk).hash
+    return _context(cl, name, chunk, cube_roots).hash
 
 
 # -- the CasADi generator -------------------------------------------------------
@@ -225,7 +227,8 @@ def _casadi_files(ctx: GenerationContext, base: str, funcs, *, real: str, extra_
         h_text = (Path(tmp) / f"{base}.h").read_text()
     work = _work_sizes(h_text)
     c_text = make_helpers_static(c_text)
-    c_text, _ = rewrite_third_powers(c_text, base)
+    if "cube_roots" in ctx.options["passes"]:
+        c_text, _ = rewrite_third_powers(c_text, base)
     if real == "float":
         c_text = to_single_precision(c_text)
     if extra_c is not None:
@@ -310,7 +313,7 @@ def _render(ctx: GenerationContext, generators) -> tuple:
 
 
 def generate(cl: ClosedLoop, out_dir="generated", *, name: str | None = None, chunk: int = CHUNK,
-             generators=None) -> dict:
+             cube_roots: bool = False, generators=None) -> dict:
     """Write the model folder ``out_dir/<name>/`` and return its manifest.
 
     Parameters
@@ -323,6 +326,12 @@ def generate(cl: ClosedLoop, out_dir="generated", *, name: str | None = None, ch
         (``cl.name``, plus ``_sat`` with actuator limits).
     chunk : int
         Steps per call of ``<name>_sim``.
+    cube_roots : bool
+        Write ``|x|^(m/3)`` with ``cbrt`` instead of ``pow``
+        (:func:`codegen._c_rewrite.rewrite_third_powers`). Off by default:
+        with glibc 2.36 ``cbrt`` is no faster than ``pow`` (it calls
+        ``frexp`` and ``scalbn``), so it pays only on a C library with a slow
+        ``pow``.
     generators : sequence, optional
         Override :data:`GENERATORS` (``"module:function"`` strings or callables).
 
@@ -339,7 +348,7 @@ def generate(cl: ClosedLoop, out_dir="generated", *, name: str | None = None, ch
     >>> man["functions"]["hps_aftc_step"]["inputs"][0]
     {'name': 'x', 'shape': [2, 1], 'nnz': 2}
     """
-    ctx = _context(cl, name, chunk)
+    ctx = _context(cl, name, chunk, cube_roots)
     files, manifest = _render(ctx, generators)
     folder = Path(out_dir) / ctx.name
     folder.mkdir(parents=True, exist_ok=True)
@@ -350,7 +359,8 @@ def generate(cl: ClosedLoop, out_dir="generated", *, name: str | None = None, ch
 
 
 def check_generated(cl: ClosedLoop, out_dir="generated", *, name: str | None = None, chunk: int = CHUNK,
-                    generators=None, context_lines: int = 3, max_diff_lines: int = 40) -> list:
+                    cube_roots: bool = False, generators=None, context_lines: int = 3,
+                    max_diff_lines: int = 40) -> list:
     """Regenerate into a temporary folder and compare with ``out_dir/<name>/``.
 
     Returns the list of :class:`Difference` (empty when identical): files
@@ -369,7 +379,7 @@ def check_generated(cl: ClosedLoop, out_dir="generated", *, name: str | None = N
     name = default_model_name(cl) if name is None else name
     folder = Path(out_dir) / name
     with tempfile.TemporaryDirectory(prefix="aftc-check-") as tmp:
-        generate(cl, tmp, name=name, chunk=chunk, generators=generators)
+        generate(cl, tmp, name=name, chunk=chunk, cube_roots=cube_roots, generators=generators)
         fresh = Path(tmp) / name
         want = {p.name: p.read_bytes() for p in sorted(fresh.iterdir())}
     have = {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()} if folder.is_dir() else {}

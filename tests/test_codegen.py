@@ -251,3 +251,22 @@ def test_cube_root_helper_matches_pow_including_special_values(tmp_path):
             f(ctypes.byref(y), float(x))
             want = float(np.power(np.float64(x), 0.6666666666666666))   # pow's special values
             assert (np.isnan(y.value) and np.isnan(want)) or y.value == want, x
+
+
+@needs_cc
+def test_cube_root_option_changes_results_only_by_rounding(tmp_path):
+    from codegen import CompiledModel
+
+    cl = paper_closed_loop()
+    man = generate(cl, tmp_path, cube_roots=True)
+    assert man["hash"] != model_hash(cl) and "cube_roots" in man["options"]["passes"]
+    sim_c = (tmp_path / "hps_aftc" / "hps_aftc_sim.c").read_text()
+    assert "hps_aftc_sim_pow_2_3(" in sim_c and "cbrt(" in sim_c
+    m = CompiledModel(tmp_path / "hps_aftc", cache_dir=tmp_path / "cache")
+    rk4 = cl.rk4_step_function()
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        xa = np.concatenate([rng.uniform(-3, 3, 3), rng.uniform(0, 2, 2)])
+        t = rng.uniform(0, 10)
+        want = np.asarray(rk4(t, xa, cl.plant.p_nominal, 1e-3)).ravel()
+        np.testing.assert_allclose(m.rk4_step(t, xa, None, 1e-3), want, rtol=1e-14, atol=1e-15)
