@@ -19,7 +19,17 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["register", "cmd_batch", "load_rows"]
+__all__ = ["register", "cmd_batch", "load_rows", "BACKENDS", "DEFAULT_BACKEND", "make_backend"]
+
+#: Batch back ends of ``--backend``: name -> ``"module:callable"``; the
+#: callable takes the closed loop and returns an object whose
+#: ``batch(x0, *, t_final, dt, params, threads, progress)`` returns a
+#: :class:`codegen.BatchResult`. Entries whose module is missing are skipped.
+BACKENDS = {
+    "casadi": "codegen._wrapper:CompiledModel.for_closed_loop",
+    "simd": "codegen._simd_kernel:SimdBatch",
+}
+DEFAULT_BACKEND = "casadi"
 
 
 def _positive_float(text: str) -> float:
@@ -96,6 +106,36 @@ def load_rows(path) -> tuple:
     return header, rows
 
 
+def _resolve(spec: str):
+    import importlib
+
+    mod_name, _, attr = spec.partition(":")
+    try:
+        obj = importlib.import_module(mod_name)
+    except ModuleNotFoundError as exc:
+        if exc.name != mod_name:
+            raise
+        return None
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def available_backends() -> list:
+    """Names of :data:`BACKENDS` whose module imports."""
+    return [name for name, spec in BACKENDS.items() if _resolve(spec) is not None]
+
+
+def make_backend(name: str, cl):
+    """The back end ``name`` built for the closed loop ``cl``."""
+    if name not in BACKENDS:
+        raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {name!r}")
+    factory = _resolve(BACKENDS[name])
+    if factory is None:
+        raise ValueError(f"backend {name!r} is not installed ({BACKENDS[name]} cannot be imported)")
+    return factory(cl)
+
+
 def _initial_states(args, nx: int) -> tuple:
     if args.x0 is not None:
         header, x0 = load_rows(args.x0)
@@ -109,7 +149,7 @@ def _initial_states(args, nx: int) -> tuple:
     return rng.uniform(lo, hi, (args.n, nx)), {"n": args.n, "seed": args.seed, "box": [lo, hi]}
 
 
-def _params(args, model, n_traj: int):
+def _params(args, param_names, n_traj: int):
     if args.params is None:
         return None
     header, rows = load_rows(args.params)
@@ -117,20 +157,19 @@ def _params(args, model, n_traj: int):
         raise ValueError(f"{args.params}: expected {n_traj} rows (one per trajectory), got {rows.shape[0]}")
     if header is None:
         return rows
-    unknown = [h for h in header if h not in model.param_names]
+    unknown = [h for h in header if h not in param_names]
     if unknown:
-        raise ValueError(f"{args.params}: unknown parameter column(s) {unknown}; known: {list(model.param_names)}")
+        raise ValueError(f"{args.params}: unknown parameter column(s) {unknown}; known: {list(param_names)}")
     return {h: rows[:, j] for j, h in enumerate(header)}
 
 
 def cmd_batch(args) -> int:
     from ._cli_codegen import closed_loop_from_args
-    from ._wrapper import CompiledModel
 
     cl = closed_loop_from_args(args)
-    model = CompiledModel.for_closed_loop(cl)
+    model = make_backend(args.backend, cl)
     x0, source = _initial_states(args, 2 * cl.n)
-    params = _params(args, model, x0.shape[0])
+    params = _params(args, cl.plant.param_names, x0.shape[0])
     res = model.batch(x0, t_final=args.t_final, dt=args.dt, params=params, threads=args.threads,
                       progress=not args.no_progress)
     res.info.update(source, t_final=args.t_final, dt=args.dt,
@@ -138,10 +177,10 @@ def cmd_batch(args) -> int:
     res.save(args.out)
     n, steps, wall = res.n_traj, res.info["n_steps"], res.info["wall_s"]
     settled = np.isfinite(res.settle_time)
-    print(f"{model.name}: {n} trajectories x {steps} RK4 steps ({cl.law.switch} law) in {wall:.3f} s on "
-          f"{res.info['threads']} thread(s): {res.ns_per_step():.1f} ns per trajectory-step, "
-          f"{n / wall:.1f} trajectories per second")
-    print(f"  library {model.library.path.name}, flags {' '.join(model.flags)}")
+    print(f"{cl.name} ({res.info.get('backend', args.backend)} back end): {n} trajectories x {steps} RK4 steps "
+          f"({cl.law.switch} law) in {wall:.3f} s on {res.info.get('threads', '?')} thread(s): "
+          f"{res.ns_per_step():.1f} ns per trajectory-step, {n / wall:.1f} trajectories per second")
+    print(f"  flags {' '.join(res.info.get('flags', []))}")
     msg = f"  settled (||x|| < {res.info['settle_tol']:g} to the end): {int(settled.sum())} of {n}"
     if settled.any():
         msg += f", median settle time {float(np.median(res.settle_time[settled])):.3f} s"
@@ -177,5 +216,7 @@ def register(subparsers) -> None:
     p.add_argument("--threads", type=_positive_int, default=None, metavar="K",
                    help="threads (default: all CPUs available)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--backend", choices=sorted(BACKENDS), default=DEFAULT_BACKEND,
+                   help=f"compiled batch back end (default {DEFAULT_BACKEND})")
     add_model_arguments(p)
     p.set_defaults(func=cmd_batch)

@@ -85,3 +85,11 @@ def test_verify_prints_a_table_and_passes(capsys):
     out = capsys.readouterr().out
     assert "max abs" in out and "max rel" in out and "hps_aftc_rk4: xa_next" in out
     assert "checks within tolerance" in out
+
+
+def test_batch_backend_registry():
+    from codegen._cli_batch import BACKENDS, DEFAULT_BACKEND, available_backends, make_backend
+
+    assert DEFAULT_BACKEND in available_backends() and "casadi" in BACKENDS
+    with pytest.raises(ValueError, match=r"backend must be one of \[.*'casadi'.*\], got 'nope'"):
+        make_backend("nope", None)
