@@ -272,7 +272,8 @@ def casadi_generator(ctx: GenerationContext) -> list:
 
 def _load_generators(generators):
     out = []
-    for spec in GENERATORS if generators is None else generators:
+    specs = GENERATORS if generators is None else generators
+    for spec in dict.fromkeys(specs):  # a generator registered twice runs once
         if callable(spec):
             out.append(spec)
             continue
