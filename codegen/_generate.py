@@ -257,6 +257,7 @@ def casadi_generator(ctx: GenerationContext) -> list:
         "file": f"{m}_sim.c", "header": f"{m}_sim.h", "casadi_real": "double", "kind": "c",
         "uses": [mf.rk4_time.name(), mf.rk4_core.name()],
         "n_tt": mf.split.n_tt, "time_params": time_params,
+        "signature": re.sub(r"\s+", " ", " ".join(batch_prototypes(m).split("\n")[2:6])).strip(),
     }}
 
     def batch_c(work):

@@ -338,12 +338,6 @@ class CompiledModel:
             raise ShapeError(f"{fn}: {name} must have shape ({size},), got {a.shape}")
         return a.reshape(size)
 
-    def _scalar(self, fn: str, name: str, value) -> float:
-        a = np.asarray(value, dtype=float)
-        if a.size != 1:
-            raise ShapeError(f"{fn}: {name} must be a scalar, got shape {a.shape}")
-        return float(a.reshape(()))
-
     def param_vector(self, params=None) -> np.ndarray:
         """Nominal parameters with overrides (a mapping name -> value) or a full vector."""
         if params is None:
