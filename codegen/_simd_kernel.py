@@ -23,7 +23,6 @@ import hashlib
 import json
 import os
 import re
-import sys
 import threading
 import time
 import warnings
@@ -34,6 +33,7 @@ import numpy as np
 
 from ._batch_result import SETTLE_TOL, BatchResult
 from ._build import DEFAULT_CFLAGS, BuildError, cache_root, compile_shared
+from ._progress import progress_bar
 from ._simd_generate import SIMD_GENERATOR_VERSION, SimdSource, generate_simd
 
 __all__ = ["SimdBatch", "NATIVE_FLAGS", "PORTABLE_FLAGS", "StaleKernel", "verify_simd", "SimdVerifyReport"]
@@ -82,33 +82,28 @@ def _aligned(shape, fill=0.0) -> np.ndarray:
 
 
 class _Progress:
-    """A progress bar for a run in another thread; shown only when the run takes a while."""
+    """:func:`codegen._progress.progress_bar` fed from the kernel's counter; shown only when the run
+    lasts more than ``delay`` seconds, so short batches print nothing."""
 
-    def __init__(self, total: int, enabled: bool, delay: float = 0.5):
-        self.total, self.enabled, self.delay = total, enabled, delay
-        self.bar = None
+    def __init__(self, total: int, delay: float = 0.5):
+        self.total, self.delay = total, delay
+        self.bar, self.done = None, 0
         self.t0 = time.perf_counter()
 
     def update(self, done: int):
-        if not self.enabled or time.perf_counter() - self.t0 < self.delay:
-            return
         if self.bar is None:
-            try:
-                from tqdm import tqdm
-                self.bar = tqdm(total=self.total, unit="traj-step", unit_scale=True, leave=False)
-            except ImportError:
-                self.bar = False
-        if self.bar:
-            self.bar.n = min(done, self.total)
-            self.bar.refresh()
-        elif self.bar is False:
-            print(f"\r{100.0 * done / self.total:5.1f} %", end="", file=sys.stderr, flush=True)
+            if time.perf_counter() - self.t0 < self.delay:
+                return
+            self.bar = progress_bar(self.total, desc="simd batch", unit="traj-step")
+        done = min(done, self.total)
+        if done > self.done:
+            self.bar.update(done - self.done)
+            self.done = done
 
-    def close(self):
-        if self.bar:
+    def close(self, done: int):
+        if self.bar is not None:
+            self.update(done)
             self.bar.close()
-        elif self.bar is False:
-            print("\r", end="", file=sys.stderr, flush=True)
 
 
 class _Kernel:
@@ -423,11 +418,11 @@ class SimdBatch:
         if progress:
             worker = threading.Thread(target=call, daemon=True)
             worker.start()
-            bar = _Progress(total, True)
+            bar = _Progress(total)
             while worker.is_alive():
                 worker.join(0.1)
                 bar.update(counter.value)
-            bar.close()
+            bar.close(counter.value)
         else:
             call()
         wall = time.perf_counter() - t0
