@@ -39,7 +39,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
-import numpy as np
 
 import aftc_sym
 from aftc_sym import ClosedLoop
