@@ -114,12 +114,12 @@ def parse_args(argv=None):
                     help="trajectories compared with the symbolic reference (None: --vm-traj)")
     ap.add_argument("--rho", type=float, default=0.01, help="boundary-layer width of the scipy/control peers")
     ap.add_argument("--quick", action="store_true",
-                    help="smoke run in seconds: 1,000 trajectories x 1,000 steps, small subsets, 2 repeats")
+                    help="smoke run in seconds: 500 trajectories x 500 steps, small subsets, 2 repeats")
     ap.add_argument("--out", type=Path, help="write every measurement as JSON here")
     args = ap.parse_args(argv)
     if args.quick:
         given = {a.split("=")[0] for a in (argv if argv is not None else sys.argv[1:]) if a.startswith("--")}
-        quick = {"n": 1000, "steps": 1000, "repeats": 2, "vm_traj": 20, "numpy_steps": 200, "ivp_traj": 2}
+        quick = {"n": 500, "steps": 500, "repeats": 2, "vm_traj": 10, "numpy_steps": 100, "ivp_traj": 2}
         for k, v in quick.items():
             if "--" + k.replace("_", "-") not in given:
                 setattr(args, k, v)
