@@ -2,40 +2,80 @@
 
 from __future__ import annotations
 
+import statistics
 import sys
+import time
 
 from _agreement import compare
-from _timing import repeat
 from peers import Unavailable
 
-__all__ = ["check", "log", "measure"]
+__all__ = ["check", "log", "measure_all"]
 
 
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def measure(peer, problem, repeats: int) -> dict:
+def _prepare(peer, problem):
+    """``(row, work)``: the row's fixed fields, and the bound work (None when the peer cannot run)."""
     n = min(problem.n_traj, peer.max_traj or problem.n_traj)
     steps = min(problem.n_steps, peer.max_steps or problem.n_steps)
     row = {"key": peer.key, "label": peer.label, "threads": peer.threads, "switch": peer.switch,
-           "n_traj": n, "n_steps": steps, "subset": (n, steps) != (problem.n_traj, problem.n_steps)}
+           "n_traj": n, "n_steps": steps, "subset": (n, steps) != (problem.n_traj, problem.n_steps),
+           "runs_s": []}
     try:
         peer.setup(problem)
         work = peer.bind(problem, problem.x0[:n], steps)
-        result, timing = repeat(work, repeats)
     except Unavailable as exc:
         row.update(status=str(exc), flags=peer.flags, note=peer.note)
-        return row
+        return row, None
     except Exception as exc:  # a broken peer is a row in the table, never a crash of the benchmark
         row.update(status=f"failed: {type(exc).__name__}: {exc}", flags=peer.flags, note=peer.note)
-        return row
-    scale = 1e9 / (n * steps)
-    row.update(status="ok", runs_s=timing.runs, best_s=timing.best, median_s=timing.median,
-               ns_best=timing.best * scale, ns_median=timing.median * scale, flags=peer.flags,
-               note=peer.note, info=dict(peer.info))
-    row["_result"] = result
-    return row
+        return row, None
+    row.update(status="ok", flags=peer.flags, note=peer.note)
+    return row, work
+
+
+def measure_all(peers, problem, repeats: int, *, before_setup=None) -> list:
+    """Set every peer up, then time them in rounds: each round runs every peer once.
+
+    On a shared machine a burst of other work then slows one run of many peers
+    rather than every run of one peer, and the best of the rounds is the least
+    disturbed. ``before_setup(peer, rows_so_far)`` may adjust a peer (flags)
+    from the rows already set up.
+    """
+    prepared = []
+    for peer in peers:
+        if before_setup is not None:
+            before_setup(peer, [r for r, _ in prepared])
+        log(f"  set up {peer.key} ...")
+        row, work = _prepare(peer, problem)
+        if work is None:
+            log(f"  {peer.key}: {row['status']}")
+        prepared.append((row, work))
+    for rnd in range(max(1, repeats)):
+        log(f"round {rnd + 1} of {repeats}")
+        for (row, work), peer in zip(prepared, peers):
+            if work is None or row["status"] != "ok":
+                continue
+            try:
+                t0 = time.perf_counter()
+                result = work()
+                wall = time.perf_counter() - t0
+            except Exception as exc:  # noqa: BLE001 -- reported in the row
+                row["status"] = f"failed: {type(exc).__name__}: {exc}"
+                continue
+            row["runs_s"].append(wall)
+            row["_result"] = result
+            log(f"  {peer.key}: {1e9 * wall / (row['n_traj'] * row['n_steps']):.2f} ns per trajectory-step")
+    for (row, _), peer in zip(prepared, peers):
+        if row["status"] != "ok":
+            continue
+        scale = 1e9 / (row["n_traj"] * row["n_steps"])
+        best, median = min(row["runs_s"]), statistics.median(row["runs_s"])
+        row.update(best_s=best, median_s=median, ns_best=best * scale, ns_median=median * scale,
+                   info=dict(peer.info))
+    return [r for r, _ in prepared]
 
 
 def check(rows, problem, reference, n_check: int) -> None:

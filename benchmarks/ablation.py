@@ -37,7 +37,7 @@ HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
-from _harness import check, log, measure  # noqa: E402
+from _harness import check, measure_all  # noqa: E402
 from _machine import format_machine, machine_info  # noqa: E402
 from _problem import Problem  # noqa: E402
 from _reference import SymbolicReference  # noqa: E402
@@ -82,12 +82,7 @@ def main(argv=None) -> int:
         HandwrittenC("handwritten-cbrt", "hand-written C, cbrt", cflags=flags, defines=("HANDWRITTEN_CBRT",)),
     ]
     t_start = time.perf_counter()
-    rows = []
-    for peer in peers:
-        log(f"  {peer.key} ...")
-        row = measure(peer, problem, args.repeats)
-        log(f"  {peer.key}: " + (f"best {row['ns_best']:.1f} ns" if row["status"] == "ok" else row["status"]))
-        rows.append(row)
+    rows = measure_all(peers, problem, args.repeats)
     check(rows, problem, SymbolicReference(problem, threads=th), args.check_traj)
     base = {"1. as generated": rows[0]["ns_best"]} if rows[0]["status"] == "ok" else {}
     text = "\n".join([

@@ -33,7 +33,7 @@ HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
-from _harness import check, log, measure  # noqa: E402
+from _harness import check, log, measure_all  # noqa: E402
 from _machine import cores, format_machine, machine_info  # noqa: E402
 from _problem import Problem  # noqa: E402
 from _reference import SymbolicReference  # noqa: E402
@@ -144,26 +144,18 @@ def main(argv=None) -> int:
     peers = select(make_peers(args, n_cores), args.peers, args.skip)
     log(f"{len(peers)} peers, {args.n:,} trajectories x {args.steps:,} steps, {args.repeats} repeats")
 
-    rows = []
-    hand_flags = None
     reference = SymbolicReference(problem, threads=n_cores)
-    for peer in peers:
+
+    def same_flags(peer, rows):
+        # The hand-written C gets the compiled batch's flags: the comparison is of the code, not the compiler.
         if isinstance(peer, HandwrittenC):
-            # Same flags as the compiled batch, so that the comparison is of the code, not the compiler.
-            if hand_flags is None:
-                comp = next((r for r in rows if r["key"].startswith("compiled") and r["status"] == "ok"), None)
-                hand_flags = tuple(comp["flags"].split()) if comp and comp["flags"] else FALLBACK_CFLAGS
-            peer.cflags = hand_flags
-        log(f"  {peer.key} ...")
-        row = measure(peer, problem, args.repeats)
-        if row["status"] == "ok":
-            log(f"  {peer.key}: best {row['ns_best']:.2f} ns, median {row['ns_median']:.2f} ns per trajectory-step"
-                 f" ({row['n_traj']} x {row['n_steps']})")
-            if peer.key.startswith("casadi-vm"):
-                reference.offer(peer.switch, row["n_steps"], row["_result"].xa_final)
-        else:
-            log(f"  {peer.key}: {row['status']}")
-        rows.append(row)
+            comp = next((r for r in rows if r["key"].startswith("compiled") and r["status"] == "ok"), None)
+            peer.cflags = tuple(comp["flags"].split()) if comp and comp["flags"] else FALLBACK_CFLAGS
+
+    rows = measure_all(peers, problem, args.repeats, before_setup=same_flags)
+    for r in rows:
+        if r["status"] == "ok" and r["key"].startswith("casadi-vm"):
+            reference.offer("sign", r["n_steps"], r["_result"].xa_final)
     log("checking agreement ...")
     check(rows, problem, reference, args.check_traj)
 
