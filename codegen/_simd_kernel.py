@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from ._batch_result import SETTLE_TOL, BatchResult
-from ._build import DEFAULT_CFLAGS, BuildError, cache_root, compile_shared
+from ._build import DEFAULT_CFLAGS, BuildError, cache_root, compile_shared, find_compiler
 from ._progress import progress_bar
 from ._simd_generate import SIMD_GENERATOR_VERSION, SimdSource, generate_simd
 
@@ -112,6 +112,7 @@ class _Kernel:
     def __init__(self, src: SimdSource, *, portable: bool, source_file: Path | None, cc, cache_dir, flags):
         self.src = src
         notes = []
+        find_compiler(cc)           # a missing compiler is an error, not a reason to fall back
         if source_file is None:
             folder = (cache_dir or cache_root()) / "simd-src" / f"{src.name}-{src.digest}"
             folder.mkdir(parents=True, exist_ok=True)
@@ -132,14 +133,30 @@ class _Kernel:
             notes.append("the compiler or C library offers no vector math (libmvec) under -ffast-math; "
                          "using the portable build")
             fl, build = PORTABLE_FLAGS, "portable"
+        lib = None
         try:
             lib = self._compile(c_path, fl, cc, cache_dir)
-        except BuildError:
-            if "-fopenmp" not in fl:
-                raise
-            fl = tuple(f for f in fl if f != "-fopenmp")
-            notes.append("the compiler rejected -fopenmp; built without OpenMP (one thread)")
-            lib = self._compile(c_path, fl, cc, cache_dir)
+        except BuildError as exc:
+            first_error = exc
+        if lib is None and "-fopenmp" in fl:
+            try:
+                lib = self._compile(c_path, tuple(f for f in fl if f != "-fopenmp"), cc, cache_dir)
+                fl = tuple(f for f in fl if f != "-fopenmp")
+                notes.append("the compiler rejected -fopenmp; built without OpenMP (one thread)")
+            except BuildError:
+                pass
+        if lib is None and build == "native":
+            notes.append(f"the native build failed ({str(first_error).splitlines()[0][:200]}); "
+                         "using the portable build")
+            fl, build = PORTABLE_FLAGS, "portable"
+            try:
+                lib = self._compile(c_path, fl, cc, cache_dir)
+            except BuildError:
+                fl = tuple(f for f in fl if f != "-fopenmp")
+                notes.append("the compiler rejected -fopenmp; built without OpenMP (one thread)")
+                lib = self._compile(c_path, fl, cc, cache_dir)
+        if lib is None:
+            raise first_error
         self.library = lib
         self.flags = fl
         self.build = build

@@ -236,6 +236,35 @@ def test_generated_c_is_strict_c99_and_prefixed(make, tmp_path):
     assert not undefined & {"malloc", "calloc", "realloc", "free"}
 
 
+def _fake_cc(tmp_path, reject):
+    cc = _cc()
+    script = tmp_path / "cc-without"
+    script.write_text(f"""#!/bin/sh
+for a in "$@"; do
+  case "$a" in {reject}) echo "cc: error: unrecognized option '$a'" >&2; exit 1;; esac
+done
+exec {cc} "$@"
+""")
+    script.chmod(0o755)
+    return str(script)
+
+
+def test_falls_back_without_openmp_and_says_so(paper, tmp_path):
+    sb = SimdBatch(paper, cc=_fake_cc(tmp_path, "-fopenmp"), cache_dir=tmp_path / "cache")
+    assert "-fopenmp" not in sb.flags and "-ffast-math" in sb.flags
+    assert any("without OpenMP" in n for n in sb.kernel.notes)
+    res = sb.batch(_x0(5, seed=12), t_final=0.05, dt=1e-3, threads=2, progress=False)
+    assert res.info["threads"] == 1 and any("without OpenMP" in n for n in res.info["notes"])
+
+
+def test_falls_back_to_portable_when_the_native_build_fails(paper, tmp_path):
+    sb = SimdBatch(paper, cc=_fake_cc(tmp_path, "-march=*"), cache_dir=tmp_path / "cache")
+    assert sb.kernel.build == "portable" and "-march=native" not in sb.flags
+    assert any("portable" in n for n in sb.kernel.notes)
+    res = sb.batch(_x0(5, seed=13), t_final=0.05, dt=1e-3, progress=False)
+    assert res.info["build"] == "portable" and res.finite.all()
+
+
 def test_native_build_calls_vector_math(native):
     # glibc's vector entry points are used only under full -ffast-math: the point of the native build
     assert native.kernel.build == "native"
