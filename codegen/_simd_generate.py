@@ -15,7 +15,9 @@ C99 in the layout that vectorises:
   whole block (``h cos(w t)``, the disturbance's time functions, at
   ``t``, ``t + dt/2`` and ``t + dt``), only the rest inside the trajectory loop;
 * identical instructions are merged (value numbering: CasADi repeats, e.g.,
-  ``sin(x1)`` and the RK4 stage times), which changes no value;
+  ``sin(x1)`` and the RK4 stage times), which changes no value; CasADi's
+  ``if_else`` (``c ? a : 0`` plus ``!c ? b : 0``) becomes one select, and a
+  comparison used only as a condition stays a mask instead of a 0/1 double;
 * constant exponents with cheaper exact forms become ``sqrt``/``cbrt`` and
   multiplications (``pow(r, 2/3)`` -> ``cbrt(r*r)`` where ``r >= 0`` is known);
 * trajectories are split into blocks; each OpenMP thread takes whole blocks and
@@ -27,6 +29,14 @@ C99 in the layout that vectorises:
   pattern, which ``-ffast-math`` cannot remove.
 
 Works for any :class:`aftc_sym.ClosedLoop`: nothing here knows the plant.
+
+The graph walked is the whole RK4 step, not the right-hand side with the
+stages written here: the step is the same Function the rest of the toolkit
+integrates with, so the kernel repeats CasADi's operations one for one (built
+without fast-math and with ``cheap_powers=False`` it reproduces CasADi's
+evaluation bit for bit), and the time-only part of all four stages
+(``t + dt/2`` shared by stages 2 and 3, ``dt/2``, ``dt/6``) falls out of the
+same dependency analysis.
 """
 
 from __future__ import annotations
