@@ -54,8 +54,8 @@ RTOL_F32, ATOL_F32 = 1e-4, 1e-4
 #: This measures RK4's truncation error, not the code: where ``x1`` or ``x2``
 #: cross zero the signed powers of Eq. (16) have unbounded derivatives and
 #: RK4 loses its order. On the paper's example at ``dt = 1e-3`` the two differ
-#: by about 1e-6 of each signal's scale (``aftc verify``), while CVODES agrees
-#: with compiled RK4 at ``dt = 1e-4`` to about 2e-7 absolute in ``x``.
+#: by 1.3e-6 of the scale in ``x`` and 9e-6 in ``u`` (``aftc verify``), while
+#: CVODES agrees with compiled RK4 at ``dt = 1e-4`` to about 2e-7 absolute in ``x``.
 RTOL_CVODES = 1e-4
 
 VERIFIERS = [
