@@ -49,6 +49,8 @@ from pathlib import Path
 
 import casadi as ca
 
+from aftc_sym import ParameterError
+
 __all__ = ["SIMD_GENERATOR_VERSION", "SimdSource", "UnsupportedOperation", "generate_simd", "simd_generator",
            "write_simd"]
 
@@ -410,13 +412,13 @@ def generate_simd(cl, *, varying=(), cheap_powers: bool = True, name: str | None
     """
     name = cl.name if name is None else name
     if not isinstance(name, str) or not name.isidentifier() or not name.islower():
-        raise ValueError(f"name must be a lower-case C identifier, got {name!r}")
+        raise ParameterError(f"name must be a lower-case C identifier, got {name!r}")
     names = cl.plant.param_names
     if isinstance(varying, str):
         varying = (varying,)
     unknown = [v for v in varying if v not in names]
     if unknown:
-        raise ValueError(f"varying names unknown parameter(s) {unknown} of plant {cl.plant.name!r}; known: "
+        raise ParameterError(f"varying names unknown parameter(s) {unknown} of plant {cl.plant.name!r}; known: "
                          f"{list(names)}")
     varying = tuple(p for p in names if p in set(varying))      # plant order, no repeats
     f = cl.rk4_step_function()

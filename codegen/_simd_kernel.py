@@ -31,6 +31,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from aftc_sym import ParameterError
+
 from ._batch_result import SETTLE_TOL, BatchResult
 from ._build import DEFAULT_CFLAGS, BuildError, cache_root, compile_shared, find_compiler
 from ._progress import progress_bar
@@ -304,7 +306,7 @@ class SimdBatch:
         if isinstance(params, dict):
             unknown = sorted(set(params) - set(names))
             if unknown:
-                raise ValueError(f"unknown parameter(s) {unknown} for plant {self.cl.plant.name!r}; known: "
+                raise ParameterError(f"unknown parameter(s) {unknown} for plant {self.cl.plant.name!r}; known: "
                                  f"{list(names)}")
             out = np.tile(base, (n_traj, 1))
             for k, v in params.items():
@@ -312,14 +314,14 @@ class SimdBatch:
                 if arr.ndim == 0 or arr.shape == (n_traj,):
                     out[:, names.index(k)] = arr
                 else:
-                    raise ValueError(f"params[{k!r}] must be a number or have shape ({n_traj},), got "
+                    raise ParameterError(f"params[{k!r}] must be a number or have shape ({n_traj},), got "
                                      f"shape {arr.shape}")
             return out
         arr = np.asarray(params, dtype=float)
         if arr.shape == (len(names),):
             return np.tile(arr, (n_traj, 1))
         if arr.shape != (n_traj, len(names)):
-            raise ValueError(f"params must be None, a dict, or have shape ({n_traj}, {len(names)}) (columns "
+            raise ParameterError(f"params must be None, a dict, or have shape ({n_traj}, {len(names)}) (columns "
                              f"{', '.join(names)}), got shape {arr.shape}")
         return arr.copy()
 
@@ -327,10 +329,10 @@ class SimdBatch:
     def _steps(t_final, dt) -> int:
         for name, v in (("t_final", t_final), ("dt", dt)):
             if not np.isfinite(v) or v <= 0:
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+                raise ParameterError(f"{name} must be a finite number > 0, got {v!r}")
         n = int(round(t_final / dt))
         if n < 1 or abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
-            raise ValueError(f"t_final must be a positive whole multiple of dt = {dt}, got t_final = {t_final}")
+            raise ParameterError(f"t_final must be a positive whole multiple of dt = {dt}, got t_final = {t_final}")
         return n
 
     # -- the run --------------------------------------------------------------
@@ -370,7 +372,7 @@ class SimdBatch:
         t_wall0 = time.perf_counter()
         x0 = np.asarray(x0, dtype=float)
         if x0.ndim != 2 or x0.shape[1] != 2 * cl.n or x0.shape[0] < 1:
-            raise ValueError(f"x0 must have shape (N, {2 * cl.n}) with N >= 1 (columns "
+            raise ParameterError(f"x0 must have shape (N, {2 * cl.n}) with N >= 1 (columns "
                              f"{', '.join(cl.state_names[:2 * cl.n])}), got shape {x0.shape}")
         n_traj = x0.shape[0]
         n_steps = self._steps(float(t_final), float(dt))
@@ -378,11 +380,11 @@ class SimdBatch:
         for name, arr in (("x0", x0), ("params", p)):
             if not np.all(np.isfinite(arr)):
                 rows = np.nonzero(~np.all(np.isfinite(arr.reshape(n_traj, -1)), axis=1))[0]
-                raise ValueError(f"{name} must be finite; rows {rows[:10].tolist()} hold Inf or NaN")
+                raise ParameterError(f"{name} must be finite; rows {rows[:10].tolist()} hold Inf or NaN")
         if threads is None:
             threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         if isinstance(threads, bool) or int(threads) != threads or threads < 1:
-            raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
+            raise ParameterError(f"threads must be an integer >= 1, got {threads!r}")
         threads = int(threads)
 
         names = cl.plant.param_names
@@ -417,7 +419,7 @@ class SimdBatch:
             per_thread = -(-n_pad // threads)
             block = min(_MAX_BLOCK, -(-per_thread // _LANES) * _LANES)
         if isinstance(block, bool) or int(block) != block or block < 1:
-            raise ValueError(f"block must be an integer >= 1, got {block!r}")
+            raise ParameterError(f"block must be an integer >= 1, got {block!r}")
         block = -(-int(block) // _LANES) * _LANES
 
         counter = ctypes.c_longlong(0)
@@ -461,7 +463,7 @@ class SimdBatch:
         info = dict(
             backend="simd", model=cl.name, switch=cl.law.switch, rho=cl.law.rho, integrator="rk4",
             t_final=float(t_final), dt=float(dt), n_steps=n_steps, n_traj=n_traj, threads=threads,
-            block=block, build=kern.build, flags=list(kern.flags), compiler=kern.library.compiler,
+            block=block, build=kern.build, flags=list(kern.flags), openmp=kern.openmp, compiler=kern.library.compiler,
             library=str(kern.library.path), vector_math=kern.vector_math, notes=list(kern.notes),
             varying=list(src.varying), shared=list(src.shared), generator=f"simd {SIMD_GENERATOR_VERSION}",
             digest=src.digest, settle_tol=SETTLE_TOL, n_nonfinite=n_bad, wall_s=wall,
@@ -487,9 +489,9 @@ class SimdBatch:
         idx = np.atleast_1d(np.asarray(history.get("index", []), dtype=np.int64))
         every = history.get("every", 1)
         if isinstance(every, bool) or int(every) != every or every < 1:
-            raise ValueError(f"history['every'] must be an integer >= 1, got {every!r}")
+            raise ParameterError(f"history['every'] must be an integer >= 1, got {every!r}")
         if idx.ndim != 1 or np.any(idx < 0) or np.any(idx >= n_traj) or np.unique(idx).size != idx.size:
-            raise ValueError(f"history['index'] must be distinct trajectory indices in [0, {n_traj}), got "
+            raise ParameterError(f"history['index'] must be distinct trajectory indices in [0, {n_traj}), got "
                              f"{idx.tolist()}")
         order = np.argsort(idx, kind="stable")
         return np.ascontiguousarray(idx[order]), int(every), order
