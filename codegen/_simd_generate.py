@@ -474,6 +474,8 @@ def _emit(cl, f, g: _Graph, varying, digest, P) -> SimdSource:
                 expr = f"({g.condition(n.args[0], var)} ? {var[n.args[1]]} : {var[n.args[2]]}) + 0."
             elif n.op == ca.OP_IF_ELSE_ZERO:
                 expr = f"({g.condition(n.args[0], var)} ? {var[n.args[1]]} : 0.)"
+            elif n.op == ca.OP_COS and n.level == TRAJ:
+                expr = f"cos({PU}_SIMD_COSARG({var[n.args[0]]}))"
             else:
                 expr = (_UNARY.get(n.op) or _BINARY[n.op]).format(*(var[x] for x in n.args))
         lines[n.level].append(f"const double {v} = {expr};")
@@ -575,6 +577,15 @@ def _emit_c(P, PU, head, nxa, n_norm, n_traj_params, lines, out, digest) -> str:
 #include <string.h>
 
 #include "{P}_simd.h"
+
+#ifdef __FAST_MATH__
+/* GCC fuses sin(x) and cos(x) of one argument into sincos, which it does not vectorise;
+   fmax(x, -DBL_MAX) is x for every finite x (all that fast-math assumes) and keeps them apart. */
+#include <float.h>
+#define {PU}_SIMD_COSARG(x) fmax((x), -DBL_MAX)
+#else
+#define {PU}_SIMD_COSARG(x) (x)
+#endif
 
 #ifdef _OPENMP
 #include <omp.h>

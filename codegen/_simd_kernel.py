@@ -229,6 +229,9 @@ class SimdBatch:
     cheap_powers : bool
         See :func:`codegen.generate_simd`; False with ``portable=True``
         reproduces CasADi's evaluation bit for bit.
+    name : str, optional
+        Symbol prefix (default ``cl.name``); a model folder generated under
+        another name (``hps_aftc_sat`` for a law with actuator limits) needs it.
     source : path, optional
         A committed kernel (``<name>_simd.c`` or its folder, e.g.
         ``generated/hps_aftc``) to build instead of generating one; it must
@@ -247,8 +250,8 @@ class SimdBatch:
     ((2, 2), 'simd', True)
     """
 
-    def __init__(self, cl=None, *, varying=(), portable: bool = False, cheap_powers: bool = True, source=None,
-                 flags=None, cc=None, cache_dir=None):
+    def __init__(self, cl=None, *, varying=(), portable: bool = False, cheap_powers: bool = True, name=None,
+                 source=None, flags=None, cc=None, cache_dir=None):
         if cl is None:
             from aftc_sym import paper_closed_loop
             cl = paper_closed_loop()
@@ -257,7 +260,8 @@ class SimdBatch:
         self._opts = dict(portable=self.portable, cc=cc, cache_dir=None if cache_dir is None else Path(cache_dir),
                           flags=None if flags is None else tuple(flags))
         self.cheap_powers = bool(cheap_powers)
-        src = generate_simd(cl, varying=varying, cheap_powers=self.cheap_powers)
+        self.name = cl.name if name is None else name
+        src = generate_simd(cl, varying=varying, cheap_powers=self.cheap_powers, name=self.name)
         source_file = None
         if source is not None:
             source_file = Path(source)
@@ -293,7 +297,7 @@ class SimdBatch:
 
     def _kernel_for(self, varying: tuple) -> _Kernel:
         if varying not in self._kernels:
-            src = generate_simd(self.cl, varying=varying, cheap_powers=self.cheap_powers)
+            src = generate_simd(self.cl, varying=varying, cheap_powers=self.cheap_powers, name=self.name)
             self._kernels[varying] = _Kernel(src, source_file=None, **self._opts)
         return self._kernels[varying]
 

@@ -111,6 +111,17 @@ def test_exact_build_equals_casadi_bit_for_bit(switch, cache):
     np.testing.assert_array_equal(res.settle_time, settle)
 
 
+def test_actuator_limits(cache):
+    cl = paper_closed_loop(u_min=-20.0, u_max=20.0)
+    x0 = _x0(12, seed=14)
+    xa, _ = reference_batch(cl, x0, t_final=1.0, dt=1e-3)
+    exact = SimdBatch(cl, portable=True, cheap_powers=False, cache_dir=cache).batch(x0, t_final=1.0, dt=1e-3,
+                                                                                     progress=False)
+    np.testing.assert_array_equal(_final(exact), _ref_final(cl, xa))
+    fast = SimdBatch(cl, cache_dir=cache).batch(x0, t_final=1.0, dt=1e-3, progress=False)
+    assert _scaled_error(_final(fast), _ref_final(cl, xa), x0) < 1e-12
+
+
 @pytest.mark.parametrize("switch", ["sign", "boundary"])
 def test_native_build_close_to_casadi(switch, cache):
     cl = paper_closed_loop(switch=switch)
@@ -265,10 +276,15 @@ def test_falls_back_to_portable_when_the_native_build_fails(paper, tmp_path):
     assert res.info["build"] == "portable" and res.finite.all()
 
 
-def test_native_build_calls_vector_math(native):
+def test_native_build_calls_vector_math(native, cache):
     # glibc's vector entry points are used only under full -ffast-math: the point of the native build
     assert native.kernel.build == "native"
     assert any(s.startswith("_ZGV") and s.endswith("_cbrt") for s in native.kernel.vector_math)
+    # with actuator limits the plant's f no longer cancels, so sin(x1) and cos(x1) stay in the loop;
+    # they must not be fused into a scalar sincos
+    limited = SimdBatch(paper_closed_loop(u_min=-20.0, u_max=20.0), cache_dir=cache)
+    for fn in ("sin", "cos"):
+        assert any(s.startswith("_ZGV") and s.endswith(f"v_{fn}") for s in limited.kernel.vector_math), fn
 
 
 # -- behaviour of the batch --------------------------------------------------------------------
