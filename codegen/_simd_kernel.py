@@ -638,7 +638,7 @@ class SimdVerifyReport(dict):
         return bool(self["ok"])
 
     def table(self) -> str:
-        lines = [f"SIMD kernel versus CasADi's generated code: {self['n_traj']} trajectories, "
+        lines = [f"SIMD kernel versus CasADi's generated code ({self['reference']}): {self['n_traj']} trajectories, "
                  f"t_final={self['t_final']}, dt={self['dt']}, {self['switch']} law, "
                  f"kernel {self['kernel_build']} ({' '.join(self['kernel_flags'])})",
                  f"{'quantity':<10} {'max abs':>10} {'max rel':>10} {'> rtol':>7} {'max scaled':>11} {'> rtol':>7}"]
@@ -656,13 +656,16 @@ class SimdVerifyReport(dict):
 
 def verify_simd(n_traj: int = 10000, *, t_final: float = 10.0, dt: float = 1e-3, switch: str = "sign",
                 rtol: float = 1e-12, seed: int = 0, box=(-3.0, 3.0), portable: bool = False, threads=None,
-                kernel: SimdBatch | None = None, cache_dir=None) -> SimdVerifyReport:
+                reference: str = "casadi", kernel: SimdBatch | None = None, cache_dir=None) -> SimdVerifyReport:
     """Compare the SIMD kernel with CasADi's own generated code over a batch of the paper's example.
 
-    The reference is CasADi's C code of the same RK4 step (``fold`` over the
-    steps, ``map`` over the trajectories), compiled with
-    :data:`codegen.DEFAULT_CFLAGS`. Both sides draw the same initial states
-    (uniform in ``box``, seeded).
+    ``reference="casadi"`` is CasADi's C code of the same RK4 step (``fold``
+    over the steps, ``map`` over the trajectories) exactly as CasADi writes
+    it, compiled with :data:`codegen.DEFAULT_CFLAGS`;
+    ``reference="compiled-model"`` is :meth:`codegen.CompiledModel.batch`
+    (CasADi's code after the toolkit's exact passes; the same numbers, found
+    bit for bit equal here, in less than half the time). Both sides start from
+    the same initial states (uniform in ``box``, seeded).
 
     The kernel rounds differently: fast-math contracts multiply-adds,
     reassociates (it even cancels the plant's known ``f`` between Eq. (14) and
@@ -688,17 +691,25 @@ def verify_simd(n_traj: int = 10000, *, t_final: float = 10.0, dt: float = 1e-3,
     ['b0_hat', 'b1_hat', 'x1', 'x2']
     """
     from aftc_sym import paper_closed_loop
+    if reference not in ("casadi", "compiled-model"):
+        raise ParameterError(f"reference must be 'casadi' or 'compiled-model', got {reference!r}")
     cl = paper_closed_loop(switch=switch)
     sb = kernel or SimdBatch(cl, portable=portable, cache_dir=cache_dir)
     rng = np.random.default_rng(seed)
     x0 = rng.uniform(box[0], box[1], size=(n_traj, 2 * cl.n))
     res = sb.batch(x0, t_final=t_final, dt=dt, threads=threads, progress=False)
     t0 = time.perf_counter()
-    ref_xa, ref_settle = reference_batch(cl, x0, t_final=t_final, dt=dt, compiled=True, threads=threads,
-                                         cache_dir=cache_dir)
+    if reference == "casadi":
+        ref_xa, ref_settle = reference_batch(cl, x0, t_final=t_final, dt=dt, compiled=True, threads=threads,
+                                             cache_dir=cache_dir)
+        want = np.hstack([ref_xa[:, : 2 * cl.n], ref_xa[:, 3 * cl.n:]])
+    else:
+        from ._wrapper import CompiledModel
+        ref = CompiledModel.for_closed_loop(cl, cache_dir=cache_dir).batch(x0, t_final=t_final, dt=dt,
+                                                                           threads=threads, progress=False)
+        want, ref_settle = np.hstack([ref.x_final, ref.b_hat_final]), ref.settle_time
     t_ref = time.perf_counter() - t0
     got = np.hstack([res.x_final, res.b_hat_final])
-    want = np.hstack([ref_xa[:, : 2 * cl.n], ref_xa[:, 3 * cl.n:]])
     labels = [*cl.state_names[: 2 * cl.n], *cl.state_names[3 * cl.n:]]
     err = np.abs(got - want)
     rel = err / np.maximum(np.abs(want), 1e-300)
@@ -721,7 +732,7 @@ def verify_simd(n_traj: int = 10000, *, t_final: float = 10.0, dt: float = 1e-3,
         settle_equal=int(same_settle.sum()),
         settle_max_diff=float(np.nanmax(diff_settle)) if np.any(~np.isnan(diff_settle)) else 0.0,
         all_finite=bool(res.finite.all()), kernel_build=res.info["build"], kernel_flags=res.info["flags"],
-        kernel_wall_s=res.info["wall_s"], reference_wall_s=t_ref,
+        kernel_wall_s=res.info["wall_s"], reference=reference, reference_wall_s=t_ref,
     )
     report["ok"] = bool(report["all_finite"] and report["n_beyond_scaled"] == 0)
     return report

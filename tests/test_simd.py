@@ -20,7 +20,7 @@ from aftc_sym import AFTCLaw, ClosedLoop, NTSMSurface, Plant, paper_closed_loop,
 from codegen import SETTLE_TOL
 from codegen._generate import generate
 from codegen._simd_generate import generate_simd
-from codegen._simd_kernel import SimdBatch, StaleKernel, reference_batch
+from codegen._simd_kernel import SimdBatch, StaleKernel, reference_batch, verify_simd
 
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror")
 
@@ -419,3 +419,14 @@ def test_progress_bar_does_not_change_results(native):
         a = native.batch(x0, t_final=0.05, dt=1e-3, progress=True)
     b = native.batch(x0, t_final=0.05, dt=1e-3, progress=False)
     np.testing.assert_array_equal(_final(a), _final(b))
+
+
+def test_verify_simd_against_both_references(cache):
+    a = verify_simd(48, t_final=0.5, reference="casadi", cache_dir=cache)
+    b = verify_simd(48, t_final=0.5, reference="compiled-model", cache_dir=cache)
+    assert a.ok and b.ok and a["settle_equal"] == 48
+    # the two references are CasADi's code with and without the toolkit's exact passes: same numbers
+    assert a["quantities"] == b["quantities"]
+    assert "beyond 1e-12" in a.table()
+    with pytest.raises(ValueError, match="reference must be"):
+        verify_simd(8, t_final=0.01, reference="numpy", cache_dir=cache)
