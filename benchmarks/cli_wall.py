@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     probe = subprocess.run(base + ["batch", "--help"], capture_output=True, text=True, env=env, check=False)
     machine = machine_info()
     if probe.returncode != 0:
-        print(f"`{' '.join(base)} batch` is not available here (exit {probe.returncode}): "
+        print(f"`aftc batch` is not available here (exit {probe.returncode}): "
               f"{(probe.stderr or probe.stdout).strip().splitlines()[-1:]}")
         return 0
 
@@ -101,12 +101,14 @@ def main(argv=None) -> int:
             runs.append(wall)
         help_runs = [timed(base + ["--help"], env)[0] for _ in range(args.repeats)]
 
-    shown = " ".join(c if c != str(out_file) else "OUT.npz" for c in cmd)
+    # Shown as a user types it: no machine paths.
+    shown = " ".join(["aftc" if base[-1] != "codegen" else "python -m codegen"] +
+                     ["OUT.npz" if c == str(out_file) else c for c in cmd[len(base):]])
     lines = [f"`{shown}`", "", format_machine(machine), "",
              f"first run (may build and cache the library): {warm_s:.3f} s",
              f"wall time of {args.repeats} further runs: best {min(runs):.3f} s, median {statistics.median(runs):.3f} s",
              f"start-up alone (`aftc --help`): best {min(help_runs):.3f} s, median {statistics.median(help_runs):.3f} s",
-             "", "last run's own report:", *("  " + ln for ln in last.stdout.strip().splitlines())]
+             "", "last run's own report:", *("  " + ln.replace(str(out_file), "OUT.npz") for ln in last.stdout.strip().splitlines())]
     text = "\n".join(lines)
     print(text)
     if args.out:
