@@ -28,7 +28,7 @@ BACKENDS = {
     "casadi": "codegen._wrapper:CompiledModel.for_closed_loop",
     "simd": "codegen._simd_kernel:SimdBatch",
 }
-DEFAULT_BACKEND = "casadi"
+DEFAULT_BACKEND = "simd"
 
 
 def _positive_float(text: str) -> float:

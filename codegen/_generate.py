@@ -56,6 +56,7 @@ __all__ = ["GENERATORS", "GeneratedFile", "GenerationContext", "Difference", "ge
 #: that is not installed is skipped. Add a line here to plug in another one.
 GENERATORS = [
     "codegen._generate:casadi_generator",
+    "codegen._simd_generate:simd_generator",
 ]
 
 MANIFEST_NAME = "MANIFEST.json"
