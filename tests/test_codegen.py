@@ -200,8 +200,9 @@ def test_registered_generator_files_join_the_folder(tmp_path):
     man = generate(paper_closed_loop(), tmp_path, generators=gens)
     assert man["files"]["hps_aftc_extra.txt"]["generator"] == "test"
     assert check_generated(paper_closed_loop(), tmp_path, generators=gens) == []
-    # without it the file is stale
-    assert [d.kind for d in check_generated(paper_closed_loop(), tmp_path)] == ["changed", "extra"]
+    # without it the file is stale (the manifest changes, the file is extra)
+    assert [d.kind for d in check_generated(paper_closed_loop(), tmp_path, generators=gens[:1])] == \
+        ["changed", "extra"]
 
 
 def test_split_of_the_rk4_step_is_exact_and_state_free():
