@@ -43,7 +43,7 @@ def cmd_verify(args) -> int:
 
     cl = closed_loop_from_args(args)
     rep = run_verify(cl, points=args.points, seed=args.seed, generated=args.generated,
-                     cvodes=not args.no_cvodes)
+                     cvodes=not args.no_cvodes, simd_trajectories=args.simd_trajectories)
     print(f"verify {rep.model}: compiled code from {rep.source}; flags {' '.join(rep.flags)}")
     print(format_table(rep.rows))
     bad = rep.failures()
@@ -61,12 +61,16 @@ def register(subparsers) -> None:
         "verify", help="compare the compiled code with the symbolic model (table; exit 1 above tolerance)",
         description="Each generated function compiled versus CasADi's evaluation of the symbolic one at "
                     "random and awkward points; one whole trajectory versus aftc_sym's RK4; the batch "
-                    "entry versus separate symbolic runs; the boundary-layer run versus CVODES.")
+                    "entry versus separate symbolic runs; the boundary-layer run versus CVODES; the SIMD "
+                    "batch kernel versus CasADi's generated code over many trajectories.")
     p.add_argument("--points", type=_positive_int, default=100,
                    help="random points per function, besides the awkward ones (default 100)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--generated", default="generated", metavar="DIR",
                    help="verify DIR/<model> when present (default: generated); otherwise a fresh generation")
     p.add_argument("--no-cvodes", action="store_true", help="skip the comparison with CVODES")
+    p.add_argument("--simd-trajectories", type=int, default=10000, metavar="N",
+                   help="trajectories of the SIMD kernel versus CasADi's code, 10 s at dt = 1e-3 "
+                        "(default 10000; 0 skips it)")
     add_model_arguments(p)
     p.set_defaults(func=cmd_verify)

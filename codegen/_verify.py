@@ -60,6 +60,7 @@ RTOL_CVODES = 1e-4
 
 VERIFIERS = [
     "codegen._verify:casadi_sections",
+    "codegen._verify_simd:simd_sections",
 ]
 
 
@@ -349,7 +350,7 @@ def _load(spec):
 
 
 def run_verify(cl: ClosedLoop | None = None, *, points: int = 100, seed: int = 0, generated="generated",
-               sections=None, cvodes: bool = True) -> VerifyReport:
+               sections=None, cvodes: bool = True, simd_trajectories: int = 10000) -> VerifyReport:
     """Compile the model (the committed folder when it matches, else a fresh generation) and verify it.
 
     Parameters
@@ -364,6 +365,10 @@ def run_verify(cl: ClosedLoop | None = None, *, points: int = 100, seed: int = 0
         (regenerate it). None, or no folder: generate into the cache.
     sections : sequence, optional
         Override :data:`VERIFIERS`.
+    cvodes : bool
+        Compare the boundary-layer run with CVODES.
+    simd_trajectories : int
+        Trajectories of the SIMD kernel's comparison (0 skips it).
     """
     from ._functions import default_model_name
 
@@ -380,7 +385,8 @@ def run_verify(cl: ClosedLoop | None = None, *, points: int = 100, seed: int = 0
     else:
         model = CompiledModel.for_closed_loop(cl)
         source = f"fresh generation in {model.folder}"
-    ctx = VerifyContext(cl=cl, model=model, points=points, seed=seed, source=source, options={"cvodes": cvodes})
+    ctx = VerifyContext(cl=cl, model=model, points=points, seed=seed, source=source, options={"cvodes": cvodes,
+                                                                                         "simd_trajectories": simd_trajectories})
     rows = []
     for spec in VERIFIERS if sections is None else sections:
         fn = _load(spec)
