@@ -9,7 +9,6 @@ code 2 by the ``aftc`` entry point.
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 from ._closed_loop import ClosedLoop
@@ -17,6 +16,7 @@ from ._law import AFTCLaw, REGRESSORS, SWITCHES
 from ._plants import PLANTS
 from ._simulate import METHODS, simulate
 from ._surface import NTSMSurface
+from ._argtypes import finite_float as _float, positive_float as _positive_float
 
 __all__ = ["register", "cmd_reproduce", "cmd_simulate"]
 
@@ -25,25 +25,6 @@ _PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 
 # -- argument types: each names what it expected and what it got ---------------
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return v
-
-
-def _float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-    return v
 
 
 def _param(text: str):

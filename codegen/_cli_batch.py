@@ -13,10 +13,12 @@ per second.
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 import numpy as np
+from aftc_sym._argtypes import finite_float as _float
+from aftc_sym._argtypes import positive_float as _positive_float
+from aftc_sym._argtypes import positive_int as _positive_int
 
 __all__ = ["register", "cmd_batch", "load_rows", "BACKENDS", "DEFAULT_BACKEND", "make_backend"]
 
@@ -29,36 +31,6 @@ BACKENDS = {
     "simd": "codegen._simd_kernel:SimdBatch",
 }
 DEFAULT_BACKEND = "simd"
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
-    return v
-
-
-def _float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-    return v
 
 
 def _npz_path(text: str) -> Path:

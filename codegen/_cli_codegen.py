@@ -11,20 +11,10 @@ choose a variant. With actuator limits the model is named ``<model>_sat``
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
+from aftc_sym._argtypes import finite_float as _float
 
 __all__ = ["register", "cmd_codegen", "add_model_arguments", "closed_loop_from_args"]
-
-
-def _float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-    return v
 
 
 def add_model_arguments(p: argparse.ArgumentParser, *, default_switch: str = "sign") -> None:

@@ -6,19 +6,9 @@ prints them.
 
 from __future__ import annotations
 
-import argparse
+from aftc_sym._argtypes import positive_int as _positive_int
 
 __all__ = ["register", "cmd_verify", "format_table"]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
-    return v
 
 
 def format_table(rows) -> str:

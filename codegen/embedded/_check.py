@@ -25,7 +25,7 @@ from aftc_sym import ClosedLoop
 from .._discrete_loop import discrete_closed_loop
 from ._compare import parse_output, sign_disagreements, trajectory_errors
 from ._config import config_header, config_path
-from ._toolchain import (ToolNotFound, build_host, build_m4, object_sizes, run_host, run_qemu, stack_usage,
+from ._toolchain import (build_host, build_m4, object_sizes, run_host, run_qemu, stack_usage,
                          undefined_symbols)
 
 __all__ = ["DOUBLE_RTOL", "F32_BOUNDS", "HEAP_SYMBOLS", "M4_DOUBLE_RTOL", "EmbeddedReport", "check_embedded",
