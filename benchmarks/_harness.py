@@ -6,6 +6,8 @@ import statistics
 import sys
 import time
 
+import numpy as np
+
 from _agreement import compare
 from peers import Unavailable
 
@@ -14,6 +16,17 @@ __all__ = ["check", "log", "measure_all"]
 
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
+
+
+def flushes_subnormals() -> bool:
+    """True when this thread flushes subnormal numbers to zero (FTZ/DAZ set in MXCSR).
+
+    GCC links ``crtfastmath.o`` into anything linked with ``-ffast-math``, shared
+    libraries included, and its constructor sets FTZ/DAZ for the loading
+    process; the check tells which peer did it.
+    """
+    tiny = np.array([1e-300])
+    return bool((tiny * 1e-10)[0] == 0.0)
 
 
 def _prepare(peer, problem):
@@ -49,7 +62,11 @@ def measure_all(peers, problem, repeats: int, *, before_setup=None) -> list:
         if before_setup is not None:
             before_setup(peer, [r for r, _ in prepared])
         log(f"  set up {peer.key} ...")
+        ftz_before = flushes_subnormals()
         row, work = _prepare(peer, problem)
+        if flushes_subnormals() and not ftz_before:
+            row["note"] = ((row.get("note") or "") + " loading it turned on flush-to-zero of subnormals (FTZ/DAZ) "
+                           "for the whole process, so every row timed after it ran with FTZ/DAZ on").strip()
         if work is None:
             log(f"  {peer.key}: {row['status']}")
         prepared.append((row, work))

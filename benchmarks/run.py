@@ -199,10 +199,12 @@ def main(argv=None) -> int:
         out.append("Flags / build of each entry:")
         for r in flagged:
             out.append(f"  {r['key']}: {r['flags']}")
-    notes = [r for r in rows if r["status"] == "ok" and r.get("info", {}).get("rhs_evaluations_per_trajectory")]
-    for r in notes:
-        out.append(f"  {r['key']}: {r['info']['rhs_evaluations_per_trajectory']:.0f} right-hand-side evaluations "
-                   "per trajectory")
+    notes = [f"  {r['key']}: {r['note']}" for r in rows if r.get("note")]
+    notes += [f"  {r['key']}: {r['info']['rhs_evaluations_per_trajectory']:.0f} right-hand-side evaluations per "
+              "trajectory" for r in rows
+              if r["status"] == "ok" and r.get("info", {}).get("rhs_evaluations_per_trajectory")]
+    if notes:
+        out += ["", "Notes:", *notes]
     out.append("")
     out.append(f"total benchmark wall time {time.perf_counter() - t_start:.1f} s")
     text = "\n".join(out)
