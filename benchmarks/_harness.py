@@ -11,7 +11,7 @@ import numpy as np
 from _agreement import compare
 from peers import Unavailable
 
-__all__ = ["check", "log", "measure_all"]
+__all__ = ["check", "flushes_subnormals", "log", "make_probe", "measure_all"]
 
 
 def log(msg: str) -> None:
@@ -27,6 +27,31 @@ def flushes_subnormals() -> bool:
     """
     tiny = np.array([1e-300])
     return bool((tiny * 1e-10)[0] == 0.0)
+
+
+def make_probe(problem, *, n_traj: int = 200, n_steps: int = 500):
+    """A speed probe: the hand-written C, one thread, ``n_traj x n_steps`` (tens of ms); None without a compiler.
+
+    Returns a callable giving ns per trajectory-step, best of two runs.
+    """
+    from peers import HandwrittenC
+
+    peer = HandwrittenC("probe", "speed probe", cflags=("-std=c99", "-O2"))
+    try:
+        peer.setup(problem)
+    except Unavailable:
+        return None
+    work = peer.bind(problem, problem.x0[:n_traj], n_steps)
+
+    def probe() -> float:
+        best = float("inf")
+        for _ in range(2):
+            t0 = time.perf_counter()
+            work()
+            best = min(best, time.perf_counter() - t0)
+        return 1e9 * best / (n_traj * n_steps)
+
+    return probe
 
 
 def _prepare(peer, problem):
@@ -49,13 +74,15 @@ def _prepare(peer, problem):
     return row, work
 
 
-def measure_all(peers, problem, repeats: int, *, before_setup=None) -> list:
+def measure_all(peers, problem, repeats: int, *, before_setup=None, probe=None) -> list:
     """Set every peer up, then time them in rounds: each round runs every peer once.
 
     On a shared machine a burst of other work then slows one run of many peers
     rather than every run of one peer, and the best of the rounds is the least
     disturbed. ``before_setup(peer, rows_so_far)`` may adjust a peer (flags)
-    from the rows already set up.
+    from the rows already set up. ``probe()``, if given, is a small fixed piece
+    of work timed (in ns per trajectory-step) right before every run and stored
+    with it (``row["probe_ns"]``): how fast the machine was at that moment.
     """
     prepared = []
     for peer in peers:
@@ -76,6 +103,8 @@ def measure_all(peers, problem, repeats: int, *, before_setup=None) -> list:
             if work is None or row["status"] != "ok":
                 continue
             try:
+                if probe is not None:
+                    row.setdefault("probe_ns", []).append(probe())
                 t0 = time.perf_counter()
                 result = work()
                 wall = time.perf_counter() - t0

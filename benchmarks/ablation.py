@@ -37,7 +37,7 @@ HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
-from _harness import check, measure_all  # noqa: E402
+from _harness import check, make_probe, measure_all  # noqa: E402
 from _machine import format_machine, machine_info  # noqa: E402
 from _problem import Problem  # noqa: E402
 from _reference import SymbolicReference  # noqa: E402
@@ -82,7 +82,9 @@ def main(argv=None) -> int:
         HandwrittenC("handwritten-cbrt", "hand-written C, cbrt", cflags=flags, defines=("HANDWRITTEN_CBRT",)),
     ]
     t_start = time.perf_counter()
-    rows = measure_all(peers, problem, args.repeats)
+    probe = make_probe(problem)
+    rows = measure_all(peers, problem, args.repeats, probe=probe)
+    probes = [v for r in rows for v in r.get("probe_ns", [])]
     check(rows, problem, SymbolicReference(problem, threads=th), args.check_traj)
     base = {"1. as generated": rows[0]["ns_best"]} if rows[0]["status"] == "ok" else {}
     text = "\n".join([
@@ -90,6 +92,8 @@ def main(argv=None) -> int:
         f"exact sign law, dt = {problem.dt:g}; best and median of {args.repeats} runs.", "",
         format_machine(machine), "", format_table(rows, base), "",
         f"Flags of every row: {' '.join(flags)}; threads {th} (hand-written C: 1).",
+        (f"Speed probe (hand-written C, 200 x 500 steps, 1 thread) before every run: {min(probes):.0f} to "
+         f"{max(probes):.0f} ns per trajectory-step ({max(probes) / min(probes):.2f}x)." if probes else ""),
         f"total wall time {time.perf_counter() - t_start:.1f} s"])
     print(text)
     if args.out:

@@ -33,7 +33,7 @@ HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
-from _harness import check, log, measure_all  # noqa: E402
+from _harness import check, log, make_probe, measure_all  # noqa: E402
 from _machine import cores, format_machine, machine_info  # noqa: E402
 from _problem import Problem  # noqa: E402
 from _reference import SymbolicReference  # noqa: E402
@@ -152,7 +152,8 @@ def main(argv=None) -> int:
             comp = next((r for r in rows if r["key"].startswith("compiled") and r["status"] == "ok"), None)
             peer.cflags = tuple(comp["flags"].split()) if comp and comp["flags"] else FALLBACK_CFLAGS
 
-    rows = measure_all(peers, problem, args.repeats, before_setup=same_flags)
+    probe = make_probe(problem)
+    rows = measure_all(peers, problem, args.repeats, before_setup=same_flags, probe=probe)
     for r in rows:
         if r["status"] == "ok" and r["key"].startswith("casadi-vm"):
             reference.offer("sign", r["n_steps"], r["_result"].xa_final)
@@ -203,6 +204,11 @@ def main(argv=None) -> int:
     notes += [f"  {r['key']}: {r['info']['rhs_evaluations_per_trajectory']:.0f} right-hand-side evaluations per "
               "trajectory" for r in rows
               if r["status"] == "ok" and r.get("info", {}).get("rhs_evaluations_per_trajectory")]
+    probes = [v for r in rows for v in r.get("probe_ns", [])]
+    if probes:
+        notes.append(f"  speed probe (hand-written C, 200 x 500 steps, 1 thread, timed before every run): "
+                     f"{min(probes):.0f} to {max(probes):.0f} ns per trajectory-step, so the machine's speed "
+                     f"varied by {max(probes) / min(probes):.2f}x during the run (per-run values in --out)")
     if notes:
         out += ["", "Notes:", *notes]
     out.append("")

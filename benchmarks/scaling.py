@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -31,7 +32,7 @@ if str(HERE) not in sys.path:
 
 from _machine import cores, format_machine, machine_info  # noqa: E402
 from _problem import Problem  # noqa: E402
-from _timing import repeat  # noqa: E402
+from _harness import make_probe  # noqa: E402
 from peers import CodegenBatch, HandwrittenC, Unavailable  # noqa: E402
 
 BACKENDS = {
@@ -95,6 +96,7 @@ def main(argv=None) -> int:
     rows = []
     t_start = time.perf_counter()
     seen = set()
+    points = []  # (row, work)
     for th in args.threads:
         peer = BACKENDS[args.backend](th)
         if peer.threads in seen:  # a back end without threads
@@ -108,14 +110,26 @@ def main(argv=None) -> int:
             continue
         for n in args.sizes:
             steps = int(min(args.steps, max(args.min_steps, args.max_work // n)))
-            work = peer.bind(problem, problem.x0[:n], steps)
-            _, timing = repeat(work, args.repeats)
-            scale = 1e9 / (n * steps)
-            row = {"n_traj": n, "n_steps": steps, "threads": peer.threads, "status": "ok", "runs_s": timing.runs,
-                   "ns_best": timing.best * scale, "ns_median": timing.median * scale, "flags": peer.flags}
+            row = {"n_traj": n, "n_steps": steps, "threads": peer.threads, "status": "ok", "runs_s": [],
+                   "probe_ns": [], "flags": peer.flags}
+            points.append((row, peer.bind(problem, problem.x0[:n], steps)))
             rows.append(row)
-            print(f"  n={n:>9,} threads={peer.threads} steps={steps:>6,}: best {row['ns_best']:.2f} ns, "
-                  f"median {row['ns_median']:.2f} ns", file=sys.stderr, flush=True)
+    # In rounds, every point once a round, so that a slow spell of the shared
+    # machine does not fall on all runs of one point.
+    probe = make_probe(problem)
+    for rnd in range(args.repeats):
+        for row, work in points:
+            if probe is not None:
+                row["probe_ns"].append(probe())
+            t0 = time.perf_counter()
+            work()
+            row["runs_s"].append(time.perf_counter() - t0)
+            print(f"  round {rnd + 1}: n={row['n_traj']:>9,} threads={row['threads']} steps={row['n_steps']:>6,}: "
+                  f"{1e9 * row['runs_s'][-1] / (row['n_traj'] * row['n_steps']):.2f} ns", file=sys.stderr, flush=True)
+    for row, _ in points:
+        scale = 1e9 / (row["n_traj"] * row["n_steps"])
+        row["ns_best"] = min(row["runs_s"]) * scale
+        row["ns_median"] = statistics.median(row["runs_s"]) * scale
 
     one = {r["n_traj"]: r["ns_best"] for r in rows if r["status"] == "ok" and r["threads"] == 1}
     lines = [f"Scaling of {args.backend}: the paper's closed loop, exact sign law, RK4, dt = {args.dt:g}; "
@@ -132,6 +146,10 @@ def main(argv=None) -> int:
         per_s = 1e9 / (r["ns_best"] * round(10.0 / args.dt))
         lines.append(f"| {r['n_traj']:,} | {r['n_steps']:,} | {r['threads']} | {r['ns_best']:.2f} | "
                      f"{r['ns_median']:.2f} | {speed_txt} | {per_s:,.0f} |")
+    probes = [v for r in rows for v in r.get("probe_ns", [])]
+    if probes:
+        lines += ["", f"Speed probe (hand-written C, 200 x 500 steps, 1 thread) before every run: {min(probes):.0f} to "
+                      f"{max(probes):.0f} ns per trajectory-step ({max(probes) / min(probes):.2f}x)."]
     flags = sorted({r["flags"] for r in rows if r.get("flags")})
     if flags:
         lines += ["", "Flags: " + "; ".join(flags)]
