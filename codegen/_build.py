@@ -21,6 +21,9 @@ from pathlib import Path
 __all__ = ["BuildError", "CompilerNotFound", "Library", "compile_shared", "find_compiler", "cache_root",
            "DEFAULT_CFLAGS", "openmp_flags"]
 
+#: Flags whose code must not be linked in with them (see compile_shared).
+FAST_MATH_FLAGS = frozenset({"-ffast-math", "-Ofast", "-funsafe-math-optimizations"})
+
 #: Flags for CasADi's generated code: strict C99, all warnings, optimised.
 DEFAULT_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic")
 
@@ -64,7 +67,7 @@ class Library:
     """A built shared library and how it was built."""
 
     path: Path
-    command: tuple
+    command: tuple  # the shell commands that built it, in order
     compiler: str
     flags: tuple
     key: str
@@ -105,6 +108,7 @@ def compile_shared(sources, *, name: str, flags=DEFAULT_CFLAGS, ldflags=("-lm",)
     h = hashlib.sha256()
     h.update(_compiler_id(cc_path).encode())
     h.update("\0".join(flags + ldflags).encode())
+    h.update(b"fast-math compiled, not linked")  # libraries built before that rule are stale
     seen = set()
     for src in sources:
         for f in [src, *sorted(src.parent.glob("*.h"))]:
@@ -121,23 +125,38 @@ def compile_shared(sources, *, name: str, flags=DEFAULT_CFLAGS, ldflags=("-lm",)
     folder = (cache_dir or cache_root()) / f"{name}-{key}"
     lib = folder / f"lib{name}.so"
 
-    def command(out: Path) -> list:
-        return [cc_path, *flags, "-fPIC", "-shared", *[f"-I{Path(i).resolve()}" for i in include_dirs],
-                *map(str, sources), "-o", str(out), *ldflags]
+    incs = [f"-I{Path(i).resolve()}" for i in include_dirs]
+    # GCC links crtfastmath.o into any library linked with -ffast-math; its
+    # constructor turns on flush-to-zero (FTZ/DAZ) for the whole process that
+    # loads the library -- numpy included. So fast-math code is compiled to
+    # objects with its flags and linked without them: fast-math stays inside.
+    link_flags = tuple(f for f in flags if f not in FAST_MATH_FLAGS)
+    two_step = link_flags != flags
 
-    cmd = command(lib)
+    def commands(out: Path) -> list:
+        if not two_step:
+            return [[cc_path, *flags, "-fPIC", "-shared", *incs, *map(str, sources), "-o", str(out), *ldflags]]
+        objs = [out.parent / f"{src.stem}.o" for src in sources]
+        return [*([cc_path, *flags, "-fPIC", *incs, "-c", str(src), "-o", str(obj)]
+                  for src, obj in zip(sources, objs)),
+                [cc_path, *link_flags, "-fPIC", "-shared", *map(str, objs), "-o", str(out), *ldflags]]
+
+    cmd = tuple(" ".join(c) for c in commands(lib))
     if lib.exists() and not force:
-        return Library(lib, tuple(cmd), _compiler_id(cc_path), flags, key, cached=True)
+        return Library(lib, cmd, _compiler_id(cc_path), flags, key, cached=True)
     folder.mkdir(parents=True, exist_ok=True)
     tmp = lib.with_suffix(f".so.tmp{os.getpid()}")
-    proc = subprocess.run(command(tmp), capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise BuildError(f"compilation failed ({' '.join(cmd)}):\n{proc.stderr}")
+    warnings = ""
+    for c in commands(tmp):
+        proc = subprocess.run(c, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            raise BuildError(f"compilation failed ({' '.join(c)}):\n{proc.stderr}")
+        warnings += proc.stderr
     os.replace(tmp, lib)  # atomic: a concurrent loader never sees half a library
     (folder / "build.json").write_text(json.dumps(
-        {"command": cmd, "compiler": _compiler_id(cc_path), "flags": list(flags), "warnings": proc.stderr},
+        {"commands": list(cmd), "compiler": _compiler_id(cc_path), "flags": list(flags), "warnings": warnings},
         indent=2) + "\n")
-    return Library(lib, tuple(cmd), _compiler_id(cc_path), flags, key, cached=False)
+    return Library(lib, cmd, _compiler_id(cc_path), flags, key, cached=False)
 
 
 _OPENMP_PROBE = """#include <omp.h>
