@@ -20,7 +20,8 @@ pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc
 
 @pytest.fixture(scope="module")
 def report():
-    return run_verify(points=10, generated=REPO / "generated")
+    # the SIMD section on a small batch: its 10,000-trajectory run is aftc verify's (make verify, CI)
+    return run_verify(points=10, generated=REPO / "generated", simd_trajectories=200)
 
 
 def test_verify_passes_on_the_committed_code(report):
@@ -31,8 +32,9 @@ def test_verify_passes_on_the_committed_code(report):
 def test_verify_covers_every_generated_function_and_section(report):
     names = {r.name.split(":")[0] for r in report.rows}
     assert {"hps_aftc_step", "hps_aftc_step_f32", "hps_aftc_rk4", "hps_aftc_out", "hps_aftc_sim",
-            "hps_aftc_rk4_time", "hps_aftc_rk4_core", "hps_aftc_batch"} <= names
-    assert {r.section for r in report.rows} == {"functions", "trajectory", "batch", "rk4 vs cvodes"}
+            "hps_aftc_rk4_time", "hps_aftc_rk4_core", "hps_aftc_batch", "hps_aftc_simd"} <= names
+    assert {r.section for r in report.rows} == {"functions", "trajectory", "batch", "rk4 vs cvodes",
+                                                 "simd kernel vs casadi"}
     notes = {r.note for r in report.rows if r.section == "functions"}
     assert "awkward points" in notes and "random points" in notes
     # double precision rows hold the 1e-12 tolerance; the trajectory is the full 10 s run
