@@ -97,14 +97,14 @@ def available_backends() -> list:
     return [name for name, spec in BACKENDS.items() if _resolve(spec) is not None]
 
 
-def make_backend(name: str, cl):
-    """The back end ``name`` built for the closed loop ``cl``."""
+def make_backend(name: str, cl, **options):
+    """The back end ``name`` built for the closed loop ``cl``, with back-end ``options``."""
     if name not in BACKENDS:
         raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {name!r}")
     factory = _resolve(BACKENDS[name])
     if factory is None:
         raise ValueError(f"backend {name!r} is not installed ({BACKENDS[name]} cannot be imported)")
-    return factory(cl)
+    return factory(cl, **options)
 
 
 def _initial_states(args, nx: int) -> tuple:
@@ -138,7 +138,9 @@ def cmd_batch(args) -> int:
     from ._cli_codegen import closed_loop_from_args
 
     cl = closed_loop_from_args(args)
-    model = make_backend(args.backend, cl)
+    if args.portable and args.backend != "simd":
+        raise ValueError(f"--portable applies to --backend simd only, got --backend {args.backend}")
+    model = make_backend(args.backend, cl, **({"portable": True} if args.portable else {}))
     x0, source = _initial_states(args, 2 * cl.n)
     params = _params(args, cl.plant.param_names, x0.shape[0])
     res = model.batch(x0, t_final=args.t_final, dt=args.dt, params=params, threads=args.threads,
@@ -189,5 +191,9 @@ def register(subparsers) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--backend", choices=sorted(BACKENDS), default=DEFAULT_BACKEND,
                    help=f"compiled batch back end (default {DEFAULT_BACKEND})")
+    p.add_argument("--portable", action="store_true",
+                   help="simd back end: build for any CPU of this architecture without fast-math "
+                        "(default: -march=native -ffast-math, falling back to portable where the "
+                        "compiler has no vector math)")
     add_model_arguments(p)
     p.set_defaults(func=cmd_batch)

@@ -93,3 +93,17 @@ def test_batch_backend_registry():
     assert DEFAULT_BACKEND in available_backends() and "casadi" in BACKENDS
     with pytest.raises(ValueError, match=r"backend must be one of \[.*'casadi'.*\], got 'nope'"):
         make_backend("nope", None)
+
+
+def test_batch_portable_simd_agrees_with_the_casadi_backend(tmp_path, capsys):
+    # The portable kernel runs without fast-math, so only cbrt(x*x) for |x|^(2/3) separates it
+    # from CasADi's pow: final states agree to rounding, estimates to 1e-12 relative.
+    args = ["batch", "--n", "8", "--seed", "5", "--t-final", "0.5", "--dt", "1e-3", "--no-progress"]
+    assert main([*args, "--portable", "--out", str(tmp_path / "s.npz")]) == 0
+    assert "-march=native" not in capsys.readouterr().out
+    assert main([*args, "--backend", "casadi", "--out", str(tmp_path / "c.npz")]) == 0
+    s, c = np.load(tmp_path / "s.npz"), np.load(tmp_path / "c.npz")
+    np.testing.assert_allclose(s["x_final"], c["x_final"], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(s["b_hat_final"], c["b_hat_final"], rtol=1e-12)
+    assert main([*args, "--portable", "--backend", "casadi", "--out", str(tmp_path / "x.npz")]) == 2
+    assert "--portable applies to --backend simd only" in capsys.readouterr().err
