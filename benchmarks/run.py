@@ -41,7 +41,9 @@ from _table import format_table  # noqa: E402
 from peers import (CasadiVM, CodegenBatch, ControlIOResponse, HandwrittenC, NumbaPrange,  # noqa: E402
                    NumpyBatch, ScipyIVP)
 
-GROUPS = ("compiled", "simd", "handwritten", "numba", "numpy", "casadi-vm", "scipy", "control")
+GROUPS = ("compiled", "simd", "handwritten", "numba", "numpy", "casadi-vm", "scipy", "control", "casadi-vm-steps")
+#: Groups left out unless named in --peers.
+OPTIONAL = ("casadi-vm-steps",)
 
 #: Used for the hand-written C when the compiled batch does not report its flags.
 FALLBACK_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic")
@@ -67,6 +69,9 @@ def make_peers(args, n_cores: int) -> list:
     for th in all_threads:
         peers.append(("casadi-vm", CasadiVM(f"casadi-vm-{th}", "CasADi VM, fold + map", threads=th,
                                             max_traj=args.vm_traj)))
+    # Not run by default: the slower way to drive the VM, for comparison (--peers casadi-vm-steps).
+    peers.append(("casadi-vm-steps", CasadiVM("casadi-vm-steps", "CasADi VM, step.map(N) per step from Python",
+                                              threads=1, max_traj=args.vm_traj, per_step=True)))
     peers.append(("scipy", ScipyIVP("scipy", "scipy solve_ivp RK45, boundary layer", switch="boundary",
                                     max_traj=args.ivp_traj, max_steps=args.ivp_steps)))
     peers.append(("control", ControlIOResponse("control", "python-control input_output_response, boundary layer",
@@ -85,7 +90,8 @@ def select(peers, spec: str | None, skip: str | None) -> list:
     for n in (names or []) + skips:
         if n not in known:
             raise SystemExit(f"unknown peer {n!r}; known: {', '.join(sorted(known))}")
-    return [p for g, p in peers if (names is None or matches(g, p, names)) and not matches(g, p, skips)]
+    return [p for g, p in peers if (matches(g, p, names) if names else g not in OPTIONAL)
+            and not matches(g, p, skips)]
 
 
 def parse_args(argv=None):
@@ -103,7 +109,7 @@ def parse_args(argv=None):
     ap.add_argument("--seed", type=int, default=20240601, help="seed of the initial states")
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per peer (best and median reported)")
     ap.add_argument("--peers", help=f"comma-separated groups or keys to run (groups: {', '.join(GROUPS)}; "
-                                    "None: all)")
+                                    f"None: all but {', '.join(OPTIONAL)})")
     ap.add_argument("--skip", help="comma-separated groups or keys to leave out")
     ap.add_argument("--vm-traj", type=int, default=100, help="trajectories for CasADi's VM (subset)")
     ap.add_argument("--numpy-steps", type=int, default=500, help="steps for the numpy loop (subset)")

@@ -46,8 +46,14 @@ def initial_states(cl, x0: np.ndarray) -> np.ndarray:
 
 @dataclass
 class CasadiVM(Peer):
+    """``per_step=True``: the slower alternative, ``step.map(N)`` called from Python once per step."""
+
+    per_step: bool = False
+
     def bind(self, problem, x0, n_steps):
         cl = problem.closed_loop(self.switch)
+        if self.per_step:
+            return self._bind_per_step(problem, cl, x0, n_steps)
         fn = casadi_fold_map(cl, x0.shape[0], n_steps, self.threads)
         xa0 = initial_states(cl, x0)
         t_grid = (np.arange(n_steps) * problem.dt)[None, :]
@@ -56,5 +62,20 @@ class CasadiVM(Peer):
         def work():
             out = fn(xa0, t_grid, p, problem.dt)
             return RunResult(np.asarray(out).T.copy(), None)
+
+        return work
+
+    def _bind_per_step(self, problem, cl, x0, n_steps):
+        par = ("thread", self.threads) if self.threads > 1 else ("serial", 1)
+        fn = cl.rk4_step_function().map(x0.shape[0], *par)
+        xa0 = ca.DM(initial_states(cl, x0))
+        p = ca.repmat(ca.DM(problem.p), 1, x0.shape[0])
+        dt = problem.dt
+
+        def work():
+            xa = xa0
+            for k in range(n_steps):
+                xa = fn(k * dt, xa, p, dt)
+            return RunResult(np.asarray(xa).T.copy(), None)
 
         return work
