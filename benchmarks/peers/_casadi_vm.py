@@ -7,8 +7,9 @@ stays inside CasADi and keeps only the final state, where ``mapaccum`` would
 store every step), and the folded function is ``map``-ped over the
 trajectories with ``"thread"`` parallelisation, the time grid, parameters and
 step broadcast to all. One Python call runs the whole batch; each thread runs
-whole trajectories. Calling ``step.map(N)`` once per time step from Python was
-slower (a Python round trip and array conversion per step).
+whole trajectories. Calling ``step.map(N)`` once per time step from Python
+(``per_step=True``, the ``casadi-vm-steps`` row of run.py) costs a Python
+round trip per step and was about 10 % slower with 100 trajectories.
 """
 
 from __future__ import annotations
