@@ -11,10 +11,10 @@ STAMP  := $(VENV)/.installed-dev
 help:
 	@echo "make demo             reproduce the paper's example into $(OUT) and print a summary"
 	@echo "make test             run the test suite"
-	@echo "make codegen          regenerate the C code in generated/"
+	@echo "make codegen          regenerate every model folder in generated/ from its manifest"
 	@echo "make check-generated  regenerate into a temporary folder and fail on any difference"
 	@echo "make verify           compiled versus symbolic, as a table"
-	@echo "make embedded         host C example and Cortex-M4F build under QEMU, checked against Python"
+	@echo "make embedded         every generated model's firmware on the host and a Cortex-M4F (QEMU), checked"
 	@echo "make bench            the speed benchmarks of benchmarks/"
 
 $(STAMP): pyproject.toml
@@ -30,16 +30,16 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 codegen: $(STAMP)
-	$(AFTC) codegen --out generated
+	$(AFTC) codegen --out generated --all --quiet
 
 check-generated: $(STAMP)
-	$(AFTC) codegen --check generated
+	$(AFTC) codegen --check generated --all
 
 verify: $(STAMP)
 	$(AFTC) verify
 
 embedded: $(STAMP)
-	$(PY) -m codegen.embedded
+	$(AFTC) embedded --generated generated --report build/embedded/report.json
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[dev,bench]'

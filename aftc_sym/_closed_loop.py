@@ -1,170 +1,315 @@
-"""The closed loop: plant (Eq. 14 / 43) under the AFTC law, as named CasADi Functions.
+"""The closed loop: a plant (Eq. 14 / 43) under a controller, as named CasADi Functions.
 
-Augmented state ``xa = (X1, X2, Z, Bh)``: for the paper's example
-``(x1, x2, z, b0_hat, b1_hat)``. ``Z`` is the integral of Eq. (16) and ``Bh`` the
-adaptive estimates of Eqs. (30)-(31), so the whole loop is one ODE.
+Augmented state ``xa = (X1, X2, <controller blocks>)``: for the paper's example
+``(x1, x2, z, b0_hat, b1_hat)``, where ``z`` is the integral of Eq. (16) and
+``b_hat`` the adaptive estimates of Eqs. (30)-(31), so the whole loop is one
+ODE. Its :class:`~aftc_sym.StateLayout` (``cl.layout``) names every block.
+
+Two parameter vectors enter every Function: ``p_plant``, the truth the
+simulated plant is integrated with (its ``F``, ``G`` and disturbance ``D``),
+and ``p_model``, what the controller believes and computes ``F`` and ``G``
+from. Both have the plant's parameter names and default to its nominal values
+(``cl.p_plant``, ``cl.p_model``); a simulation in which they differ shows the
+controller working against a plant it does not know exactly.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import re
+from dataclasses import dataclass, field, replace
+from typing import Mapping
 
 import casadi as ca
 import numpy as np
 
-from ._law import AFTCLaw
-from ._plants import Plant, hps
-from ._surface import NTSMSurface
-from ._validate import ParameterError, as_vector
+from ._controller import ControlInputs, Controller
+from ._errors import ModelTypeError
+from ._layout import Block, StateLayout, axis_names
+from ._plants import Plant
+from ._validate import ParameterError, as_vector, check_finite_scalar
 
-__all__ = ["ClosedLoop", "paper_closed_loop"]
+__all__ = ["ClosedLoop"]
+
+_NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+def _overrides(plant: Plant, what: str, values) -> dict:
+    out = {}
+    for k, v in dict(values or {}).items():
+        if k not in plant.params:
+            raise ParameterError(f"unknown {what} parameter {k!r} for plant {plant.name!r}; known: "
+                                 f"{list(plant.params)}")
+        out[k] = check_finite_scalar(f"{what} parameter {k}", v)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
 class ClosedLoop:
-    """A plant under the AFTC law; builds every Function the toolkit uses.
+    """A plant under a controller; builds every Function the toolkit uses.
 
     Parameters
     ----------
     plant : Plant
-    law : AFTCLaw
-        Its surface dimension must equal ``plant.n``.
+    controller : Controller
+        The control law (:class:`~aftc_sym.AFTCLaw` for the paper's method);
+        its dimension must equal ``plant.n``.
+    name : str, optional
+        Prefix of everything generated from the model; default
+        ``<plant>_<controller kind>``, with ``_sat`` when actuator limits are
+        compiled in (``hps_aftc``, ``hps_aftc_sat``).
+    plant_params, model_params : mapping of str to float, optional
+        Defaults of ``p_plant`` (the simulated truth) and ``p_model`` (what the
+        controller believes), as overrides of the plant's nominal values.
+    spec : ModelSpec, optional
+        How to rebuild this closed loop from plain data (set by
+        :func:`~aftc_sym.build_model`); needed to ship the model to other
+        processes.
 
     Examples
     --------
+    >>> from aftc_sym import paper_closed_loop
     >>> cl = paper_closed_loop()
     >>> cl.name, cl.state_names
     ('hps_aftc', ('x1', 'x2', 'z', 'b0_hat', 'b1_hat'))
     >>> rhs = cl.rhs_function()
     >>> rhs.name_in(), rhs.name_out()
-    (['t', 'xa', 'p'], ['xa_dot'])
+    (['t', 'xa', 'p_plant', 'p_model'], ['xa_dot'])
+    >>> cl.layout.slice("b_hat")
+    slice(3, 5, None)
     """
 
     plant: Plant
-    law: AFTCLaw
+    controller: Controller
+    name: str | None = None
+    plant_params: Mapping = field(default_factory=dict)
+    model_params: Mapping = field(default_factory=dict)
+    reference: object = None
+    spec: object = field(default=None, compare=False)
 
     def __post_init__(self):
         if not isinstance(self.plant, Plant):
-            raise TypeError(f"plant must be a Plant, got {type(self.plant).__name__}")
-        if not isinstance(self.law, AFTCLaw):
-            raise TypeError(f"law must be an AFTCLaw, got {type(self.law).__name__}")
-        if self.law.n != self.plant.n:
-            raise ParameterError(f"law.surface.n must equal plant.n = {self.plant.n}, got {self.law.n}")
+            raise ModelTypeError(f"plant must be a Plant, got {type(self.plant).__name__}")
+        if not isinstance(self.controller, Controller):
+            raise ModelTypeError(f"controller must be a Controller (e.g. AFTCLaw), got "
+                                 f"{type(self.controller).__name__}")
+        if self.controller.n != self.plant.n:
+            raise ParameterError(f"controller dimension must equal plant.n = {self.plant.n}, got "
+                                 f"{self.controller.n}")
+        # A default name follows the controller (a limited law is another model: "_sat").
+        object.__setattr__(self, "_default_name", self.name is None)
+        if self.name is None:
+            object.__setattr__(self, "name", f"{self.plant.name}_{self.controller.kind}"
+                               + ("_sat" if self.controller.limited else ""))
+        if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
+            raise ParameterError(f"name must match {_NAME_RE.pattern} (a C identifier prefix), got {self.name!r}")
+        object.__setattr__(self, "plant_params", _overrides(self.plant, "plant", self.plant_params))
+        object.__setattr__(self, "model_params", _overrides(self.plant, "model", self.model_params))
+        if self.reference is not None:
+            if getattr(self.reference, "n", None) != self.plant.n:
+                raise ParameterError(f"reference dimension must equal plant.n = {self.plant.n}, got "
+                                     f"{getattr(self.reference, 'n', None)!r}")
 
-    # -- sizes and names ------------------------------------------------------
+    # -- the AFTC name of the controller, kept for readers of the paper ---------------
     @property
-    def name(self) -> str:
-        return f"{self.plant.name}_aftc"
+    def law(self) -> Controller:
+        """The controller (for the paper's method, the AFTC law)."""
+        return self.controller
 
+    # -- sizes, names and the layout ----------------------------------------------------
     @property
     def n(self) -> int:
         return self.plant.n
 
     @property
-    def nb(self) -> int:
-        return self.law.n_estimates
+    def nx(self) -> int:
+        """Length of the plant state ``(X1, X2)``."""
+        return 2 * self.n
+
+    @property
+    def layout(self) -> StateLayout:
+        """``x1, x2`` and the controller's blocks; groups ``"x"`` and ``"xc"``."""
+        n = self.n
+        blocks = [Block("x1", n, axis_names("x1", n)), Block("x2", n, axis_names("x2", n)),
+                  *self.controller.state_blocks()]
+        return StateLayout(blocks, groups={"x": ("x1", "x2"),
+                                           "xc": tuple(b.name for b in self.controller.state_blocks())})
 
     @property
     def nxa(self) -> int:
-        return 3 * self.n + self.nb
+        return self.layout.size
 
-    def _vec_names(self, base: str) -> list:
-        return [base] if self.n == 1 else [f"{base}_{i}" for i in range(self.n)]
+    @property
+    def nxc(self) -> int:
+        return self.controller.n_state
 
     @property
     def state_names(self) -> tuple:
-        b = [f"b{i}_hat" for i in range(self.nb)]
-        return tuple(self._vec_names("x1") + self._vec_names("x2") + self._vec_names("z") + b)
+        return self.layout.names
 
-    def split(self, xa):
-        """``(X1, X2, Z, Bh)`` slices of an augmented state (SX or numpy, last axis)."""
-        n = self.n
-        cuts = ((0, n), (n, 2 * n), (2 * n, 3 * n), (3 * n, self.nxa))
-        if isinstance(xa, np.ndarray):
-            return tuple(xa[..., lo:hi] for lo, hi in cuts)
-        return tuple(xa[lo:hi] for lo, hi in cuts)
+    @property
+    def param_names(self) -> tuple:
+        return self.plant.param_names
+
+    @property
+    def n_params(self) -> int:
+        return self.plant.n_params
+
+    @property
+    def tracking(self) -> bool:
+        return self.reference is not None
+
+    def split(self, xa) -> dict:
+        """``{block name: part}`` of an augmented state (numpy along the last axis, or SX)."""
+        return self.layout.split(xa)
 
     def initial_state(self, x0=None) -> np.ndarray:
-        """``xa(0) = (x0, Z(0) = 0, Bh(0))``; ``x0`` defaults to the plant's."""
+        """``xa(0) = (x0, xc(0))``; ``x0`` defaults to the plant's, ``xc(0)`` is the controller's."""
         x0 = self.plant.x0 if x0 is None else x0
-        x0 = as_vector("x0", x0, 2 * self.n)
-        return np.concatenate([x0, np.zeros(self.n), self.law.b_hat0])
+        x0 = as_vector("x0", x0, self.nx)
+        return np.concatenate([x0, self.controller.initial_state()])
 
-    # -- symbolic pieces ------------------------------------------------------
+    # -- parameters ---------------------------------------------------------------------
+    @property
+    def p_plant(self) -> np.ndarray:
+        """Default ``p_plant``: nominal values with :attr:`plant_params` applied."""
+        return self.plant.param_vector(self.plant_params)
+
+    @property
+    def p_model(self) -> np.ndarray:
+        """Default ``p_model``: nominal values with :attr:`model_params` applied."""
+        return self.plant.param_vector(self.model_params)
+
+    def plant_vector(self, overrides=None) -> np.ndarray:
+        """``p_plant`` with further ``overrides`` (name -> value); unknown names are an error."""
+        return self.plant.param_vector({**self.plant_params, **_overrides(self.plant, "plant", overrides)})
+
+    def model_vector(self, overrides=None) -> np.ndarray:
+        """``p_model`` with further ``overrides`` (name -> value); unknown names are an error."""
+        return self.plant.param_vector({**self.model_params, **_overrides(self.plant, "model", overrides)})
+
+    # -- variants -----------------------------------------------------------------------
+    def _derive(self, spec_change: dict, **changes) -> "ClosedLoop":
+        spec = self.spec.with_changes(**spec_change) if self.spec is not None else None
+        if "name" not in changes and self._default_name:
+            changes["name"] = None
+        return replace(self, spec=spec, **changes)
+
+    def with_options(self, **options) -> "ClosedLoop":
+        """The same loop with controller options changed (``eta=20``, ``switch="boundary"``, ...)."""
+        if not options:
+            return self
+        return self._derive({"options": options}, controller=self.controller.replace(**options))
+
+    def with_params(self, *, plant=None, model=None) -> "ClosedLoop":
+        """The same loop with other default ``p_plant`` / ``p_model`` overrides (merged)."""
+        pp = {**self.plant_params, **_overrides(self.plant, "plant", plant)}
+        pm = {**self.model_params, **_overrides(self.plant, "model", model)}
+        return self._derive({"plant_params": pp, "model_params": pm}, plant_params=pp, model_params=pm)
+
+    def renamed(self, name: str | None) -> "ClosedLoop":
+        """The same loop under another name (and symbol prefix); None restores the default."""
+        return self._derive({"name": name}, name=name)
+
+    # -- symbolic pieces ----------------------------------------------------------------
     def _symbols(self):
         t = ca.SX.sym("t")
         xa = ca.SX.sym("xa", self.nxa)
-        p = ca.SX.sym("p", self.plant.n_params)
-        return t, xa, p
+        pp = ca.SX.sym("p_plant", self.n_params)
+        pm = ca.SX.sym("p_model", self.n_params)
+        return t, xa, pp, pm
 
-    def _loop(self, t, xa, p):
-        x1, x2, z, bh = self.split(xa)
-        f, g, d = self.plant.expressions(x1, x2, t, p)
-        u, s = self.law.control(x1, x2, z, bh, f, g)
+    def reference_terms(self, t):
+        """``(R, R', R'')`` at ``t``, or ``(None, None, None)`` for regulation."""
+        if self.reference is None:
+            return None, None, None
+        return self.reference.terms(t)
+
+    def control_inputs(self, t, x1, x2, xc: dict, p_model, gains, ref=None) -> ControlInputs:
+        """What the controller sees, for a measured state and (optional) reference values."""
+        r, rd, rdd = ref if ref is not None else self.reference_terms(t)
+        e1 = x1 if r is None else x1 - r
+        e2 = x2 if rd is None else x2 - rd
+        f, g = self.plant.known(x1, x2, t, p_model)
+        return ControlInputs(e1=e1, e2=e2, x1=x1, x2=x2, xc=xc, f=f, g=g, rdd=rdd, gains=gains)
+
+    def _loop(self, t, xa, pp, pm):
+        parts = self.layout.split(xa)
+        x1, x2 = parts["x1"], parts["x2"]
+        blocks = [b.name for b in self.controller.state_blocks()]
+        ci = self.control_inputs(t, x1, x2, {b: parts[b] for b in blocks}, pm, self.controller.numeric_gains())
+        u, s = self.controller.control(ci)
+        f, g, d = self.plant.expressions(x1, x2, t, pp)        # the truth, disturbance included
         x2_dot = f + d + ca.mtimes(g, u)                       # Eq. (14) / (43)
-        z_dot = self.law.surface.equivalent_term(x1, x2)        # Eq. (16), integrand
-        bh_dot = self.law.adaptation(x1, x2, s)                 # Eqs. (30)-(31)
-        return ca.vertcat(x2, x2_dot, z_dot, bh_dot), u, s
+        rates = self.controller.state_rate(ci, s)              # Eq. (16) integrand, Eqs. (30)-(31)
+        return ca.vertcat(x2, x2_dot, *[rates[b] for b in blocks]), u, s
 
     def rhs_function(self) -> ca.Function:
-        """``xa_dot = rhs(t, xa, p)``: the closed-loop ODE, disturbance included."""
-        t, xa, p = self._symbols()
-        xdot, _, _ = self._loop(t, xa, p)
-        return ca.Function(f"{self.name}_rhs", [t, xa, p], [xdot], ["t", "xa", "p"], ["xa_dot"])
+        """``xa_dot = rhs(t, xa, p_plant, p_model)``: the closed-loop ODE, disturbance included."""
+        t, xa, pp, pm = self._symbols()
+        xdot, _, _ = self._loop(t, xa, pp, pm)
+        return ca.Function(f"{self.name}_rhs", [t, xa, pp, pm], [xdot], ["t", "xa", "p_plant", "p_model"],
+                           ["xa_dot"])
 
     def output_function(self) -> ca.Function:
-        """``(u, s) = out(t, xa, p)``: control input of Eq. (29) and sliding variable."""
-        t, xa, p = self._symbols()
-        _, u, s = self._loop(t, xa, p)
-        return ca.Function(f"{self.name}_out", [t, xa, p], [u, s], ["t", "xa", "p"], ["u", "s"])
+        """``(u, s) = out(t, xa, p_plant, p_model)``: the control input and the sliding variable."""
+        t, xa, pp, pm = self._symbols()
+        _, u, s = self._loop(t, xa, pp, pm)
+        return ca.Function(f"{self.name}_out", [t, xa, pp, pm], [u, s], ["t", "xa", "p_plant", "p_model"],
+                           ["u", "s"])
 
     def rk4_step_function(self) -> ca.Function:
-        """``xa_next = rk4(t, xa, p, dt)``: one classical RK4 step of the closed loop.
+        """``xa_next = rk4(t, xa, p_plant, p_model, dt)``: one classical RK4 step of the closed loop.
 
         The control is re-evaluated in every stage (the law is a continuous-time
         feedback), which is what the paper's continuous analysis describes.
         """
-        t, xa, p = self._symbols()
+        t, xa, pp, pm = self._symbols()
         dt = ca.SX.sym("dt")
-        xdot, _, _ = self._loop(t, xa, p)
-        f = ca.Function("f", [t, xa, p], [xdot])
-        k1 = f(t, xa, p)
-        k2 = f(t + dt / 2, xa + dt / 2 * k1, p)
-        k3 = f(t + dt / 2, xa + dt / 2 * k2, p)
-        k4 = f(t + dt, xa + dt * k3, p)
+        xdot, _, _ = self._loop(t, xa, pp, pm)
+        f = ca.Function("f", [t, xa, pp, pm], [xdot])
+        k1 = f(t, xa, pp, pm)
+        k2 = f(t + dt / 2, xa + dt / 2 * k1, pp, pm)
+        k3 = f(t + dt / 2, xa + dt / 2 * k2, pp, pm)
+        k4 = f(t + dt, xa + dt * k3, pp, pm)
         xn = xa + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return ca.Function(f"{self.name}_rk4", [t, xa, p, dt], [xn], ["t", "xa", "p", "dt"], ["xa_next"])
+        return ca.Function(f"{self.name}_rk4", [t, xa, pp, pm, dt], [xn], ["t", "xa", "p_plant", "p_model", "dt"],
+                           ["xa_next"])
 
-    def open_loop_function(self) -> ca.Function:
-        """``x_dot = ol(t, x, p)``: the uncontrolled plant (u = 0) with its disturbance."""
+    def open_loop_function(self, *, disturbance: bool = True) -> ca.Function:
+        """``x_dot = ol(t, x, p_plant)``: the plant with ``u = 0`` (and its disturbance unless switched off)."""
         t = ca.SX.sym("t")
-        x = ca.SX.sym("x", 2 * self.n)
-        p = ca.SX.sym("p", self.plant.n_params)
-        return ca.Function(f"{self.plant.name}_open_loop", [t, x, p], [self.plant.open_loop_rhs(x, t, p)],
-                           ["t", "x", "p"], ["x_dot"])
+        x = ca.SX.sym("x", self.nx)
+        p = ca.SX.sym("p_plant", self.n_params)
+        return ca.Function(f"{self.plant.name}_open_loop", [t, x, p],
+                           [self.plant.open_loop_rhs(x, t, p, disturbance=disturbance)],
+                           ["t", "x", "p_plant"], ["x_dot"])
 
+    def plant_step_function(self) -> ca.Function:
+        """``x_next = step(t, x, u, p_plant, h)``: one RK4 step of the plant with ``u`` held.
 
-def paper_closed_loop(*, switch: str = "sign", rho: float = 0.01, **law_overrides) -> ClosedLoop:
-    """The paper's example: HPS of Eq. (50) with the gains of Section 4.
+        The zero-order hold of a sampled-data loop: within a sample the held
+        input makes the right-hand side smooth, so one classical RK4 step per
+        sample (or per sub-step) is accurate. Named ``<model>_plant_step``.
+        """
+        n = self.n
+        t, h = ca.SX.sym("t"), ca.SX.sym("h")
+        x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n)
+        p = ca.SX.sym("p_plant", self.n_params)
+        f = ca.Function("f", [t, x, u, p], [self.plant.open_loop_rhs(x, t, p, u)])   # Eq. (14), d included
+        k1 = f(t, x, u, p)
+        k2 = f(t + h / 2, x + h / 2 * k1, u, p)
+        k3 = f(t + h / 2, x + h / 2 * k2, u, p)
+        k4 = f(t + h, x + h * k3, u, p)
+        x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return ca.Function(f"{self.name}_plant_step", [t, x, u, p, h], [x_next],
+                           ["t", "x", "u", "p_plant", "h"], ["x_next"])
 
-    ``k1 = 5, k2 = 10, k3 = 10, k4 = 5, alpha1 = 1/2`` (so ``alpha2 = 2/3``),
-    ``eta = 15, kappa0 = 1, kappa1 = 0.05`` (printed "alpha1 = 0.05", a typo),
-    ``b0_hat(0) = b1_hat(0) = 0``. The paper gives no ``rho``; 0.01 is ours.
+    def controller_step_function(self) -> ca.Function:
+        """The discrete controller of the firmware; see :func:`aftc_sym.controller_step_function`."""
+        from ._controller_step import controller_step_function
 
-    Examples
-    --------
-    >>> cl = paper_closed_loop(switch="boundary", rho=0.02)
-    >>> cl.law.rho
-    0.02
-    """
-    surface_keys = {"k1", "k2", "k3", "k4", "alpha1", "alpha2"}
-    surf_kw = {k: law_overrides.pop(k) for k in list(law_overrides) if k in surface_keys}
-    allowed = {"eta", "kappa", "b_hat0", "u_min", "u_max"}
-    unknown = sorted(set(law_overrides) - allowed)
-    if unknown:
-        raise TypeError(f"paper_closed_loop got unknown keyword(s) {unknown}; allowed: "
-                        f"{sorted(allowed | surface_keys | {'switch', 'rho'})}")
-    surface = NTSMSurface(**{**dict(k1=5, k2=10, k3=10, k4=5, alpha1=0.5), **surf_kw})
-    law = AFTCLaw(surface, **{**dict(eta=15, kappa=(1.0, 0.05), b_hat0=(0.0, 0.0)), **law_overrides},
-                  switch=switch, rho=rho)
-    return ClosedLoop(hps(), law)
+        return controller_step_function(self)
+
+    def describe(self) -> str:
+        """One line: model name, plant and controller."""
+        return f"{self.name}: {self.plant.description or self.plant.name}; {self.controller.describe()}"

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from ._files import atomic_write
 from ._trajectory import Trajectory
 
 __all__ = [
@@ -27,9 +28,8 @@ _DPI = 120
 
 def _save(fig: Figure, path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=_DPI)
-    return path
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    return atomic_write(path, lambda fh: fig.savefig(fh, dpi=_DPI, format=fmt))
 
 
 def _run_label(tr: Trajectory) -> str:
@@ -319,16 +319,19 @@ def fig5_estimates(tr: Trajectory, path, *, true_bounds=None, labels=None) -> Pa
     return _save(fig, path)
 
 
-def plot_trajectory(tr: Trajectory, path, *, title: str = "closed loop") -> Path:
-    """Four panels of one closed-loop run: states, control, sliding variable, estimates.
+def plot_trajectory(tr: Trajectory, path, *, title: str = "closed loop", units=None) -> Path:
+    """Four panels of one closed-loop run: states, control, sliding variable, controller state.
 
     Parameters
     ----------
     tr : Trajectory
     path : path-like
-        PNG file to write.
+        Image file to write (``.png``, ``.pdf`` or ``.svg``).
     title : str
         Figure title.
+    units : sequence of 3 str, optional
+        Units of ``X1``, ``X2`` and ``U`` for the axis labels; default those
+        the simulation recorded (``tr.info["units"]``), else none.
 
     Returns
     -------
@@ -342,6 +345,11 @@ def plot_trajectory(tr: Trajectory, path, *, title: str = "closed loop") -> Path
     >>> plot_trajectory(tr, os.path.join(tempfile.mkdtemp(), "run.png")).name
     'run.png'
     """
+    units = tuple(units if units is not None else tr.info.get("units", ("", "", "")))
+
+    def lab(base, unit):
+        return f"{base} ({unit})" if unit else base
+
     fig = Figure(figsize=(9.0, 7.5))
     axes = fig.subplots(2, 2, sharex=True)
     (a, b), (c, d) = axes
@@ -349,20 +357,27 @@ def plot_trajectory(tr: Trajectory, path, *, title: str = "closed loop") -> Path
         sfx = "" if tr.n == 1 else f"_{i}"
         a.plot(tr.t, tr.x1[:, i], lw=1.0, label=f"x1{sfx}")
         a.plot(tr.t, tr.x2[:, i], lw=1.0, ls="--", label=f"x2{sfx}")
+        if tr.ref is not None:
+            a.plot(tr.t, tr.ref[:, i], lw=0.8, ls=":", color="k", label=f"r{sfx}")
         b.plot(tr.t, tr.u[:, i], lw=0.7, label=f"u{sfx}")
     floor = 1e-16
-    c.semilogy(tr.t, np.maximum(tr.s_norm, floor), lw=0.6, color="tab:purple", label="|s|")
-    for i in range(tr.b_hat.shape[1]):
-        d.plot(tr.t, tr.b_hat[:, i], lw=1.2, label=f"b{i}_hat")
-    a.set_ylabel("states (x1 rad, x2 rad/s)")
-    b.set_ylabel("u (plant input units)")
-    c.set_ylabel("|s| (rad/s, log scale)")
-    d.set_ylabel("estimates")
+    c.semilogy(tr.t, np.maximum(tr.s_norm, floor), lw=0.6, color="tab:purple", label="||s||" if tr.n > 1 else "|s|")
+    blocks = [k for k in tr.xc if k == "b_hat"] or list(tr.xc)
+    for k in blocks:
+        arr = tr.xc[k]
+        for i in range(arr.shape[1]):
+            d.plot(tr.t, arr[:, i], lw=1.2, label=f"b{i}_hat" if k == "b_hat" else
+                   (k if arr.shape[1] == 1 else f"{k}_{i}"))
+    a.set_ylabel(f"states: {lab('x1', units[0])}, {lab('x2', units[1])}")
+    b.set_ylabel(lab("u", units[2]))
+    c.set_ylabel(lab("|s|", units[1]) + ", log scale")
+    d.set_ylabel("estimates" if blocks == ["b_hat"] else ("controller state" if blocks else "(no controller state)"))
     for ax in (c, d):
         ax.set_xlabel("t (s)")
     for ax in axes.ravel():
         ax.grid(True, lw=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper right", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, path)

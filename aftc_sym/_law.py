@@ -2,15 +2,18 @@
 
 Control, Eq. (29) / Eq. (46) (bracket and ``||x||`` restored, see docs/corrections.md):
 
-    U = -G^-1 [ F + K1 X1^[A1] + K2 X2^[A2] + K3 X1 + K4 X1^3 + H S
+    U = -G^-1 [ F - R'' + K1 E1^[A1] + K2 E2^[A2] + K3 E1 + K4 E1^3 + H S
                 + (sum_i Bh_i phi_i(X1, X2)) sw(S) ]
 
-Adaptation, Eqs. (30)-(31) / (47)-(49):  ``Bh_i' = kappa_i ||S|| phi_i(X1, X2)``.
+with ``E1 = X1 - R``, ``E2 = X2 - R'`` (regulation: ``R = 0``, and the law is
+the paper's), and adaptation, Eqs. (30)-(31) / (47)-(49):
+``Bh_i' = kappa_i ||S|| phi_i(X1, X2)``.
 
 The disturbance bound is a sum of unknown gains times known *regressors*
-``phi_i``. The paper's scalar law uses ``phi = (1, ||x||)`` with ``x = (x1, x2)``
-("state_norm", Assumption 1 with the norm restored); Remark 4 uses
-``phi = (1, ||X1||, ||X2||)`` ("split_norm"). One code path serves both.
+``phi_i`` of the measured state (the disturbance depends on the state, not on
+the tracking error). The paper's scalar law uses ``phi = (1, ||x||)`` with
+``x = (x1, x2)`` ("state_norm", Assumption 1 with the norm restored); Remark 4
+uses ``phi = (1, ||X1||, ||X2||)`` ("split_norm"). One code path serves both.
 
 ``sw`` is ``sign`` (the paper's law) or the boundary layer ``S/(|S|+rho)`` of
 Remark 2, element by element.
@@ -18,27 +21,31 @@ Remark 2, element by element.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
+from ._controller import SWITCHES, ControlInputs, Controller, estimate_block, sym
+from ._layout import Block, axis_names
 from ._power import safe_norm
-from ._surface import NTSMSurface, _sym
-from ._validate import ParameterError, as_vector, check_finite_scalar, check_nonnegative, check_positive
+from ._surface import GAIN_NAMES as SURFACE_GAINS
+from ._surface import NTSMSurface
+from ._validate import ModelTypeError, ParameterError, as_vector, check_finite_scalar, check_nonnegative, check_positive
 
 __all__ = ["AFTCLaw", "REGRESSORS", "SWITCHES"]
 
-SWITCHES = ("sign", "boundary")
 REGRESSORS = {
     # name: (labels, builder(x1, x2) -> list of SX scalars)
     "state_norm": (("1", "||x||"), lambda x1, x2: [1, safe_norm(ca.vertcat(x1, x2))]),
     "split_norm": (("1", "||X1||", "||X2||"), lambda x1, x2: [1, safe_norm(x1), safe_norm(x2)]),
 }
 
+_SURFACE_OPTIONS = ("k1", "k2", "k3", "k4", "alpha1", "alpha2")
+
 
 @dataclass(frozen=True, eq=False)
-class AFTCLaw:
+class AFTCLaw(Controller):
     """Adaptive finite-time sliding-mode control law, Eqs. (29)-(31).
 
     Parameters
@@ -67,8 +74,10 @@ class AFTCLaw:
     Examples
     --------
     >>> law = AFTCLaw(NTSMSurface(), eta=15, kappa=(1, 0.05))
-    >>> law.n_estimates, law.switch
-    (2, 'sign')
+    >>> law.n_estimates, law.switch, law.gain_labels()
+    (2, 'sign', ('k1', 'k2', 'k3', 'k4', 'eta', 'kappa0', 'kappa1', 'rho'))
+    >>> law.replace(eta=20, k1=4).gains()["eta"].tolist(), law.replace(k1=4).surface.k1.tolist()
+    ([20.0], [4.0])
     """
 
     surface: NTSMSurface
@@ -81,9 +90,12 @@ class AFTCLaw:
     u_min: object = None
     u_max: object = None
 
+    kind = "aftc"
+    option_names = _SURFACE_OPTIONS + ("eta", "kappa", "b_hat0", "switch", "rho", "regressors", "u_min", "u_max")
+
     def __post_init__(self):
         if not isinstance(self.surface, NTSMSurface):
-            raise TypeError(f"surface must be an NTSMSurface, got {type(self.surface).__name__}")
+            raise ModelTypeError(f"surface must be an NTSMSurface, got {type(self.surface).__name__}")
         n = self.surface.n
         if self.switch not in SWITCHES:
             raise ParameterError(f"switch must be one of {SWITCHES}, got {self.switch!r}")
@@ -97,17 +109,13 @@ class AFTCLaw:
         b0 = np.zeros(nb) if self.b_hat0 is None else as_vector("b_hat0", self.b_hat0, nb)
         check_nonnegative("b_hat0", b0)
         rho = check_finite_scalar("rho", self.rho, low=0)
-        for name in ("u_min", "u_max"):
-            v = getattr(self, name)
-            if v is not None:
-                object.__setattr__(self, name, as_vector(name, v, n))
-        if self.u_min is not None and self.u_max is not None and not np.all(self.u_min < self.u_max):
-            raise ParameterError(f"u_min must be < u_max, got u_min={self.u_min.tolist()}, u_max={self.u_max.tolist()}")
+        self._limits(self, n)
         object.__setattr__(self, "eta", eta)
         object.__setattr__(self, "kappa", kappa)
         object.__setattr__(self, "b_hat0", b0)
         object.__setattr__(self, "rho", rho)
 
+    # -- the Controller interface ----------------------------------------------------
     @property
     def n(self) -> int:
         return self.surface.n
@@ -117,8 +125,19 @@ class AFTCLaw:
         return len(REGRESSORS[self.regressors][0])
 
     @property
+    def nb(self) -> int:
+        return self.n_estimates
+
+    @property
     def regressor_labels(self) -> tuple:
         return REGRESSORS[self.regressors][0]
+
+    def state_blocks(self) -> tuple:
+        return (Block("z", self.n, axis_names("z", self.n)), estimate_block(self.n_estimates))
+
+    def gain_layout(self) -> tuple:
+        n, nb = self.n, self.n_estimates
+        return (("k1", n), ("k2", n), ("k3", n), ("k4", n), ("eta", n), ("kappa", nb), ("rho", 1))
 
     def gains(self) -> dict:
         """Run-time gains: ``k1..k4`` (n each), ``eta`` (n), ``kappa`` (nb), ``rho`` (1)."""
@@ -126,6 +145,45 @@ class AFTCLaw:
         g.update(eta=self.eta.copy(), kappa=self.kappa.copy(), rho=np.array([self.rho]))
         return g
 
+    def gain_bounds(self) -> dict:
+        # Eq. (16): k1..k4 > 0; Eq. (29): eta > 0; Eqs. (30)-(31): kappa > 0; Remark 2: rho > 0.
+        return {k: (0.0, True) for k in ("k1", "k2", "k3", "k4", "eta", "kappa", "rho")}
+
+    def initial_state(self) -> np.ndarray:
+        """``(Z(0) = 0, Bh(0) = b_hat0)``."""
+        return np.concatenate([np.zeros(self.n), self.b_hat0])
+
+    def options(self) -> dict:
+        s = self.surface
+        return {
+            "controller": self.kind,
+            "k1": s.k1.tolist(), "k2": s.k2.tolist(), "k3": s.k3.tolist(), "k4": s.k4.tolist(),
+            "alpha1": s.alpha1.tolist(), "alpha2": s.alpha2.tolist(),
+            "eta": self.eta.tolist(), "kappa": self.kappa.tolist(), "b_hat0": self.b_hat0.tolist(),
+            "switch": self.switch, "rho": self.rho, "regressors": self.regressors,
+            "u_min": None if self.u_min is None else self.u_min.tolist(),
+            "u_max": None if self.u_max is None else self.u_max.tolist(),
+        }
+
+    def _replace(self, **options):
+        surf = {k: options.pop(k) for k in list(options) if k in _SURFACE_OPTIONS}
+        surface = self.surface
+        if surf:
+            base = {k: getattr(surface, k) for k in _SURFACE_OPTIONS}
+            if "alpha1" in surf and "alpha2" not in surf:
+                base["alpha2"] = None            # follows alpha1 (Theorem 1)
+            base.update(surf)
+            surface = NTSMSurface(**base, n=surface.n)
+        if "regressors" in options and options["regressors"] != self.regressors:
+            # another number of estimates: kappa must be given anew; b_hat(0) defaults to 0
+            options.setdefault("b_hat0", None)
+        return replace(self, surface=surface, **options)
+
+    def describe(self) -> str:
+        law = "sign law" if self.switch == "sign" else f"boundary layer rho = {self.rho:g}"
+        return f"AFTC, Eqs. (29)-(31), {law}"
+
+    # -- the law -----------------------------------------------------------------------
     def regressor(self, x1, x2):
         """The regressor vector ``phi(X1, X2)`` (column of length ``n_estimates``)."""
         return ca.vertcat(*REGRESSORS[self.regressors][1](x1, x2))
@@ -135,33 +193,39 @@ class AFTCLaw:
         if self.switch == "sign":
             return ca.sign(s)
         rho = self.rho if gains is None else gains["rho"]
-        return s / (ca.fabs(s) + _sym(rho))
+        return s / (ca.fabs(s) + sym(rho))
 
-    def control(self, x1, x2, z, b_hat, f, g, gains=None):
-        """``U`` of Eq. (29) / Eq. (46) and ``S`` of Eq. (16).
+    def control(self, ci: ControlInputs):
+        """``U`` of Eq. (29) / Eq. (46) and ``S`` of Eq. (16), in error coordinates.
 
-        ``f`` (n) and ``g`` (n x n) are the plant's known dynamics evaluated at
-        the current state; the disturbance is never an argument.
+        ``ci.f`` (n) and ``ci.g`` (n x n) are the plant's known dynamics with the
+        controller's parameters; the disturbance is never an argument.
         """
-        gn = self.gains() if gains is None else gains
-        s = self.surface.s(x2, z)
-        bound = ca.dot(b_hat, self.regressor(x1, x2))
+        gn = ci.gains
+        s = self.surface.s(ci.e2, ci.xc["z"])
+        bound = ca.dot(ci.xc["b_hat"], self.regressor(ci.x1, ci.x2))
         bracket = (
-            f
-            + self.surface.equivalent_term(x1, x2, {k: gn[k] for k in ("k1", "k2", "k3", "k4")})
-            + _sym(gn["eta"]) * s
+            ci.f
+            + self.surface.equivalent_term(ci.e1, ci.e2, {k: gn[k] for k in SURFACE_GAINS})
+            + sym(gn["eta"]) * s
             + bound * self.switching(s, gn)
         )
+        if ci.rdd is not None:
+            bracket = bracket - ci.rdd          # tracking: E2' = F + D + G U - R''
         # Eq. (29): u = -(1/g)[...]; Eq. (46): U = -G^-1 [...]. g is 1x1 for n = 1.
-        u = -bracket / g if self.n == 1 else -ca.solve(g, bracket)
-        if self.u_min is not None:
-            u = ca.fmax(u, ca.DM(self.u_min))
-        if self.u_max is not None:
-            u = ca.fmin(u, ca.DM(self.u_max))
-        return u, s
+        u = -bracket / ci.g if self.n == 1 else -ca.solve(ci.g, bracket)
+        return self.saturate(u), s
+
+    def state_rate(self, ci: ControlInputs, s) -> dict:
+        """``Z'`` (the integrand of Eq. 16) and ``Bh_i' = kappa_i ||S|| phi_i`` (Eqs. 30-31, 47-49)."""
+        gn = ci.gains
+        z_dot = self.surface.equivalent_term(ci.e1, ci.e2, {k: gn[k] for k in SURFACE_GAINS})
+        s_norm = ca.fabs(s) if self.n == 1 else safe_norm(s)
+        bh_dot = sym(gn["kappa"]) * s_norm * self.regressor(ci.x1, ci.x2)
+        return {"z": z_dot, "b_hat": bh_dot}
 
     def adaptation(self, x1, x2, s, gains=None):
-        """``Bh_i' = kappa_i ||S|| phi_i``: Eqs. (30)-(31) (``||x||`` restored) and (47)-(49)."""
-        gn = self.gains() if gains is None else gains
+        """``Bh_i' = kappa_i ||S|| phi_i`` alone (Eqs. 30-31 with ``||x||`` restored, and 47-49)."""
+        gn = self.numeric_gains() if gains is None else gains
         s_norm = ca.fabs(s) if self.n == 1 else safe_norm(s)
-        return _sym(gn["kappa"]) * s_norm * self.regressor(x1, x2)
+        return sym(gn["kappa"]) * s_norm * self.regressor(x1, x2)

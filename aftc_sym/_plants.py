@@ -3,8 +3,10 @@
 ``X1' = X2``, ``X2' = F(X, t, p) + D(X, t, p) + G(X, t, p) U`` with ``G``
 nonsingular. ``F`` and ``G`` are known to the controller; the disturbance ``D``
 belongs to the simulated plant only. ``p`` are named parameters that a
-simulation can change per run (and a batch per trajectory); the controller is
-given the same ``p`` for ``F`` and ``G``.
+simulation can change per run (and a batch per trajectory). The simulated
+plant and the controller each get their own vector of them: the plant's truth
+(``p_plant``) and what the controller believes (``p_model``, from which it
+computes ``F`` and ``G``); both default to the nominal values.
 """
 
 from __future__ import annotations
@@ -16,11 +18,33 @@ from typing import Callable, Mapping
 import casadi as ca
 import numpy as np
 
-from ._validate import ParameterError, check_finite_scalar
+from ._validate import ModelTypeError, ParameterError, check_finite_scalar
 
 __all__ = ["Plant", "hps", "pendulum", "PLANTS"]
 
 _NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+def _box(box, m: int) -> tuple:
+    """``((lo, hi), ...)`` for each of the ``m`` states, from one pair or ``m`` pairs."""
+    arr = np.asarray(box, dtype=float)
+    if arr.shape == (2,):
+        arr = np.tile(arr, (m, 1))
+    if arr.shape != (m, 2) or not np.all(np.isfinite(arr)) or not np.all(arr[:, 0] < arr[:, 1]):
+        raise ParameterError(f"box must be one (lo, hi) pair with lo < hi or {m} of them, got {box!r}")
+    return tuple((float(lo), float(hi)) for lo, hi in arr)
+
+
+class _Params(dict):
+    """The parameter mapping handed to ``f``, ``g`` and ``d``: a mistyped name is a clear error."""
+
+    def __init__(self, plant: str, part: str, values: dict):
+        super().__init__(values)
+        self.plant, self.part = plant, part
+
+    def __missing__(self, key):
+        raise ParameterError(f"plant {self.plant!r}: {self.part}(x1, x2, t, p) reads parameter {key!r}, which "
+                             f"the plant does not define; its parameters: {list(self)}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,6 +70,15 @@ class Plant:
         parameters, used by checks and documentation only, never by the controller.
     description : str
         One line for help texts.
+    units : tuple of str, optional
+        Units of ``X1``, ``X2`` and ``U`` for axis labels, e.g.
+        ``("rad", "rad/s", "N m")``; empty strings when unitless (default).
+    box : tuple, optional
+        The region of initial states that batch studies and checks draw from:
+        one ``(lo, hi)`` pair for every state, or one pair per state
+        (``2n`` pairs). Default ``(-3, 3)``.
+    horizon : float
+        The default simulated time in s of checks and studies (default 10).
 
     Examples
     --------
@@ -63,6 +96,9 @@ class Plant:
     x0: tuple = ()
     d_bound: tuple = ()
     description: str = ""
+    units: tuple = ("", "", "")
+    box: tuple = (-3.0, 3.0)
+    horizon: float = 10.0
     _sym: dict = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -81,17 +117,33 @@ class Plant:
         if len(x0) != 2 * self.n:
             raise ParameterError(f"x0 must have length 2n = {2 * self.n}, got {len(x0)}")
         object.__setattr__(self, "x0", x0)
+        for key in ("f", "g", "d"):
+            if not callable(getattr(self, key)):
+                raise ModelTypeError(f"plant.{key} must be a function (x1, x2, t, p) -> expression, got "
+                                     f"{type(getattr(self, key)).__name__}")
+        units = tuple(self.units)
+        if len(units) != 3 or not all(isinstance(u, str) for u in units):
+            raise ParameterError(f"units must be three strings (X1, X2, U), got {self.units!r}")
+        object.__setattr__(self, "units", units)
+        object.__setattr__(self, "box", _box(self.box, 2 * self.n))
+        object.__setattr__(self, "horizon", check_finite_scalar("horizon", self.horizon, low=0))
         # Build the expressions once, on fixed symbols, and check their shapes.
         x1 = ca.SX.sym("x1", self.n)
         x2 = ca.SX.sym("x2", self.n)
         t = ca.SX.sym("t")
         p = ca.SX.sym("p", len(params))
-        pd = {k: p[i] for i, k in enumerate(params)}
         exprs = {}
         for key, shape in (("f", (self.n, 1)), ("g", (self.n, self.n)), ("d", (self.n, 1))):
-            e = ca.SX(getattr(self, key)(x1, x2, t, pd))
+            pd = _Params(self.name, key, {k: p[i] for i, k in enumerate(params)})
+            try:
+                e = ca.SX(getattr(self, key)(x1, x2, t, pd))
+            except ParameterError:
+                raise
+            except Exception as exc:
+                raise ParameterError(f"plant {self.name!r}: {key}(x1, x2, t, p) failed on symbolic arguments: "
+                                     f"{type(exc).__name__}: {exc}") from exc
             if e.shape != shape:
-                raise ParameterError(f"plant.{key} must have shape {shape}, got {e.shape}")
+                raise ParameterError(f"plant {self.name!r}: {key} must have shape {shape}, got {e.shape}")
             exprs[key] = e
         object.__setattr__(self, "_sym", dict(x1=x1, x2=x2, t=t, p=p, **exprs))
 
@@ -122,11 +174,21 @@ class Plant:
         out = ca.substitute([s["f"], s["g"], s["d"]], [s["x1"], s["x2"], s["t"], s["p"]], [x1, x2, t, p])
         return tuple(out)
 
-    def open_loop_rhs(self, x, t, p, u=0):
-        """``x' `` of Eq. (14) with input ``u`` (0: uncontrolled) and the disturbance."""
+    def known(self, x1, x2, t, p):
+        """``(F, G)``: what a controller computes, here with the parameters ``p`` it believes."""
+        s = self._sym
+        return tuple(ca.substitute([s["f"], s["g"]], [s["x1"], s["x2"], s["t"], s["p"]], [x1, x2, t, p]))
+
+    def open_loop_rhs(self, x, t, p, u=0, *, disturbance: bool = True):
+        """``x' `` of Eq. (14) with input ``u`` (0: uncontrolled) and, unless switched off, the disturbance."""
         x1, x2 = x[: self.n], x[self.n :]
         f, g, d = self.expressions(x1, x2, t, p)
-        return ca.vertcat(x2, f + d + ca.mtimes(g, u * ca.DM.ones(self.n) if np.isscalar(u) else u))
+        acc = f + d if disturbance else f
+        return ca.vertcat(x2, acc + ca.mtimes(g, u * ca.DM.ones(self.n) if np.isscalar(u) else u))
+
+    def state_labels(self) -> tuple:
+        """Axis labels of ``X1`` and ``X2`` with their units (``x1 (rad)``)."""
+        return tuple(f"{b} ({u})" if u else b for b, u in zip(("x1", "x2"), self.units[:2]))
 
 
 # -- the paper's example ------------------------------------------------------
@@ -157,6 +219,7 @@ def hps() -> Plant:
         x0=(-2.0, 1.0),
         d_bound=(0.1, 0.2),
         description="chaotic horizontal platform system, Eq. (50)",
+        units=("rad", "rad/s", "rad/s^2"),
     )
 
 
@@ -184,6 +247,7 @@ def pendulum() -> Plant:
         x0=(1.0, 0.0),
         d_bound=(0.3, 0.1),
         description="damped pendulum with input gain 1/(m l^2)",
+        units=("rad", "rad/s", "N m"),
     )
 
 

@@ -18,7 +18,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ._closed_loop import paper_closed_loop
+from ._files import atomic_write
+from ._models import paper_closed_loop
 from ._lyapunov import largest_lyapunov_exponent, open_loop_trajectory
 from ._simulate import simulate
 from ._trajectory import Trajectory
@@ -83,7 +84,7 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
               dt: float = 1e-4, t_final: float = 10.0, lyapunov: bool = True,
               lyapunov_t_final: float = 2000.0, lyapunov_dt: float = 2e-3,
               open_loop_t_final: float = 200.0, open_loop_periods: int = 1000,
-              verbose: bool = True, **options) -> dict:
+              verbose: bool = True, cl=None, **options) -> dict:
     """Reproduce the paper's example: Figs. 1-5 and ``summary.json`` in ``out_dir``.
 
     Parameters
@@ -112,6 +113,9 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
         Forcing periods ``2 pi / w`` sampled for the Poincare section of Fig. 1b.
     verbose : bool
         Print one line per stage on stderr and the summary table on stdout.
+    cl : ClosedLoop, optional
+        The closed loop to run in place of the paper's (the HPS plant under
+        other controller options); ``switch`` and ``rho`` are then its own.
 
     Returns
     -------
@@ -144,7 +148,12 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
     if lyapunov and (lyapunov_t_final < 2.0 or lyapunov_t_final != math.floor(lyapunov_t_final)):
         raise ParameterError(f"lyapunov_t_final must be a whole number of seconds >= 2, got {lyapunov_t_final}")
 
-    cl = paper_closed_loop(switch=switch, rho=rho)
+    if cl is None:
+        cl = paper_closed_loop(switch=switch, rho=rho)
+    elif cl.plant.name != "hps":
+        raise ParameterError(f"reproduce draws the paper's Figs. 1-5 of the HPS example (Eq. 50); model "
+                             f"{cl.name!r} has plant {cl.plant.name!r}")
+    switch, rho = cl.controller.switch, cl.controller.rho
     plant = cl.plant
     p = plant.p_nominal
     out = Path(out_dir)
@@ -224,8 +233,7 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
         "figures": list(FIGURES),
         "run_time_s": {k: round(v, 3) for k, v in stages.times.items()},
     }
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    atomic_write(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     if verbose:
         print(format_summary(summary))
     return summary

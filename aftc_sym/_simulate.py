@@ -20,9 +20,10 @@ import numpy as np
 
 from ._closed_loop import ClosedLoop
 from ._trajectory import Trajectory
+from ._errors import AftcError, ModelTypeError
 from ._validate import ParameterError, check_finite_scalar, reject_unknown
 
-__all__ = ["simulate", "SignLawNotSupported", "METHODS"]
+__all__ = ["simulate", "SignLawNotSupported", "METHODS", "time_grid", "trajectory_from_states"]
 
 METHODS = ("rk4", "cvodes")
 
@@ -31,27 +32,52 @@ class SignLawNotSupported(ParameterError):
     """CVODES was asked to integrate the discontinuous ``sign`` law."""
 
 
-def _grid(t_final: float, dt: float) -> np.ndarray:
+class IntegrationError(AftcError, RuntimeError):
+    """CVODES stopped before the end of the horizon (too stiff, a non-finite right-hand side, ...)."""
+
+
+def time_grid(t_final, dt, *, dt_name: str = "dt") -> np.ndarray:
+    """``k dt`` for ``k = 0 .. t_final/dt``; ``t_final`` must be a positive whole multiple of ``dt``.
+
+    Examples
+    --------
+    >>> time_grid(0.003, 1e-3).tolist()
+    [0.0, 0.001, 0.002, 0.003]
+    """
+    dt = check_finite_scalar(dt_name, dt, low=0)
+    t_final = check_finite_scalar("t_final", t_final, low=0)
+    if dt > t_final:
+        raise ParameterError(f"{dt_name} must be <= t_final = {t_final}, got {dt_name} = {dt}")
     n_steps = int(round(t_final / dt))
     if n_steps < 1 or abs(n_steps * dt - t_final) > 1e-9 * max(1.0, t_final):
-        raise ParameterError(f"t_final must be a positive whole multiple of dt = {dt}, got t_final = {t_final}")
+        raise ParameterError(f"t_final must be a positive whole multiple of {dt_name} = {dt}, got t_final = {t_final}")
     return np.arange(n_steps + 1) * dt
 
 
-def _outputs(cl: ClosedLoop, t: np.ndarray, xa: np.ndarray, p: np.ndarray):
+def _outputs(cl: ClosedLoop, t: np.ndarray, xa: np.ndarray, pp: np.ndarray, pm: np.ndarray):
     out = cl.output_function().map(t.size)
-    u, s = out(ca.DM(t).T, ca.DM(xa.T), ca.repmat(ca.DM(p), 1, t.size))
+    u, s = out(ca.DM(t).T, ca.DM(xa.T), ca.repmat(ca.DM(pp), 1, t.size), ca.repmat(ca.DM(pm), 1, t.size))
     return np.asarray(u).T.reshape(t.size, cl.n), np.asarray(s).T.reshape(t.size, cl.n)
 
 
-def _trajectory(cl: ClosedLoop, t, xa, p, info) -> Trajectory:
-    u, s = _outputs(cl, t, xa, p)
-    x1, x2, z, bh = cl.split(xa)
-    return Trajectory(t=t, x=np.hstack([x1, x2]), z=z, s=s, u=u, b_hat=bh, info=info)
+def _reference_values(cl: ClosedLoop, t: np.ndarray):
+    if not cl.tracking:
+        return None
+    ts = ca.SX.sym("t")
+    f = ca.Function("ref", [ts], [ca.vertcat(*cl.reference_terms(ts))]).map(t.size)
+    return np.asarray(f(ca.DM(t).T)).T.reshape(t.size, 3 * cl.n)
+
+
+def trajectory_from_states(cl: ClosedLoop, t, xa, pp, pm, info) -> Trajectory:
+    """A :class:`Trajectory` from augmented states on a grid, with ``u`` and ``s`` evaluated symbolically."""
+    u, s = _outputs(cl, t, xa, pp, pm)
+    parts = cl.layout
+    xc = {b.name: xa[:, parts.slice(b.name)] for b in cl.controller.state_blocks()}
+    return Trajectory(t=t, x=xa[:, parts.slice("x")], u=u, s=s, xc=xc, info=info, ref=_reference_values(cl, t))
 
 
 def simulate(cl: ClosedLoop, *, x0=None, t_final: float = 10.0, dt: float = 1e-4,
-             method: str = "rk4", params=None, **options) -> Trajectory:
+             method: str = "rk4", params=None, model_params=None, **options) -> Trajectory:
     """Simulate the closed loop from ``x0`` over ``[0, t_final]``.
 
     Parameters
@@ -66,7 +92,10 @@ def simulate(cl: ClosedLoop, *, x0=None, t_final: float = 10.0, dt: float = 1e-4
         RK4 step; for CVODES the spacing of the output grid.
     method : {"rk4", "cvodes"}
     params : mapping of str to float, optional
-        Plant parameter overrides (e.g. ``{"h": 11.0}``).
+        Overrides of the simulated plant's parameters ``p_plant`` (the truth,
+        e.g. ``{"h": 11.0}``); the controller keeps its ``p_model``.
+    model_params : mapping of str to float, optional
+        Overrides of ``p_model``, the parameters the controller believes.
     reltol, abstol, max_num_steps : optional, CVODES only
         Defaults 1e-10, 1e-12, 100000.
 
@@ -87,29 +116,34 @@ def simulate(cl: ClosedLoop, *, x0=None, t_final: float = 10.0, dt: float = 1e-4
     ((11, 2), 'rk4')
     """
     if not isinstance(cl, ClosedLoop):
-        raise TypeError(f"cl must be a ClosedLoop, got {type(cl).__name__}")
+        raise ModelTypeError(f"cl must be a ClosedLoop, got {type(cl).__name__}")
     if method not in METHODS:
         raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
     allowed = {"reltol", "abstol", "max_num_steps"} if method == "cvodes" else set()
     reject_unknown(f"simulate(method={method!r})", options, allowed)
-    t_final = check_finite_scalar("t_final", t_final, low=0)
-    dt = check_finite_scalar("dt", dt, low=0)
-    t = _grid(t_final, dt)
+    t = time_grid(t_final, dt)
+    t_final, dt = float(t_final), float(dt)
     xa0 = cl.initial_state(x0)
-    p = cl.plant.param_vector(params)
-    info = dict(model=cl.name, method=method, switch=cl.law.switch, rho=cl.law.rho, dt=dt,
-                t_final=t_final, x0=xa0[: 2 * cl.n].tolist(), params=dict(zip(cl.plant.param_names, p.tolist())))
+    pp = cl.plant_vector(params)
+    pm = cl.model_vector(model_params)
+    names = cl.param_names
+    info = dict(model=cl.name, controller=cl.controller.kind, method=method, switch=cl.controller.switch,
+                rho=cl.controller.rho, dt=dt, t_final=t_final, x0=xa0[cl.layout.slice("x")].tolist(),
+                params=dict(zip(names, pp.tolist())), model_params=dict(zip(names, pm.tolist())),
+                units=list(cl.plant.units))
 
     if method == "rk4":
         step = cl.rk4_step_function()
-        xa_s, t_s, p_s, dt_s = ca.MX.sym("xa", cl.nxa), ca.MX.sym("t"), ca.MX.sym("p", p.size), ca.MX.sym("dt")
-        acc = ca.Function("acc", [xa_s, t_s, p_s, dt_s], [step(t_s, xa_s, p_s, dt_s)]).mapaccum(t.size - 1)
-        traj = acc(ca.DM(xa0), ca.DM(t[:-1]).T, ca.DM(p), dt)
+        xa_s, t_s, dt_s = ca.MX.sym("xa", cl.nxa), ca.MX.sym("t"), ca.MX.sym("dt")
+        pp_s, pm_s = ca.MX.sym("p_plant", pp.size), ca.MX.sym("p_model", pm.size)
+        acc = ca.Function("acc", [xa_s, t_s, pp_s, pm_s, dt_s],
+                          [step(t_s, xa_s, pp_s, pm_s, dt_s)]).mapaccum(t.size - 1)
+        traj = acc(ca.DM(xa0), ca.DM(t[:-1]).T, ca.DM(pp), ca.DM(pm), dt)
         xa = np.vstack([xa0, np.asarray(traj).T])
         info["integrator"] = "casadi rk4 (mapaccum)"
-        return _trajectory(cl, t, xa, p, info)
+        return trajectory_from_states(cl, t, xa, pp, pm, info)
 
-    if cl.law.switch == "sign":
+    if cl.controller.switch == "sign":
         raise SignLawNotSupported(
             "CVODES cannot integrate the exact sign law: once sliding begins (near t = 0.76 s on the "
             "paper's example) it stops with 'mxstep steps taken before reaching tout'. Use "
@@ -125,10 +159,14 @@ def simulate(cl: ClosedLoop, *, x0=None, t_final: float = 10.0, dt: float = 1e-4
             raise ParameterError(f"max_num_steps must be an integer >= 1, got {m!r}")
         opts["max_num_steps"] = int(m)
     rhs = cl.rhs_function()
-    ts, xs, ps = ca.SX.sym("t"), ca.SX.sym("xa", cl.nxa), ca.SX.sym("p", p.size)
-    dae = {"t": ts, "x": xs, "p": ps, "ode": rhs(ts, xs, ps)}
+    ts, xs = ca.SX.sym("t"), ca.SX.sym("xa", cl.nxa)
+    ps = ca.SX.sym("p", 2 * pp.size)
+    dae = {"t": ts, "x": xs, "p": ps, "ode": rhs(ts, xs, ps[: pp.size], ps[pp.size:])}
     integ = ca.integrator(f"{cl.name}_cvodes", "cvodes", dae, 0.0, t[1:], opts)
-    res = integ(x0=xa0, p=p)
+    try:
+        res = integ(x0=xa0, p=np.concatenate([pp, pm]))
+    except RuntimeError as exc:
+        raise IntegrationError(f"CVODES failed on {cl.name}: {str(exc).splitlines()[-1][:300]}") from None
     xa = np.vstack([xa0, np.asarray(res["xf"]).T])
     info["integrator"] = f"cvodes reltol={opts['reltol']:g} abstol={opts['abstol']:g}"
-    return _trajectory(cl, t, xa, p, info)
+    return trajectory_from_states(cl, t, xa, pp, pm, info)

@@ -3,15 +3,49 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Trajectory"]
+from ._errors import ParameterError
+from ._files import atomic_write
+from ._layout import axis_names
 
-_ARRAYS = ("t", "x", "z", "s", "u", "b_hat")
+__all__ = ["Trajectory", "first_time_below"]
+
+
+def block_labels(name: str, size: int, n: int | None = None) -> tuple:
+    """Column labels of a controller block: ``b0_hat, b1_hat`` for estimates, else ``name`` or ``name_i``."""
+    if name == "b_hat":
+        return tuple(f"b{i}_hat" for i in range(size))
+    return axis_names(name, size)
+
+
+def first_time_below(t: np.ndarray, signal: np.ndarray, tol: float) -> float:
+    """First grid time after which ``signal < tol`` holds to the end; NaN if it does not hold at the end.
+
+    A non-finite value (NaN, inf) counts as *not* below the tolerance, so a
+    trajectory that diverged is never reported as settled.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.arange(5.0)
+    >>> first_time_below(t, np.array([3, 2, 0.5, 0.1, 0.0]), 1.0)
+    2.0
+    >>> first_time_below(t, np.array([0, 0, 0, np.nan, np.nan]), 1.0)
+    nan
+    """
+    sig = np.asarray(signal, dtype=float)
+    above = np.nonzero(~(sig < tol))[0]          # NaN is not < tol
+    if above.size == 0:
+        return float(t[0])
+    k = above[-1] + 1
+    return float(t[k]) if k < t.size else float("nan")
 
 
 @dataclass(eq=False)
@@ -23,37 +57,50 @@ class Trajectory:
     t : (N,) array
     x : (N, 2n) array
         Plant state ``(X1, X2)``.
-    z : (N, n) array
-        Integral state of Eq. (16).
+    u : (N, n) array
+        Control input.
     s : (N, n) array
         Sliding variable.
-    u : (N, n) array
-        Control input of Eq. (29).
-    b_hat : (N, nb) array
-        Adaptive estimates (paper: ``b0_hat, b1_hat``).
+    xc : dict of str to (N, k) arrays
+        The controller's state by block, in order (AFTC: ``z`` of Eq. (16) and
+        the estimates ``b_hat`` of Eqs. (30)-(31)).
     info : dict
         Integrator, switch, rho, dt and the rest of the options used.
+    ref : (N, 3n) array, optional
+        ``R, R', R''`` of a tracking run.
 
     Examples
     --------
     >>> import numpy as np
-    >>> tr = Trajectory(t=np.zeros(1), x=np.zeros((1, 2)), z=np.zeros((1, 1)),
-    ...                 s=np.zeros((1, 1)), u=np.zeros((1, 1)), b_hat=np.zeros((1, 2)))
+    >>> tr = Trajectory(t=np.zeros(1), x=np.zeros((1, 2)), u=np.zeros((1, 1)), s=np.zeros((1, 1)),
+    ...                 xc={"z": np.zeros((1, 1)), "b_hat": np.zeros((1, 2))})
     >>> tr.n, tr.columns()
-    (1, ['t', 'x1', 'x2', 'z', 's', 'u', 'b0_hat', 'b1_hat'])
+    (1, ['t', 'x1', 'x2', 's', 'u', 'z', 'b0_hat', 'b1_hat'])
     """
 
     t: np.ndarray
     x: np.ndarray
-    z: np.ndarray
-    s: np.ndarray
     u: np.ndarray
-    b_hat: np.ndarray
+    s: np.ndarray
+    xc: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    ref: np.ndarray | None = None
+
+    def __post_init__(self):
+        self.t = np.asarray(self.t, dtype=float)
+        n_t = self.t.size
+        for name in ("x", "u", "s"):
+            a = np.asarray(getattr(self, name), dtype=float)
+            if a.ndim != 2 or a.shape[0] != n_t:
+                raise ParameterError(f"Trajectory.{name} must have shape ({n_t}, k), got {a.shape}")
+            setattr(self, name, a)
+        self.xc = {k: np.asarray(v, dtype=float).reshape(n_t, -1) for k, v in dict(self.xc).items()}
+        if self.ref is not None:
+            self.ref = np.asarray(self.ref, dtype=float).reshape(n_t, -1)
 
     @property
     def n(self) -> int:
-        return self.z.shape[1]
+        return self.u.shape[1]
 
     @property
     def x1(self) -> np.ndarray:
@@ -61,49 +108,92 @@ class Trajectory:
 
     @property
     def x2(self) -> np.ndarray:
-        return self.x[:, self.n :]
+        return self.x[:, self.n:]
+
+    def block(self, name: str) -> np.ndarray:
+        """A controller block, or an ``(N, 0)`` array if this controller has none of that name."""
+        return self.xc.get(name, np.zeros((self.t.size, 0)))
+
+    @property
+    def z(self) -> np.ndarray:
+        return self.block("z")
+
+    @property
+    def b_hat(self) -> np.ndarray:
+        return self.block("b_hat")
+
+    @property
+    def e(self) -> np.ndarray:
+        """Tracking error ``(E1, E2) = x - (R, R')``; the state itself for regulation."""
+        if self.ref is None:
+            return self.x
+        return self.x - self.ref[:, : 2 * self.n]
 
     @property
     def x_norm(self) -> np.ndarray:
         return np.linalg.norm(self.x, axis=1)
 
     @property
+    def e1_norm(self) -> np.ndarray:
+        return np.linalg.norm(self.e[:, : self.n], axis=1)
+
+    @property
     def s_norm(self) -> np.ndarray:
         return np.linalg.norm(self.s, axis=1)
 
+    @property
+    def finite(self) -> bool:
+        """True when every state, input and controller value of the run is finite."""
+        return bool(np.isfinite(self.as_table()).all())
+
     def columns(self) -> list:
-        n, nb = self.n, self.b_hat.shape[1]
-        vec = (lambda b: [b]) if n == 1 else (lambda b: [f"{b}_{i}" for i in range(n)])
-        return ["t"] + vec("x1") + vec("x2") + vec("z") + vec("s") + vec("u") + [f"b{i}_hat" for i in range(nb)]
+        n = self.n
+        cols = ["t", *axis_names("x1", n), *axis_names("x2", n), *axis_names("s", n), *axis_names("u", n)]
+        for name, a in self.xc.items():
+            cols += block_labels(name, a.shape[1], n)
+        if self.ref is not None:
+            cols += [*axis_names("r", n), *axis_names("rd", n), *axis_names("rdd", n)]
+        return cols
 
     def as_table(self) -> np.ndarray:
-        n = self.n
-        return np.column_stack([self.t, self.x[:, :n], self.x[:, n:], self.z, self.s, self.u, self.b_hat])
+        parts = [self.t[:, None], self.x, self.s, self.u, *self.xc.values()]
+        if self.ref is not None:
+            parts.append(self.ref)
+        return np.hstack(parts)
 
     def first_time_below(self, signal: np.ndarray, tol: float) -> float:
         """First grid time after which ``signal`` stays below ``tol`` to the end; NaN if never."""
-        above = np.nonzero(np.asarray(signal) >= tol)[0]
-        if above.size == 0:
-            return float(self.t[0])
-        k = above[-1] + 1
-        return float(self.t[k]) if k < self.t.size else float("nan")
+        return first_time_below(self.t, signal, tol)
+
+    def _meta(self) -> dict:
+        return {"info": self.info, "blocks": [[k, int(v.shape[1])] for k, v in self.xc.items()],
+                "n": self.n, "tracking": self.ref is not None}
 
     def save(self, path) -> Path:
-        """Write ``.csv`` (a header row of column names) or ``.npz`` (arrays + ``info`` as JSON)."""
+        """Write ``.csv`` (a JSON comment line, a header row of column names) or ``.npz``.
+
+        The file is written to a temporary name in the same folder and renamed
+        into place, so an interrupted or failed save leaves any earlier file of
+        that name as it was.
+        """
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if path.suffix == ".csv":
-            with path.open("w", newline="") as fh:
-                fh.write("# " + json.dumps(self.info, sort_keys=True) + "\n")
-                w = csv.writer(fh)
-                w.writerow(self.columns())
-                for row in self.as_table():
-                    w.writerow([repr(float(v)) for v in row])
-        elif path.suffix == ".npz":
-            np.savez(path, info=json.dumps(self.info, sort_keys=True), **{k: getattr(self, k) for k in _ARRAYS})
-        else:
-            raise ValueError(f"path must end in .csv or .npz, got {path.name!r}")
-        return path
+        suffix = path.suffix
+        if suffix not in (".csv", ".npz"):
+            raise ParameterError(f"path must end in .csv or .npz (lower case), got {path.name!r}")
+        if suffix == ".csv":
+            buf = io.StringIO(newline="")
+            buf.write("# " + json.dumps(self._meta(), sort_keys=True, default=_json_default) + "\n")
+            w = csv.writer(buf, lineterminator="\n")
+            w.writerow(self.columns())
+            for row in self.as_table():
+                w.writerow([repr(float(v)) for v in row])
+            return atomic_write(path, buf.getvalue().encode())
+        arrays = {"t": self.t, "x": self.x, "u": self.u, "s": self.s,
+                  **{f"xc_{k}": v for k, v in self.xc.items()}}
+        if self.ref is not None:
+            arrays["ref"] = self.ref
+        meta = json.dumps(self._meta(), sort_keys=True, default=_json_default)
+        return atomic_write(path, lambda fh: np.savez(fh, meta=meta, **arrays))
 
     @classmethod
     def load(cls, path) -> "Trajectory":
@@ -111,17 +201,39 @@ class Trajectory:
         path = Path(path)
         if path.suffix == ".npz":
             with np.load(path) as data:
-                return cls(**{k: data[k] for k in _ARRAYS}, info=json.loads(str(data["info"])))
+                meta = json.loads(str(data["meta"]))
+                xc = {k: data[f"xc_{k}"] for k, _ in meta["blocks"]}
+                ref = data["ref"] if "ref" in data.files else None
+                return cls(t=data["t"], x=data["x"], u=data["u"], s=data["s"], xc=xc, info=meta["info"], ref=ref)
         if path.suffix == ".csv":
             with path.open() as fh:
-                info = json.loads(fh.readline()[2:])
+                first = fh.readline()
+                if not first.startswith("# "):
+                    raise ParameterError(f"{path}: not a trajectory written by Trajectory.save (no JSON line)")
+                meta = json.loads(first[2:])
                 header = fh.readline().strip().split(",")
                 table = np.loadtxt(fh, delimiter=",", ndmin=2)
-            n = sum(1 for h in header if h == "z" or h.startswith("z_"))
-            i = 1
-            parts = {}
-            for key, width in (("x", 2 * n), ("z", n), ("s", n), ("u", n)):
-                parts[key] = table[:, i : i + width]
-                i += width
-            return cls(t=table[:, 0], b_hat=table[:, i:], info=info, **parts)
-        raise ValueError(f"path must end in .csv or .npz, got {path.name!r}")
+            n = int(meta["n"])
+            if table.shape[1] != len(header):
+                raise ParameterError(f"{path}: {len(header)} column names but rows of {table.shape[1]} values")
+            col = {h: i for i, h in enumerate(header)}
+
+            def take(names):
+                return table[:, [col[c] for c in names]]
+
+            xc = {k: take(block_labels(k, size, n)) for k, size in meta["blocks"]}
+            ref = take([*axis_names("r", n), *axis_names("rd", n), *axis_names("rdd", n)]) \
+                if meta.get("tracking") else None
+            return cls(t=table[:, col["t"]], x=take([*axis_names("x1", n), *axis_names("x2", n)]),
+                       u=take(axis_names("u", n)), s=take(axis_names("s", n)), xc=xc, info=meta["info"], ref=ref)
+        raise ParameterError(f"path must end in .csv or .npz, got {path.name!r}")
+
+
+def _json_default(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    return str(v)

@@ -12,11 +12,10 @@ from typing import Iterable
 
 import numpy as np
 
-__all__ = ["ParameterError", "as_vector", "check_positive", "check_open_unit", "reject_unknown"]
+from ._errors import ModelTypeError, ParameterError
 
-
-class ParameterError(ValueError):
-    """A parameter is outside its allowed range or has the wrong shape."""
+__all__ = ["ParameterError", "as_vector", "check_positive", "check_open_unit", "check_nonnegative",
+           "check_finite_scalar", "check_int", "reject_unknown"]
 
 
 def _fmt(value) -> str:
@@ -33,13 +32,13 @@ def as_vector(name: str, value, n: int) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a number or a sequence of {n} numbers, got {value!r}") from None
+        raise ModelTypeError(f"{name} must be a number or a sequence of {n} numbers, got {value!r}") from None
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     elif arr.ndim != 1 or arr.size != n:
+        want = "1 value" if n == 1 else f"1 or {n} values"
         raise ParameterError(
-            f"inconsistent information to determine size of {name}; "
-            f"expected 1 or {n} values, received {arr.size}"
+            f"inconsistent information to determine size of {name}; expected {want}, received {arr.size}"
         )
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name} must be finite, got {_fmt(arr)}")
@@ -69,7 +68,7 @@ def check_finite_scalar(name: str, value, *, low=None, high=None, low_open=True)
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a real number, got {value!r}") from None
+        raise ModelTypeError(f"{name} must be a real number, got {value!r}") from None
     if not math.isfinite(v):
         raise ParameterError(f"{name} must be finite, got {v!r}")
     if low is not None and (v <= low if low_open else v < low):
@@ -81,8 +80,20 @@ def check_finite_scalar(name: str, value, *, low=None, high=None, low_open=True)
     return v
 
 
+def check_int(name: str, value, *, low: int | None = None, high: int | None = None) -> int:
+    """Return ``value`` as int, checking it is an integer (not a bool) inside ``[low, high]``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ParameterError(f"{name} must be an integer, got {value!r}")
+    v = int(value)
+    if low is not None and v < low:
+        raise ParameterError(f"{name} must be >= {low}, got {v}")
+    if high is not None and v > high:
+        raise ParameterError(f"{name} must be <= {high}, got {v}")
+    return v
+
+
 def reject_unknown(where: str, kwargs: dict, allowed: Iterable[str]) -> None:
     """Reject keywords that ``where`` does not know, listing the ones it does."""
     unknown = sorted(set(kwargs) - set(allowed))
     if unknown:
-        raise TypeError(f"{where} got unknown keyword(s) {unknown}; allowed: {sorted(allowed)}")
+        raise ModelTypeError(f"{where} got unknown keyword(s) {unknown}; allowed: {sorted(allowed)}")

@@ -1,3 +1,5 @@
+"""``python -m codegen``: the ``aftc`` command line."""
+
 import sys
 
 from .cli import main

@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from aftc_sym import ParameterError
+from aftc_sym._files import atomic_write
+
 __all__ = ["BatchResult", "SETTLE_TOL"]
 
 #: ``||x||`` threshold of the settle time: the first time after which the state
@@ -25,10 +28,11 @@ class BatchResult:
     x0 : (N, 2n) array
         Initial plant states.
     x_final : (N, 2n) array
-    b_hat_final : (N, nb) array
+    xc_final : dict of str to (N, k) arrays
+        The controller's final state by block (AFTC: ``z``, ``b_hat``).
     settle_time : (N,) array
         First time after which ``||x|| < SETTLE_TOL`` holds to the end; NaN where
-        it never settles within the horizon.
+        it never settles within the horizon, or where the run diverged.
     finite : (N,) bool array
         False where the trajectory produced a non-finite value.
     info : dict
@@ -39,7 +43,7 @@ class BatchResult:
 
     x0: np.ndarray
     x_final: np.ndarray
-    b_hat_final: np.ndarray
+    xc_final: dict
     settle_time: np.ndarray
     finite: np.ndarray
     info: dict = field(default_factory=dict)
@@ -49,16 +53,37 @@ class BatchResult:
     def n_traj(self) -> int:
         return self.x_final.shape[0]
 
+    @property
+    def b_hat_final(self) -> np.ndarray:
+        """The final adaptive estimates, ``(N, nb)`` (``(N, 0)`` for a controller without)."""
+        return self.xc_final.get("b_hat", np.zeros((self.n_traj, 0)))
+
+    @property
+    def settled(self) -> np.ndarray:
+        """True where the trajectory is finite and settled within the horizon."""
+        return self.finite & np.isfinite(self.settle_time)
+
     def ns_per_step(self) -> float:
         """Wall time per trajectory-step in nanoseconds (``info['wall_s']`` over N * steps)."""
         steps = int(round(self.info["t_final"] / self.info["dt"]))
         return 1e9 * self.info["wall_s"] / (self.n_traj * steps)
 
     def save(self, path) -> Path:
+        """Write an ``.npz`` file (arrays plus ``options`` as JSON), atomically."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.suffix != ".npz":
+            raise ParameterError(f"batch result file must end in .npz (lower case), got {path.name!r}")
         extra = {f"history_{k}": v for k, v in self.history.items()}
-        np.savez(path, x0=self.x0, x_final=self.x_final, b_hat_final=self.b_hat_final,
-                 settle_time=self.settle_time, finite=self.finite,
-                 options=json.dumps(self.info, sort_keys=True, default=str), **extra)
-        return path
+        arrays = dict(x0=self.x0, x_final=self.x_final, settle_time=self.settle_time, finite=self.finite,
+                      b_hat_final=self.b_hat_final, **{f"xc_final_{k}": v for k, v in self.xc_final.items()})
+        options = json.dumps({**self.info, "blocks": list(self.xc_final)}, sort_keys=True, default=str)
+        return atomic_write(path, lambda fh: np.savez(fh, options=options, **arrays, **extra))
+
+    @classmethod
+    def load(cls, path) -> "BatchResult":
+        with np.load(Path(path)) as d:
+            info = json.loads(str(d["options"]))
+            blocks = info.pop("blocks", [])
+            history = {k[len("history_"):]: d[k] for k in d.files if k.startswith("history_")}
+            return cls(x0=d["x0"], x_final=d["x_final"], xc_final={b: d[f"xc_final_{b}"] for b in blocks},
+                       settle_time=d["settle_time"], finite=d["finite"], info=info, history=history)

@@ -18,6 +18,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from aftc_sym import AftcError
+
 __all__ = ["BuildError", "CompilerNotFound", "Library", "compile_shared", "find_compiler", "cache_root",
            "DEFAULT_CFLAGS", "openmp_flags"]
 
@@ -28,7 +30,7 @@ FAST_MATH_FLAGS = frozenset({"-ffast-math", "-Ofast", "-funsafe-math-optimizatio
 DEFAULT_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic")
 
 
-class BuildError(RuntimeError):
+class BuildError(AftcError, RuntimeError):
     """The C compiler failed; the message carries its command and output."""
 
 
@@ -122,7 +124,7 @@ def compile_shared(sources, *, name: str, flags=DEFAULT_CFLAGS, ldflags=("-lm",)
                 seen.add(f)
                 h.update(f.read_bytes())
     key = h.hexdigest()[:16]
-    folder = (cache_dir or cache_root()) / f"{name}-{key}"
+    folder = (Path(cache_dir) if cache_dir is not None else cache_root()) / f"{name}-{key}"
     lib = folder / f"lib{name}.so"
 
     incs = [f"-I{Path(i).resolve()}" for i in include_dirs]

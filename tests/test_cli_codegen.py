@@ -49,7 +49,7 @@ def test_batch_with_random_states_writes_the_npz(tmp_path, capsys):
         assert d["x_final"].shape == (6, 2) and d["b_hat_final"].shape == (6, 2) and d["settle_time"].shape == (6,)
         opts = json.loads(str(d["options"]))
         x0 = d["x0"]
-    assert opts["n"] == 6 and opts["seed"] == 3 and opts["box"] == [-1.0, 1.0]
+    assert opts["n"] == 6 and opts["seed"] == 3 and opts["box"] == [[-1.0, 1.0], [-1.0, 1.0]]
     assert opts["t_final"] == 0.05 and opts["dt"] == 1e-3 and opts["threads"] in (1, 2) and opts["switch"] == "sign"
     assert x0.min() >= -1 and x0.max() <= 1
     same = np.random.default_rng(3).uniform(-1, 1, (6, 2))
@@ -77,7 +77,8 @@ def test_batch_rejects_bad_input_with_a_message(tmp_path, capsys):
     rc = main(["batch", "--x0", str(tmp_path / "x0.npy"), "--t-final", "0.1", "--dt", "1e-3",
                "--out", str(tmp_path / "o.npz")])
     assert rc == 2
-    assert "expected 2 columns (x1, x2) per row, got shape (3, 3)" in capsys.readouterr().err
+    assert "must be an (N, 2) array, one row per trajectory with columns x1, x2; got shape (3, 3)" in \
+        capsys.readouterr().err
 
 
 def test_verify_prints_a_table_and_passes(capsys):
@@ -88,9 +89,9 @@ def test_verify_prints_a_table_and_passes(capsys):
 
 
 def test_batch_backend_registry():
-    from codegen._cli_batch import BACKENDS, DEFAULT_BACKEND, available_backends, make_backend
+    from codegen.cli._batch import BACKENDS, DEFAULT_BACKEND, make_backend
 
-    assert DEFAULT_BACKEND in available_backends() and "casadi" in BACKENDS
+    assert DEFAULT_BACKEND in BACKENDS and "casadi" in BACKENDS
     with pytest.raises(ValueError, match=r"backend must be one of \[.*'casadi'.*\], got 'nope'"):
         make_backend("nope", None)
 

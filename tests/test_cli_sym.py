@@ -1,4 +1,4 @@
-"""The ``aftc reproduce`` and ``aftc simulate`` subcommands.
+"""The ``aftc reproduce`` and ``aftc simulate`` commands, and the help of every command.
 
 The CLI is checked against the library it drives and against the numpy
 reference equations of conftest; errors must exit with code 2 and name the
@@ -16,9 +16,8 @@ import numpy as np
 import pytest
 
 from aftc_sym import Trajectory, paper_closed_loop, simulate
-from aftc_sym import cli as sym_cli
 from aftc_sym._reproduce import FIGURES
-from codegen.cli import main
+from codegen.cli import build_parser, main
 
 
 def _run(argv, capsys):
@@ -32,13 +31,12 @@ def _run(argv, capsys):
 
 
 def _subparsers():
-    parser = argparse.ArgumentParser(prog="aftc")
-    sub = parser.add_subparsers(dest="command")
-    sym_cli.register(sub)
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return sub.choices
 
 
-@pytest.mark.parametrize("command", ["reproduce", "simulate"])
+@pytest.mark.parametrize("command", ["reproduce", "simulate", "codegen", "batch", "verify", "embedded"])
 def test_every_option_has_help_with_its_default(command):
     for action in _subparsers()[command]._actions:
         if isinstance(action, argparse._HelpAction):
@@ -50,7 +48,8 @@ def test_every_option_has_help_with_its_default(command):
 def test_entry_point_help_lists_the_symbolic_commands():
     res = subprocess.run([sys.executable, "-m", "codegen", "--help"], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0
-    assert "reproduce" in res.stdout and "simulate" in res.stdout
+    for command in ("reproduce", "simulate", "codegen", "batch", "verify", "embedded"):
+        assert command in res.stdout
 
 
 def test_simulate_csv_and_npz_round_trip_and_match_the_numpy_reference(tmp_path, capsys, paper):
@@ -78,7 +77,7 @@ def test_simulate_csv_and_npz_round_trip_and_match_the_numpy_reference(tmp_path,
 
 
 def test_simulate_params_plant_and_plot(tmp_path, capsys):
-    rc, _, err = _run(["simulate", "--plant", "pendulum", "--regressors", "split_norm", "--kappa", "1", "0.1", "0.1",
+    rc, _, err = _run(["simulate", "--model", "pendulum", "--regressors", "split_norm", "--kappa", "1", "0.1", "0.1",
                        "--param", "c=0.3", "--param", "m=1.2", "--switch", "boundary", "--rho", "0.05",
                        "--method", "cvodes", "--t-final", "0.2", "--dt", "1e-2",
                        "--out", str(tmp_path / "p.npz"), "--plot", str(tmp_path / "p.png")], capsys)
@@ -108,7 +107,9 @@ def test_simulate_default_is_the_papers_example(tmp_path, capsys):
     (["--dt", "abc"], ("--dt", "abc")),
     (["--t-final", "1.0005", "--dt", "1e-3"], ("t_final", "dt")),
     (["--x0", "1", "2", "3"], ("x0", "3")),
-    (["--plant", "cartpole"], ("--plant", "cartpole")),
+    (["--model", "cartpole"], ("model", "cartpole", "hps")),
+    (["--k1", "5", "5"], ("k1", "1 value", "2")),
+    (["--dt", "-1e-3"], ("--dt", "> 0", "-1e-3")),
     (["--method", "cvodes"], ("sign", "boundary")),
     (["--out", "run.txt"], ("--out", ".csv", "run.txt")),
     (["--plot", "run.jpg"], ("--plot", "run.jpg")),

@@ -16,8 +16,8 @@ import pytest
 import aftc_sym
 from aftc_sym import controller_step_function, paper_closed_loop
 from codegen import check_generated, generate, model_hash
-from codegen._c_rewrite import rewrite_third_powers
-from codegen._hoist import split_invariant
+from codegen.casadi_c._c_rewrite import rewrite_third_powers
+from codegen.casadi_c._hoist import split_invariant
 
 REPO = Path(__file__).resolve().parents[1]
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror"]
@@ -148,7 +148,9 @@ def test_manifest_describes_files_and_functions(gen):
         assert [tuple(i["shape"]) for i in info["inputs"]] == [ref.size_in(i) for i in range(ref.n_in())]
         assert [o["name"] for o in info["outputs"]] == ref.name_out()
     assert manifest["functions"]["hps_aftc_step_f32"]["casadi_real"] == "float"
-    assert manifest["functions"]["hps_aftc_batch"]["time_params"] == ["h", "w", "d_x2", "d_w1", "d_0", "d_w0"]
+    # the state-free part of the step reads the plant's time terms and the controller's copy of h cos(w t)
+    assert manifest["functions"]["hps_aftc_batch"]["time_params"] == {
+        "p_plant": ["h", "w", "d_x2", "d_w1", "d_0", "d_w0"], "p_model": ["h", "w"]}
     assert manifest["layout"]["state_names"] == ["x1", "x2", "z", "b0_hat", "b1_hat"]
 
 
@@ -196,7 +198,7 @@ def test_registered_generator_files_join_the_folder(tmp_path):
         return [GeneratedFile(f"{ctx.name}_extra.txt", ctx.header(f"{ctx.name}_extra.txt", generator="test"),
                               "test")]
 
-    gens = ["codegen._generate:casadi_generator", extra]
+    gens = ["codegen.casadi_c._generator:casadi_generator", extra]
     man = generate(paper_closed_loop(), tmp_path, generators=gens)
     assert man["files"]["hps_aftc_extra.txt"]["generator"] == "test"
     assert check_generated(paper_closed_loop(), tmp_path, generators=gens) == []
@@ -209,17 +211,20 @@ def test_split_of_the_rk4_step_is_exact_and_state_free():
     cl = paper_closed_loop()
     rk4 = cl.rk4_step_function()
     sp = split_invariant(rk4, varying=["xa"], pre_name="pre", core_name="core")
-    assert sp.pre.name_in() == ["t", "p", "dt"]
+    assert sp.pre.name_in() == ["t", "p_plant", "p_model", "dt"]
     # the state-free part reads exactly the parameters of h cos(w t) and the disturbance of Eq. (50)
+    # in the plant's truth, and those of h cos(w t) in the controller's model
     names = cl.plant.param_names
-    assert sorted(names[i] for i in sp.reads["p"]) == sorted(["h", "w", "d_x2", "d_w1", "d_0", "d_w0"])
+    assert sorted(names[i] for i in sp.reads["p_plant"]) == sorted(["h", "w", "d_x2", "d_w1", "d_0", "d_w0"])
+    assert sorted(names[i] for i in sp.reads["p_model"]) == ["h", "w"]
     rng = np.random.default_rng(3)
     for _ in range(50):
         t, dt = rng.uniform(0, 10), rng.uniform(1e-4, 1e-2)
         xa = rng.normal(size=5) * 2
-        p = cl.plant.p_nominal * rng.uniform(0.8, 1.2, 9)
-        a = np.asarray(rk4(t, xa, p, dt)).ravel()
-        b = np.asarray(sp.core(t, xa, p, dt, sp.pre(t, p, dt))).ravel()
+        pp = cl.plant.p_nominal * rng.uniform(0.8, 1.2, 9)
+        pm = cl.plant.p_nominal * rng.uniform(0.8, 1.2, 9)
+        a = np.asarray(rk4(t, xa, pp, pm, dt)).ravel()
+        b = np.asarray(sp.core(t, xa, pp, pm, dt, sp.pre(t, pp, pm, dt))).ravel()
         assert np.array_equal(a, b)
 
 
@@ -268,5 +273,5 @@ def test_cube_root_option_changes_results_only_by_rounding(tmp_path):
     for _ in range(20):
         xa = np.concatenate([rng.uniform(-3, 3, 3), rng.uniform(0, 2, 2)])
         t = rng.uniform(0, 10)
-        want = np.asarray(rk4(t, xa, cl.plant.p_nominal, 1e-3)).ravel()
+        want = np.asarray(rk4(t, xa, cl.plant.p_nominal, cl.plant.p_nominal, 1e-3)).ravel()
         np.testing.assert_allclose(m.rk4_step(t, xa, None, 1e-3), want, rtol=1e-14, atol=1e-15)

@@ -1,17 +1,18 @@
-"""The embedded C example: wrapper, C plant, host and Cortex-M4F runs against the symbolic model.
+"""The generated firmware: wrapper, configuration, C plant and loop, host and Cortex-M4F runs against the model.
 
 References are independent of the C under test: the CasADi sampled-data loop
 (itself checked here against a numpy loop written from the paper), the
 CasADi controller step evaluated in Python, and the paper's constants.
 
-The generated controller is taken from the committed ``generated/hps_aftc``;
-set ``AFTC_GENERATED_DIR`` to test another generation. The host tests skip
-only without a C compiler, the Cortex-M4F tests only without
-``arm-none-eabi-gcc`` or ``qemu-system-arm``.
+The generated code is taken from the committed ``generated/hps_aftc``; set
+``AFTC_GENERATED_DIR`` to test another generation. The host tests skip only
+without a C compiler, the Cortex-M4F tests only without ``arm-none-eabi-gcc``
+or ``qemu-system-arm``.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -21,16 +22,13 @@ import subprocess
 import numpy as np
 import pytest
 
-from aftc_sym import controller_step_function, paper_closed_loop
-from aftc_sym._controller_step import gain_vector
-from codegen._build import BuildError, find_compiler, CompilerNotFound
-from codegen._discrete_loop import discrete_closed_loop
+from aftc_sym import controller_step_function, discrete_closed_loop, paper_closed_loop
+from codegen._build import BuildError, CompilerNotFound, find_compiler
+from codegen.cli import main as aftc_main
 from codegen.embedded import (DOUBLE_RTOL, F32_BOUNDS, HEAP_SYMBOLS, HOST_CFLAGS, M4_DOUBLE_RTOL, build_host,
-                              build_m4, config_header, config_path, default_generated_dir, f32_violations,
-                              object_sizes, parse_output, run_host, run_qemu, sign_disagreements,
-                              trajectory_errors, undefined_symbols)
-from codegen.embedded.__main__ import main as embedded_main
-from codegen.embedded._toolchain import HERE as EMBEDDED_DIR
+                              build_m4, config_header, default_generated_dir, f32_violations, instructions_per_step,
+                              object_sizes, parse_output, run_host, run_qemu, sign_disagreements, trajectory_errors,
+                              undefined_symbols)
 
 CL = paper_closed_loop()
 GEN = os.environ.get("AFTC_GENERATED_DIR") or str(default_generated_dir(CL))
@@ -76,14 +74,14 @@ def m4(tmp_path_factory):
 
 def _subsample(tr, every):
     idx = np.r_[np.arange(0, tr.t.size - 1, every), tr.t.size - 1]
-    return type(tr)(t=tr.t[idx], x=tr.x[idx], z=tr.z[idx], s=tr.s[idx], u=tr.u[idx], b_hat=tr.b_hat[idx])
+    return type(tr)(t=tr.t[idx], x=tr.x[idx], u=tr.u[idx], s=tr.s[idx], xc={k: v[idx] for k, v in tr.xc.items()})
 
 
 # -- the configuration header -------------------------------------------------
 
 def test_config_header_is_current():
-    assert config_path(CL).read_text() == config_header(CL), \
-        "hps_aftc_config.h is stale: run `python -m codegen.embedded --write-config`"
+    text = (default_generated_dir(CL) / "hps_aftc_config.h").read_text()
+    assert text.endswith(config_header(CL)), "hps_aftc_config.h is stale: run `aftc codegen`"
 
 
 def _macro(text, name):
@@ -93,12 +91,14 @@ def _macro(text, name):
 
 
 def test_config_header_holds_the_papers_values(paper):
-    text = config_path(CL).read_text()
+    text = (default_generated_dir(CL) / "hps_aftc_config.h").read_text()
     values = lambda name: [float(v) for v in _macro(text, name).strip("{}").split(",")]  # noqa: E731
     s, law = paper.surface, paper.law
-    assert values("HPS_AFTC_K_PAPER")[:7] == [s["k1"], s["k2"], s["k3"], s["k4"], law["eta"], law["kappa0"],
-                                              law["kappa1"]]
-    assert values("HPS_AFTC_P_NOMINAL")[:5] == [paper.hps[k] for k in ("a", "b", "q", "h", "w")]
+    assert values("HPS_AFTC_K_DEFAULT")[:7] == [s["k1"], s["k2"], s["k3"], s["k4"], law["eta"], law["kappa0"],
+                                                law["kappa1"]]
+    assert values("HPS_AFTC_K_LOW") == [0.0] * 8 and values("HPS_AFTC_K_STRICT") == [1.0] * 8   # all gains > 0
+    assert values("HPS_AFTC_P_MODEL")[:5] == [paper.hps[k] for k in ("a", "b", "q", "h", "w")]
+    assert values("HPS_AFTC_P_PLANT") == values("HPS_AFTC_P_MODEL")
     assert values("HPS_AFTC_X0") == list(paper.x0)
     assert values("HPS_AFTC_XC0") == [0.0, 0.0, 0.0]                # z(0) = 0, b_hat(0) = 0
     assert [int(_macro(text, f"HPS_AFTC_{n}")) for n in ("NX", "NXC", "NU")] == [2, 3, 1]
@@ -119,7 +119,7 @@ def test_discrete_loop_matches_numpy_loop(paper):
         eq = s_["k1"] * sp(x1, s_["a1"]) + s_["k2"] * sp(x2, s_["a2"]) + s_["k3"] * x1 + s_["k4"] * x1 ** 3
         xn = math.hypot(x1, x2)
         u = -(paper.hps_f(t, x1, x2) + eq + law["eta"] * s + (b0 + b1 * xn) * np.sign(s))   # Eq. (29)
-        np.testing.assert_allclose([x1, x2, z, s, u, b0, b1], tr.as_table()[k, 1:], rtol=1e-9, atol=1e-11,
+        np.testing.assert_allclose([x1, x2, s, u, z, b0, b1], tr.as_table()[k, 1:], rtol=1e-9, atol=1e-11,
                                    err_msg=f"sample {k}")
         xc = xc + ts * np.array([eq, law["kappa0"] * abs(s), law["kappa1"] * abs(s) * xn])  # Eqs. (16), (30)-(31)
         rhs = lambda tt, y: np.array([y[1], paper.hps_f(tt, *y) + paper.hps_d(tt, *y) + u])  # noqa: E731
@@ -172,7 +172,8 @@ def test_host_float_within_documented_error(host, reference):
 @needs_cc
 def test_f32_bounds_detect_a_wrong_trajectory(host, reference):
     _, tr = host["float"]
-    bad = type(tr)(t=tr.t, x=tr.x + np.array([0.0, 2 * F32_BOUNDS["x2"]]), z=tr.z, s=tr.s, u=tr.u, b_hat=tr.b_hat)
+    x2_scale = np.max(np.abs(reference.x2))
+    bad = type(tr)(t=tr.t, x=tr.x + np.array([0.0, 2 * F32_BOUNDS["x2"] * x2_scale]), u=tr.u, s=tr.s, xc=tr.xc)
     assert any(v.startswith("x2") for v in f32_violations(bad, reference))
     assert sign_disagreements(reference, reference).sum() == 0
 
@@ -191,7 +192,7 @@ def test_host_replay_of_measurements_matches_controller_function(host, reference
 @needs_cc
 def test_main_host_rejects_bad_arguments(host):
     b, _ = host["double"]
-    for args in (["0"], ["10", "-1"], ["10", "abc"], ["1", "0.001", "2"]):
+    for args in (["0"], ["10", "-1"], ["10", "abc"], ["1", "0.001", "2"], ["1", "0.001", "2", "x"]):
         proc = subprocess.run([str(b.program), *args], capture_output=True, text=True, check=False)
         assert proc.returncode == 2 and "usage" in proc.stderr, args
 
@@ -199,7 +200,7 @@ def test_main_host_rejects_bad_arguments(host):
 _WRAPPER_PROGRAM = r"""
 #include <math.h>
 #include <stdio.h>
-#include "aftc_controller.h"
+#include "hps_aftc_controller.h"
 int main(void)
 {
     static hps_aftc_controller c;
@@ -225,15 +226,16 @@ int main(void)
 
 @needs_cc
 def test_wrapper_passes_gains_and_parameters_in_the_functions_order(tmp_path):
-    k = gain_vector(CL) * np.linspace(0.7, 1.4, gain_vector(CL).size)
+    k0 = CL.controller.gain_vector()
+    k = k0 * np.linspace(0.7, 1.4, k0.size)
     p = CL.plant.p_nominal * np.linspace(1.2, 0.8, CL.plant.n_params)
     ts, n = 2e-3, 25
     src = tmp_path / "wrapper_check.c"
     c_list = lambda v: ", ".join(repr(float(e)) for e in v)  # noqa: E731
     src.write_text(_WRAPPER_PROGRAM % dict(k=c_list(k), p=c_list(p), ts=ts, n=n))
     exe = tmp_path / "wrapper_check"
-    cmd = [find_compiler(), *HOST_CFLAGS, f"-I{GEN}", f"-I{EMBEDDED_DIR}", str(src),
-           str(EMBEDDED_DIR / "aftc_controller.c"), os.path.join(GEN, "hps_aftc_step.c"), "-lm", "-o", str(exe)]
+    cmd = [find_compiler(), *HOST_CFLAGS, f"-I{GEN}", str(src), os.path.join(GEN, "hps_aftc_controller.c"),
+           os.path.join(GEN, "hps_aftc_step.c"), "-lm", "-o", str(exe)]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise BuildError(proc.stderr)
@@ -244,7 +246,8 @@ def test_wrapper_passes_gains_and_parameters_in_the_functions_order(tmp_path):
     f = controller_step_function(CL)
     xc = np.zeros(3)
     for i in range(n):
-        out = f.call({"x": [-1.5 + 0.1 * i, 0.8 - 0.07 * i], "t": 0.01 * i, "xc": xc, "Ts": ts, "k": k, "p": p})
+        out = f.call({"x": [-1.5 + 0.1 * i, 0.8 - 0.07 * i], "t": 0.01 * i, "xc": xc, "Ts": ts, "k": k,
+                      "p_model": p})
         xc = np.asarray(out["xc_next"]).ravel()
         want = [float(out["u"]), float(out["s"]) if i % 2 else 0.0, *xc]
         np.testing.assert_allclose(got[i], want, rtol=1e-14, atol=1e-15, err_msg=f"sample {i}")
@@ -254,22 +257,27 @@ def test_wrapper_passes_gains_and_parameters_in_the_functions_order(tmp_path):
 # -- the command line -----------------------------------------------------------
 
 @needs_cc
-def test_embedded_command_host_only(capsys):
-    assert embedded_main(["--host-only", "--generated", GEN]) == 0
+def test_embedded_command_host_only(capsys, tmp_path):
+    gen = tmp_path / "generated"
+    shutil.copytree(GEN, gen / "hps_aftc")
+    report = tmp_path / "report.json"
+    assert aftc_main(["embedded", "--host-only", "--generated", str(gen), "--report", str(report)]) == 0
     out = capsys.readouterr().out
     assert "host double vs Python" in out and "all checks passed" in out
+    assert set(json.loads(report.read_text())) == {"hps_aftc"}
 
 
 @needs_cc
 def test_embedded_command_fails_on_a_perturbed_controller(tmp_path, capsys):
     # u off by 1e-9 (relative ~3e-11 of max |u|) must already break the 1e-12 check.
-    gen = tmp_path / "hps_aftc"
-    shutil.copytree(GEN, gen)
-    step = gen / "hps_aftc_step.c"
+    gen = tmp_path / "generated"
+    shutil.copytree(GEN, gen / "hps_aftc")
+    step = gen / "hps_aftc" / "hps_aftc_step.c"
     code = step.read_text()
     assert code.count("res[0][0]=") == 1
     step.write_text(code.replace("res[0][0]=", "res[0][0]=1e-9+"))
-    assert embedded_main(["--host-only", "--generated", str(gen)]) == 1
+    assert aftc_main(["embedded", "--host-only", "--generated", str(gen), "--report",
+                      str(tmp_path / "r.json")]) == 1
     assert "host double vs Python: u relative error" in capsys.readouterr().out
 
 
@@ -301,14 +309,30 @@ def test_m4_controller_objects(m4, precision):
     # The controller keeps no static state: everything lives in the caller's struct.
     assert all(s["data"] + s["bss"] == 0 for s in sizes.values())
     real = 8 if precision == "double" else 4
-    assert tr.info["sizeof_controller"] >= real * (3 + 3 + 8 + 9 + 1)   # xc, xc_next, k, p, ts
+    assert tr.info["sizeof_controller"] >= real * (3 + 3 + 8 + 9 + 1 + 2)   # xc, xc_next, k, p, ts, u_held, u_new
+
+
+@needs_m4
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_m4_instruction_count_is_measured(m4, precision):
+    _, tr = m4[precision]
+    count = instructions_per_step(tr.info["count"])
+    # The clock is calibrated on a loop of known length: QEMU's -icount shift=0 and the
+    # mps2-an386 processor clock (25 MHz) give one SysTick tick per 40 instructions.
+    assert count["instructions_per_tick"] == pytest.approx(40, rel=1e-3)
+    assert count["steps_counted"] == 1000
+    # float: the FPU does the arithmetic, libm the three trig calls and the powers;
+    # double: software floating point (the FPv4-SP-D16 has single precision only)
+    lo, hi = (200, 2000) if precision == "float" else (5000, 50000)
+    assert lo < count["instructions_per_step"] < hi
 
 
 def test_parse_output_rejects_truncated_or_failed_runs():
-    head = '# {"source": "x"}\nt,x1,x2,z,s,u,b0_hat,b1_hat\n0,1,2,3,4,5,6,7\n'
+    head = '# {"source": "x"}\nt,x1,x2,s,u,z,b0_hat,b1_hat\n0,1,2,3,4,5,6,7\n'
     with pytest.raises(ValueError, match="truncated"):
         parse_output(head)
     with pytest.raises(ValueError, match="reported"):
         parse_output(head + "# error: hps_aftc_controller_init: bad\n")
-    assert parse_output(head + "# end 1 samples\n").b_hat.tolist() == [[6.0, 7.0]]
+    tr = parse_output(head + "# end 1 samples\n")
+    assert tr.b_hat.tolist() == [[6.0, 7.0]] and tr.z.tolist() == [[5.0]] and tr.u.tolist() == [[4.0]]
 

@@ -41,6 +41,9 @@ def _lyap_largest(**kw):
 KWARGS_CALLS = {
     "simulate": [(_sim, None), (_sim_cvodes, {"reltol": 1e-8})],
     "paper_closed_loop": [(aftc_sym.paper_closed_loop, {"eta": 10.0})],
+    "build_model": [(aftc_sym.build_model, {"eta": 10.0})],
+    "ClosedLoop.with_options": [(lambda **kw: aftc_sym.paper_closed_loop().with_options(**kw), {"eta": 10.0})],
+    "Controller.replace": [(lambda **kw: aftc_sym.paper_closed_loop().controller.replace(**kw), {"rho": 0.1})],
     "reproduce": [(_reproduce, None)],
     "lyapunov_spectrum": [(_lyap_spectrum, {"params": {"h": 0.0}})],
     "largest_lyapunov_exponent": [(_lyap_largest, {"params": {"h": 0.0}})],
@@ -84,9 +87,16 @@ def test_unknown_keyword_is_rejected(name):
             call(**known)      # a known keyword goes through
 
 
+def _resolve(name):
+    obj = aftc_sym
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
 @pytest.mark.parametrize("name", sorted(KWARGS_CALLS))
 def test_options_are_keyword_only(name):
-    fn = getattr(aftc_sym, name)
+    fn = _resolve(name)
     params = list(inspect.signature(fn).parameters.values())
     positional = [p.name for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
     # at most the one subject positionally (simulate(cl, *, ...)); every option keyword-only

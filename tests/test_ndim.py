@@ -84,7 +84,7 @@ def _closed_loop(switch="sign"):
 
 def test_plant_and_closed_loop_sizes():
     cl = _closed_loop()
-    assert (cl.n, cl.nb, cl.nxa) == (2, 3, 9)
+    assert (cl.n, cl.layout.size_of("b_hat"), cl.nxa) == (2, 3, 9)
     assert cl.state_names == ("x1_0", "x1_1", "x2_0", "x2_1", "z_0", "z_1", "b0_hat", "b1_hat", "b2_hat")
     assert cl.name == "arm2_aftc"
 
@@ -93,9 +93,10 @@ def test_plant_and_closed_loop_sizes():
 def test_control_is_eq46_at_random_points(switch):
     cl = _closed_loop(switch)
     t, xa, p = ca.SX.sym("t"), ca.SX.sym("xa", cl.nxa), ca.SX.sym("p", cl.plant.n_params)
-    x1, x2, z, bh = cl.split(xa)
-    f, g, _ = cl.plant.expressions(x1, x2, t, p)
-    u, s = cl.law.control(x1, x2, z, bh, f, g)
+    parts = cl.split(xa)
+    x1, x2 = parts["x1"], parts["x2"]
+    ci = cl.control_inputs(t, x1, x2, {"z": parts["z"], "b_hat": parts["b_hat"]}, p, cl.law.numeric_gains())
+    u, s = cl.law.control(ci)
     fun = ca.Function("law2", [t, xa, p], [u, s, cl.law.adaptation(x1, x2, s)])
     rhs = cl.rhs_function()
     rng = np.random.default_rng(7)
@@ -112,7 +113,7 @@ def test_control_is_eq46_at_random_points(switch):
         # and the closed-loop rhs: X2' = F + D + G U, Z' = Eq. (44) integrand
         f_n, g_n, d_n = _fgd_np(tt, pt[0:2], pt[2:4])
         ref = np.concatenate([pt[2:4], f_n + d_n + g_n @ u_n, eq_n, bd_n])
-        np.testing.assert_allclose(np.asarray(rhs(tt, pt, cl.plant.p_nominal)).ravel(), ref,
+        np.testing.assert_allclose(np.asarray(rhs(tt, pt, cl.plant.p_nominal, cl.plant.p_nominal)).ravel(), ref,
                                    rtol=1e-12, atol=1e-11)
 
 

@@ -96,7 +96,8 @@ def _stage_sign_changes(rhs, xa, dt):
 
 def test_parameter_overrides_reach_plant_and_controller(paper):
     # d_0 changes the disturbance only (the controller never sees it): the state changes.
-    # h changes f, which the controller cancels: the state stays, u shifts by -(delta f).
+    # h changed in the plant and in the controller's model alike changes f, which the
+    # controller cancels: the state stays, u shifts by -(delta f).
     cl = paper_closed_loop(switch="boundary")
     dt, n = 1e-3, 500
     base_rhs, _ = paper.make_closed_loop_rhs("hps", "boundary", 0.01)
@@ -113,7 +114,7 @@ def test_parameter_overrides_reach_plant_and_controller(paper):
     base = simulate(cl, t_final=n * dt, dt=dt)
     assert np.abs(_augmented(base) - ref).max() > 1e-4
 
-    tr_h = simulate(cl, t_final=n * dt, dt=dt, params={"h": 9.0})
+    tr_h = simulate(cl, t_final=n * dt, dt=dt, params={"h": 9.0}, model_params={"h": 9.0})
     np.testing.assert_allclose(_augmented(tr_h), _augmented(base), rtol=0, atol=1e-12)
     delta_f = paper.hps_f(tr_h.t, tr_h.x[:, 0], tr_h.x[:, 1], dict(paper.hps, h=9.0)) - \
         paper.hps_f(tr_h.t, tr_h.x[:, 0], tr_h.x[:, 1])
@@ -141,14 +142,14 @@ def test_rhs_jacobian_is_finite_at_singular_points(plant, switch):
     cl = _closed_loop(plant, switch)
     rhs = cl.rhs_function()
     t, xa, p = ca.SX.sym("t"), ca.SX.sym("xa", cl.nxa), ca.SX.sym("p", cl.plant.n_params)
-    jac = ca.Function("rhs_jac", [t, xa, p], [ca.jacobian(rhs(t, xa, p), xa), ca.jacobian(rhs(t, xa, p), p)])
+    jac = ca.Function("rhs_jac", [t, xa, p], [ca.jacobian(rhs(t, xa, p, p), xa), ca.jacobian(rhs(t, xa, p, p), p)])
     for label, point in _special_points().items():
         for tt in (0.0, 0.37):
             jx, jp = (np.asarray(v) for v in jac(tt, point, cl.plant.p_nominal))
             assert np.all(np.isfinite(jx)), (label, tt, jx)
             assert np.all(np.isfinite(jp)), (label, tt, jp)
     out = cl.output_function()
-    jo = ca.Function("out_jac", [t, xa, p], [ca.jacobian(ca.vertcat(*out(t, xa, p)), xa)])
+    jo = ca.Function("out_jac", [t, xa, p], [ca.jacobian(ca.vertcat(*out(t, xa, p, p)), xa)])
     for label, point in _special_points().items():
         assert np.all(np.isfinite(np.asarray(jo(0.1, point, cl.plant.p_nominal)))), label
 
@@ -159,14 +160,14 @@ def test_rhs_jacobian_matches_finite_differences_of_numpy_rhs(plant, paper):
     cl = _closed_loop(plant, "boundary")
     rhs = cl.rhs_function()
     t, xa, p = ca.SX.sym("t"), ca.SX.sym("xa", cl.nxa), ca.SX.sym("p", cl.plant.n_params)
-    jac = ca.Function("rhs_jac", [t, xa, p], [ca.jacobian(rhs(t, xa, p), xa)])
+    jac = ca.Function("rhs_jac", [t, xa, p], [ca.jacobian(rhs(t, xa, p, p), xa)])
     np_rhs, _ = paper.make_closed_loop_rhs(plant, "boundary", 0.01)
     pt, tt = np.array([-0.8, 0.6, 0.05, 0.2, 0.1]), 0.4
     h = 1e-6
     fd = np.column_stack([(np_rhs(tt, pt + h * e) - np_rhs(tt, pt - h * e)) / (2 * h) for e in np.eye(5)])
     np.testing.assert_allclose(np.asarray(jac(tt, pt, cl.plant.p_nominal)), fd, rtol=1e-6, atol=1e-6)
     # and rhs values agree with the numpy rhs exactly up to rounding
-    np.testing.assert_allclose(np.asarray(rhs(tt, pt, cl.plant.p_nominal)).ravel(), np_rhs(tt, pt),
+    np.testing.assert_allclose(np.asarray(rhs(tt, pt, cl.plant.p_nominal, cl.plant.p_nominal)).ravel(), np_rhs(tt, pt),
                                rtol=1e-14, atol=1e-14)
 
 
@@ -208,7 +209,7 @@ def test_raw_cvodes_really_fails_on_sign_law():
     cl = paper_closed_loop(switch="sign")
     rhs = cl.rhs_function()
     t, xa, p = ca.SX.sym("t"), ca.SX.sym("xa", cl.nxa), ca.SX.sym("p", cl.plant.n_params)
-    dae = {"t": t, "x": xa, "p": p, "ode": rhs(t, xa, p)}
+    dae = {"t": t, "x": xa, "p": p, "ode": rhs(t, xa, p, p)}
     grid = np.arange(1, 151) * 0.01
     integ = ca.integrator("raw_sign", "cvodes", dae, 0.0, grid,
                           {"reltol": 1e-10, "abstol": 1e-12, "max_num_steps": 10000})
@@ -217,7 +218,7 @@ def test_raw_cvodes_really_fails_on_sign_law():
     # the same integrator on the boundary layer goes through
     clb = paper_closed_loop(switch="boundary")
     rhs_b = clb.rhs_function()
-    dae_b = {"t": t, "x": xa, "p": p, "ode": rhs_b(t, xa, p)}
+    dae_b = {"t": t, "x": xa, "p": p, "ode": rhs_b(t, xa, p, p)}
     integ_b = ca.integrator("raw_boundary", "cvodes", dae_b, 0.0, grid,
                             {"reltol": 1e-10, "abstol": 1e-12, "max_num_steps": 10000})
     assert np.all(np.isfinite(np.asarray(integ_b(x0=clb.initial_state(), p=clb.plant.p_nominal)["xf"])))
@@ -249,7 +250,7 @@ def test_actuator_limits_clip_the_law(paper):
     for _ in range(50):
         pt = np.concatenate([rng.uniform(-2, 2, 3), rng.uniform(0, 1, 2)])
         tt = rng.uniform(0, 10)
-        u, s = (float(np.asarray(v).item()) for v in out(tt, pt, cl.plant.p_nominal))
+        u, s = (float(np.asarray(v).item()) for v in out(tt, pt, cl.plant.p_nominal, cl.plant.p_nominal))
         u_ref, s_ref = control(tt, pt)
         assert s == pytest.approx(s_ref, rel=1e-14, abs=1e-15)
         assert u == pytest.approx(float(np.clip(u_ref, lo, hi)), rel=1e-13, abs=1e-13)

@@ -1,7 +1,7 @@
 """The SIMD batch kernel: generated from the SX graph, checked against CasADi's own evaluation.
 
 References are independent of the kernel: CasADi's virtual machine evaluating
-the symbolic RK4 step (``codegen._simd_kernel.reference_batch``, the time loop
+the symbolic RK4 step (``codegen.verify.reference_batch``, the time loop
 a CasADi ``fold``), whole trajectories of ``aftc_sym.simulate``, and numpy's
 ``isfinite``. Built without fast-math and with ``pow`` kept, the kernel repeats
 CasADi's operations one for one, so there the comparison is bit for bit.
@@ -18,9 +18,10 @@ import pytest
 
 from aftc_sym import AFTCLaw, ClosedLoop, NTSMSurface, Plant, paper_closed_loop, pendulum, simulate
 from codegen import SETTLE_TOL
-from codegen._generate import generate
-from codegen._simd_generate import generate_simd
-from codegen._simd_kernel import SimdBatch, StaleKernel, reference_batch, verify_simd
+from codegen._generation import generate
+from codegen.simd._generate import generate_simd
+from codegen.simd import SimdBatch, StaleKernel
+from codegen.verify import reference_batch, verify_simd
 
 STRICT = ("-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror")
 
@@ -167,12 +168,18 @@ def test_other_plants(make, cache):
     cl = make()
     x0 = _x0(13, seed=6, box=1.5, dim=2 * cl.n)
     xa, settle = reference_batch(cl, x0, t_final=0.8, dt=1e-3)
-    exact = SimdBatch(cl, portable=True, cheap_powers=False, cache_dir=cache)
+    # the general kernel (p_plant and p_model apart) repeats the reference's operations
+    exact = SimdBatch(cl, portable=True, cheap_powers=False, tie=False, cache_dir=cache)
     res = exact.batch(x0, t_final=0.8, dt=1e-3, progress=False)
+    assert res.info["tied"] is False
     np.testing.assert_array_equal(_final(res), _ref_final(cl, xa))
     np.testing.assert_array_equal(res.settle_time, settle)
-    fast = SimdBatch(cl, cache_dir=cache).batch(x0, t_final=0.8, dt=1e-3, progress=False)
-    assert _scaled_error(_final(fast), _ref_final(cl, xa), x0) < 1e-12
+    # the kernel for p_model = p_plant merges the plant's F with the controller's copy; CasADi
+    # simplifies the merged graph (G U with U = -G^-1 [...]), so the last bits may differ
+    for fast in (SimdBatch(cl, portable=True, cheap_powers=False, cache_dir=cache), SimdBatch(cl, cache_dir=cache)):
+        out = fast.batch(x0, t_final=0.8, dt=1e-3, progress=False)
+        assert out.info["tied"] is True
+        assert _scaled_error(_final(out), _ref_final(cl, xa), x0) < 1e-12
 
 
 def test_powers_get_cheaper_exact_forms():
@@ -197,23 +204,30 @@ def _sections(c_text):
     return once, step, traj
 
 
-def test_time_only_terms_are_hoisted(paper):
-    once, step, traj = _sections(generate_simd(paper).c)
-    # the three time functions of the plant at t, t + dt/2 and t + dt: once per step, not per trajectory
-    assert sum("cos(" in e for _, e in step) == 6 and sum("sin(" in e for _, e in step) == 3
+@pytest.mark.parametrize("tied", [False, True])
+def test_time_only_terms_are_hoisted(paper, tied):
+    once, step, traj = _sections(generate_simd(paper, tied=tied).c)
+    # the three time functions of the plant at t, t + dt/2 and t + dt: once per step, not per trajectory;
+    # the general kernel also has the controller's own h cos(w t) (its p_model), the tied one merges it
+    assert sum("cos(" in e for _, e in step) == (6 if tied else 9) and sum("sin(" in e for _, e in step) == 3
     assert any("(c" in e and "/" in e for _, e in once)               # dt/2, dt/6
     # nothing in the trajectory loop could have been computed outside it
     for name, expr in traj:
-        assert re.search(r"\bx_\d+\[j\]|\bq_\d+\[j\]|\bw\d+\b", expr), (name, expr)
+        assert re.search(r"\bx_\d+\[j\]|\b[qm]_\d+\[j\]|\bw\d+\b", expr), (name, expr)
     for _, expr in step:
         assert "[j]" not in expr and not re.search(r"\bw\d+\b", expr)
 
 
 def test_varying_frequency_moves_its_cosine_into_the_loop(paper):
-    _, step, traj = _sections(generate_simd(paper, varying=("w",)).c)
+    _, step, traj = _sections(generate_simd(paper, varying=("w",), tied=True).c)
     # h cos(w t) now depends on the trajectory; the disturbance's sin(3t), cos(2t) stay hoisted
     assert sum("cos(" in e for _, e in step) == 3 and sum("sin(" in e for _, e in step) == 3
     assert sum("cos(" in e for _, e in traj) >= 3
+    # a plant frequency that varies leaves the controller's model (shared) hoisted, and vice versa
+    _, step, traj = _sections(generate_simd(paper, varying=("w",)).c)
+    assert sum("cos(" in e for _, e in step) == 6 and sum("cos(" in e for _, e in traj) >= 3
+    _, step, traj = _sections(generate_simd(paper, varying_model=("w",)).c)
+    assert sum("cos(" in e for _, e in step) == 6 and any("m_0[j]" in e for _, e in traj)
 
 
 def _cc():
@@ -341,13 +355,13 @@ def test_inputs_are_checked(native):
         native.batch(np.zeros((3, 3)), t_final=0.01, dt=1e-3, progress=False)
     with pytest.raises(ValueError, match="whole multiple of dt"):
         native.batch(np.zeros((1, 2)), t_final=0.0105, dt=1e-3, progress=False)
-    with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['zz'\]"):
+    with pytest.raises(ValueError, match=r"unknown plant parameter\(s\) \['zz'\]"):
         native.batch(np.zeros((1, 2)), t_final=0.01, dt=1e-3, params={"zz": 1.0}, progress=False)
-    with pytest.raises(ValueError, match=r"params must be None, a dict, or have shape \(2, 9\)"):
+    with pytest.raises(ValueError, match=r"plant params must be None, a dict, or have shape \(2, 9\)"):
         native.batch(np.zeros((2, 2)), t_final=0.01, dt=1e-3, params=np.ones((2, 3)), progress=False)
     with pytest.raises(ValueError, match=r"history\['index'\] must be distinct"):
         native.batch(np.zeros((2, 2)), t_final=0.01, dt=1e-3, history={"index": [2]}, progress=False)
-    with pytest.raises(TypeError, match="unknown key"):
+    with pytest.raises(ValueError, match="unknown key"):
         native.batch(np.zeros((2, 2)), t_final=0.01, dt=1e-3, history={"index": [0], "stride": 2}, progress=False)
     with pytest.raises(ValueError, match="threads must be an integer >= 1"):
         native.batch(np.zeros((2, 2)), t_final=0.01, dt=1e-3, threads=0, progress=False)
@@ -388,7 +402,7 @@ def test_result_info_and_save(native, tmp_path):
 @pytest.fixture(scope="module")
 def folder(paper, tmp_path_factory):
     out = tmp_path_factory.mktemp("generated")
-    manifest = generate(paper, out, generators=["codegen._simd_generate:simd_generator"])
+    manifest = generate(paper, out, generators=["codegen.simd._generate:simd_generator"])
     assert sorted(manifest["files"]) == ["hps_aftc_simd.c", "hps_aftc_simd.h"]
     return out / "hps_aftc"
 
@@ -398,7 +412,7 @@ def test_generated_files_carry_the_folder_header_and_are_deterministic(paper, fo
     assert text.startswith("/* hps_aftc_simd.c -- generated by aftc ")
     assert re.search(r"Model hps_aftc, SHA-256 of its functions and generation options:\n \*   [0-9a-f]{64}", text)
     assert "simd generator" in text.splitlines()[0]
-    generate(paper, tmp_path, generators=["codegen._simd_generate:simd_generator"])
+    generate(paper, tmp_path, generators=["codegen.simd._generate:simd_generator"])
     for name in ("hps_aftc_simd.c", "hps_aftc_simd.h"):
         assert (tmp_path / "hps_aftc" / name).read_bytes() == (folder / name).read_bytes()
 

@@ -1,4 +1,4 @@
-"""``codegen._verify``: the comparisons pass on the generated code and fail on a wrong one."""
+"""``codegen.verify``: the comparisons pass on the generated code and fail on a wrong one."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 
 from aftc_sym import paper_closed_loop
 from codegen import CompiledModel
-from codegen._verify import (RTOL, compare_arrays, compare_signals, function_points, run_verify, verify_functions,
+from codegen.verify import (RTOL, compare_arrays, compare_signals, function_points, run_verify, verify_functions,
                              verify_trajectory)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -46,11 +46,12 @@ def test_verify_covers_every_generated_function_and_section(report):
 
 def test_awkward_points_are_awkward():
     cl = paper_closed_loop()
-    pts = {label: (x, z) for label, x, _, z, _ in function_points(cl, 0)}
+    pts = {label: (x, xc) for label, x, _, xc in function_points(cl, 0)}
     assert np.all(pts["x = 0"][0] == 0)
     assert pts["x1 = 0"][0][0] == 0 and pts["x2 = 0"][0][1] == 0
-    x, z = pts["s = 0"]
-    assert x[1] + z[0] == 0          # s = x2 + z, Eq. (16)
+    x, xc = pts["s = 0"]
+    assert x[1] + xc[0] == 0          # s = x2 + z, Eq. (16)
+    assert np.all(pts["t = 0, b_hat = 0"][1][1:] == 0)
     assert max(np.max(np.abs(x)) for label, x, *_ in function_points(cl, 0) if label.startswith("|x|")) == 1e6
 
 

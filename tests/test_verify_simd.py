@@ -3,37 +3,39 @@
 import numpy as np
 
 from aftc_sym import paper_closed_loop
-from codegen._verify import run_verify
+from codegen.verify import run_verify
 
 
 def test_simd_section_rows_pass_and_cover_every_final_quantity():
     rep = run_verify(paper_closed_loop(), points=5, cvodes=False, simd_trajectories=64,
-                     sections=["codegen._verify_simd:simd_sections"])
+                     sections=["codegen.verify._simd:simd_sections"])
     names = [r.name.split(": ")[1] for r in rep.rows]
-    assert names == ["x1", "x2", "b0_hat", "b1_hat", "settle_time"]
+    # the committed (general) kernel and the kernel for p_model = p_plant, every state and the settle times
+    assert names == ["x1", "x2", "z", "b0_hat", "b1_hat", "settle_time"] * 2
+    assert sum("(tied)" in r.name for r in rep.rows) == 6
     assert rep.passed
     assert all(r.n == 64 for r in rep.rows)
 
 
 def test_simd_section_can_be_skipped():
     rep = run_verify(paper_closed_loop(), points=5, cvodes=False, simd_trajectories=0,
-                     sections=["codegen._verify_simd:simd_sections"])
+                     sections=["codegen.verify._simd:simd_sections"])
     assert rep.rows == []
 
 
 def test_simd_section_fails_when_the_kernel_is_wrong(monkeypatch):
     # A kernel whose final states are off by 1e-9 of their scale must fail the 1e-12 check.
-    from codegen import _simd_kernel
+    from codegen.simd import _batch as simd_batch
 
-    real = _simd_kernel.SimdBatch.batch
+    real = simd_batch.SimdBatch.batch
 
     def skewed(self, x0, **kw):
         res = real(self, x0, **kw)
         res.x_final = res.x_final + 1e-9 * np.linalg.norm(x0, axis=1)[:, None]
         return res
 
-    monkeypatch.setattr(_simd_kernel.SimdBatch, "batch", skewed)
+    monkeypatch.setattr(simd_batch.SimdBatch, "batch", skewed)
     rep = run_verify(paper_closed_loop(), points=5, cvodes=False, simd_trajectories=32,
-                     sections=["codegen._verify_simd:simd_sections"])
+                     sections=["codegen.verify._simd:simd_sections"])
     failed = {r.name.split(": ")[1] for r in rep.failures()}
     assert {"x1", "x2"} <= failed

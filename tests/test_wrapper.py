@@ -12,7 +12,7 @@ import pytest
 import aftc_sym
 from aftc_sym import ParameterError, controller_step_function, paper_closed_loop
 from codegen import SETTLE_TOL, CompiledModel, CompilerNotFound, ShapeError, generate
-from codegen import _wrapper
+from codegen.casadi_c import _wrapper
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
@@ -154,15 +154,15 @@ def test_settle_time_is_nan_when_the_state_is_still_moving(model):
 def test_shape_errors_name_argument_expected_and_received(model):
     with pytest.raises(ShapeError, match=r"x0 must have shape \(N, 2\).*got \(3, 3\)"):
         model.batch(np.zeros((3, 3)), t_final=0.1, dt=1e-3)
-    with pytest.raises(ShapeError, match=r"params must have shape \(2, 9\).*got \(2, 8\)"):
+    with pytest.raises(ShapeError, match=r"plant params must have shape \(2, 9\).*got \(2, 8\)"):
         model.batch(np.zeros((2, 2)), t_final=0.1, dt=1e-3, params=np.ones((2, 8)))
-    with pytest.raises(ShapeError, match=r"params\['h'\] must be a scalar or have shape \(2,\), got \(3,\)"):
+    with pytest.raises(ShapeError, match=r"plant params\['h'\] must be a scalar or have shape \(2,\), got \(3,\)"):
         model.batch(np.zeros((2, 2)), t_final=0.1, dt=1e-3, params={"h": [1, 2, 3]})
     with pytest.raises(ShapeError, match=r"hps_aftc_step: input 'x' must have shape \(2, 1\) or \(2,\), got \(3,\)"):
         model.controller_step([1, 2, 3], 0.0, [0, 0, 0], 1e-3)
     with pytest.raises(ShapeError, match=r"input 'xa' must have shape \(5, 1\) or \(5,\), got \(2, 2\)"):
         model.rk4_step(0.0, np.zeros((2, 2)))
-    with pytest.raises(ParameterError, match=r"unknown parameter 'hh'.*known: \['a'"):
+    with pytest.raises(ParameterError, match=r"unknown plant parameter 'hh'.*known: \['a'"):
         model.batch(np.zeros((1, 2)), t_final=0.1, dt=1e-3, params={"hh": 1.0})
     with pytest.raises(ParameterError, match="x0 must be finite"):
         model.batch(np.array([[np.nan, 0.0]]), t_final=0.1, dt=1e-3)

@@ -33,15 +33,20 @@ _WORK = re.compile(r"if \(sz_(w|iw)\) \*sz_\1 = (\d+);")
 
 
 def generated_step(cl, passes) -> str:
-    """C of ``cl.rk4_step_function()`` as ``bench_rk4``, the driver appended."""
-    from codegen._c_rewrite import make_helpers_static, rewrite_third_powers
+    """C of ``cl.rk4_step_function()`` as ``bench_rk4(t, xa, p, dt)``, the driver appended.
+
+    The benchmark's controller knows the plant exactly, so the step is taken
+    with one parameter vector for the plant and the controller's model.
+    """
+    from codegen.casadi_c._c_rewrite import make_helpers_static, rewrite_third_powers
 
     step = cl.rk4_step_function()
-    ins = step.sx_in()
-    outs = step.call(ins)
+    t, xa, p, dt = (ca.SX.sym(n, step.sparsity_in(n)) for n in ("t", "xa", "p_plant", "dt"))
+    ins = [t, xa, p, dt]
+    outs = [step(t, xa, p, p, dt)]
     if "cse" in passes:
         outs = ca.cse(outs)
-    f = ca.Function("bench_rk4", ins, outs, step.name_in(), step.name_out())
+    f = ca.Function("bench_rk4", ins, outs, ["t", "xa", "p", "dt"], step.name_out())
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator("bench_rk4.c", {"with_header": False, "casadi_real": "double",
                                               "casadi_int": "long long int"})

@@ -29,9 +29,10 @@ def casadi_fold_map(cl, n_traj: int, n_steps: int, threads: int) -> ca.Function:
     step = cl.rk4_step_function()
     xa = ca.SX.sym("xa", step.size1_in("xa"))
     t = ca.SX.sym("t")
-    p = ca.SX.sym("p", step.size1_in("p"))
+    p = ca.SX.sym("p", step.size1_in("p_plant"))
     dt = ca.SX.sym("dt")
-    body = ca.Function(f"{cl.name}_vm_body", [xa, t, p, dt], [step(t=t, xa=xa, p=p, dt=dt)["xa_next"]],
+    # the benchmark's controller knows the plant exactly: one vector for p_plant and p_model
+    body = ca.Function(f"{cl.name}_vm_body", [xa, t, p, dt], [step(t=t, xa=xa, p_plant=p, p_model=p, dt=dt)["xa_next"]],
                        ["xa", "t", "p", "dt"], ["xa_next"])
     folded = body.fold(n_steps)
     # Inputs 1..3 (time grid, p, dt) are shared by every trajectory ("reduced").
@@ -76,7 +77,7 @@ class CasadiVM(Peer):
         def work():
             xa = xa0
             for k in range(n_steps):
-                xa = fn(k * dt, xa, p, dt)
+                xa = fn(k * dt, xa, p, p, dt)
             return RunResult(np.asarray(xa).T.copy(), None)
 
         return work

@@ -1,21 +1,32 @@
 """Read the C example's printed trajectory and measure how far it is from another one.
 
-The C programs print a JSON comment line, the column line
-``t,x1,x2,z,s,u,b0_hat,b1_hat`` (the order of :meth:`Trajectory.columns`),
-one row per sample with ``%.17g`` (exact for double and float) and a closing
-``# end N samples`` line, so a truncated run is detected rather than compared.
+The C programs print a JSON comment line, the column line (the order of
+:meth:`Trajectory.columns`: ``t``, the state, ``s``, ``u``, the controller's
+blocks, the reference), one row per sample with ``%.17g`` (exact for double
+and float) and a closing ``# end N samples`` line, so a truncated run is
+detected rather than compared. Other comment lines (``# count``) carry extra
+measurements and are returned in ``info``.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 
 import numpy as np
 
-from aftc_sym import Trajectory
+from aftc_sym import ParameterError, Trajectory
 
 __all__ = ["ColumnError", "parse_output", "sign_disagreements", "trajectory_errors"]
+
+
+def _family(col: str) -> str:
+    """The block a column belongs to: ``x1_0`` -> ``x1``, ``b1_hat`` -> ``b_hat``, ``z`` -> ``z``."""
+    if re.fullmatch(r"b\d+_hat", col):
+        return "b_hat"
+    m = re.fullmatch(r"([a-z][a-z0-9]*?)(?:_\d+)?", col)
+    return m.group(1) if m else col
 
 
 def parse_output(text: str) -> Trajectory:
@@ -23,8 +34,8 @@ def parse_output(text: str) -> Trajectory:
 
     Examples
     --------
-    >>> tr = parse_output('# {"source": "demo"}\\nt,x1,x2,z,s,u,b0_hat,b1_hat\\n'
-    ...                   '0,-2,1,0,1,28.5,0,0\\n# end 1 samples\\n')
+    >>> tr = parse_output('# {"source": "demo"}\\nt,x1,x2,s,u,z,b0_hat,b1_hat\\n'
+    ...                   '0,-2,1,1,28.5,0,0,0\\n# end 1 samples\\n')
     >>> tr.info["source"], float(tr.u[0, 0]), tr.b_hat.shape
     ('demo', 28.5, (1, 2))
     """
@@ -32,30 +43,33 @@ def parse_output(text: str) -> Trajectory:
     comments = [ln for ln in lines if ln.startswith("#")]
     errors = [ln for ln in comments if ln.startswith("# error")]
     if errors:
-        raise ValueError(f"the C program reported: {errors[0][2:]}")
+        raise ParameterError(f"the C program reported: {errors[0][2:]}")
     if not comments or not comments[0].startswith("# {"):
-        raise ValueError("output does not start with the JSON comment line; is this main_host/main_m4 output?")
+        raise ParameterError("output does not start with the JSON comment line; is this main_host/main_m4 output?")
     info = json.loads(comments[0][2:])
+    for ln in comments[1:]:
+        m = re.match(r"# (\w+) (\{.*\})$", ln)
+        if m:
+            info[m.group(1)] = json.loads(m.group(2))
     header_at = next((i for i, ln in enumerate(lines) if ln.startswith("t,")), None)
     if header_at is None:
-        raise ValueError("output has no column line starting with 't,'")
+        raise ParameterError("output has no column line starting with 't,'")
     columns = lines[header_at].split(",")
     rows = [ln for ln in lines[header_at + 1 :] if not ln.startswith("#")]
     end = [ln for ln in comments if ln.startswith("# end ")]
     if not end:
-        raise ValueError(f"output is truncated: no '# end' line after {len(rows)} rows")
+        raise ParameterError(f"output is truncated: no '# end' line after {len(rows)} rows")
     table = np.array([[float(v) for v in row.split(",")] for row in rows], dtype=float).reshape(-1, len(columns))
-    col = {name: table[:, i] for i, name in enumerate(columns)}
-    n = sum(1 for c in columns if c == "z" or c.startswith("z_"))
-
-    def pick(base):
-        return np.column_stack([col[c] for c in columns if c == base or c.startswith(base + "_")])
-
-    b_hat = np.column_stack([col[c] for c in columns if c.startswith("b") and c.endswith("_hat")])
-    x = np.hstack([pick("x1"), pick("x2")])
-    if x.shape[1] != 2 * n:
-        raise ValueError(f"columns {columns} do not describe a state of dimension 2n = {2 * n}")
-    return Trajectory(t=col["t"], x=x, z=pick("z"), s=pick("s"), u=pick("u"), b_hat=b_hat, info=info)
+    groups: dict = {}
+    for i, c in enumerate(columns[1:], start=1):
+        groups.setdefault(_family(c), []).append(i)
+    pick = {k: table[:, v] for k, v in groups.items()}
+    x = np.hstack([pick.pop("x1"), pick.pop("x2")])
+    u, s = pick.pop("u"), pick.pop("s")
+    ref = None
+    if "r" in pick:
+        ref = np.hstack([pick.pop("r"), pick.pop("rd"), pick.pop("rdd")])
+    return Trajectory(t=table[:, 0], x=x, u=u, s=s, xc=pick, info=info, ref=ref)
 
 
 @dataclass(frozen=True)
@@ -76,7 +90,9 @@ def trajectory_errors(a: Trajectory, ref: Trajectory) -> list:
     nothing.
     """
     if a.t.shape != ref.t.shape:
-        raise ValueError(f"trajectories have {a.t.size} and {ref.t.size} samples")
+        raise ParameterError(f"trajectories have {a.t.size} and {ref.t.size} samples")
+    if a.columns() != ref.columns():
+        raise ParameterError(f"trajectories have different columns: {a.columns()} and {ref.columns()}")
     A, R = a.as_table(), ref.as_table()
     out = []
     for i, name in enumerate(ref.columns()):

@@ -1,10 +1,11 @@
-"""Build the C example for the host and for the Cortex-M4F, and run it (natively or under QEMU).
+"""Build a model folder's C loop for the host and for the Cortex-M4F, and run it (natively or under QEMU).
 
-Every build compiles the generated controller step (``<model>_step.c``, or
-``<model>_step_f32.c`` for single precision) and the static-work wrapper
-(``aftc_controller.c``) to their own objects first, so that their symbols
+Every build compiles the generated controller step (``<m>_step.c``, or
+``<m>_step_f32.c`` for single precision) and the generated static-work wrapper
+(``<m>_controller.c``) to their own objects first, so that their symbols
 (``nm -u``) and sizes (``arm-none-eabi-size``) can be inspected, then links
-them with the C plant and a ``main``.
+them with the generated plant and loop (``<m>_plant.c``, ``<m>_loop.c``) and
+a model-independent ``main`` of this folder.
 """
 
 from __future__ import annotations
@@ -15,11 +16,15 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .._build import CompilerNotFound, BuildError, find_compiler
+from aftc_sym import ParameterError
+from aftc_sym._validate import check_int
+
+from .._build import BuildError, CompilerNotFound, find_compiler
+from .._generation import StaleGenerated
 
 __all__ = ["Build", "HOST_CFLAGS", "M4_ARCH_FLAGS", "M4_CFLAGS", "PRECISIONS", "QEMU_ARGS", "ToolNotFound",
-           "build_host", "build_m4", "default_generated_dir", "find_tool", "object_sizes", "run_host", "run_qemu",
-           "stack_usage", "undefined_symbols"]
+           "build_host", "build_m4", "default_generated_dir", "find_tool", "model_defines", "object_sizes",
+           "run_host", "run_qemu", "stack_usage", "undefined_symbols"]
 
 HERE = Path(__file__).resolve().parent
 
@@ -29,14 +34,15 @@ HOST_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
 M4_ARCH_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16")
 #: newlib with semihosting (rdimon); one section per function so the linker drops what is unused.
 M4_CFLAGS = M4_ARCH_FLAGS + ("--specs=rdimon.specs",) + HOST_CFLAGS + ("-ffunction-sections", "-fdata-sections")
-#: QEMU's MPS2 board with a Cortex-M4F (AN386); semihosting output goes to QEMU's stdout.
-QEMU_ARGS = ("-M", "mps2-an386", "-nographic", "-semihosting-config", "enable=on,target=native")
+#: QEMU's MPS2 board with a Cortex-M4F (AN386); semihosting output goes to QEMU's stdout. With
+#: -icount shift=0 each guest instruction advances virtual time by 1 ns (instruction counts, see main_m4.c).
+QEMU_ARGS = ("-M", "mps2-an386", "-nographic", "-semihosting-config", "enable=on,target=native",
+             "-icount", "shift=0")
 
-#: precision -> (suffix of the generated step's file name, extra C flags)
-PRECISIONS = {"double": ("", ()), "float": ("_f32", ("-DHPS_AFTC_F32",))}
+#: precision -> suffix of the generated step's file name
+PRECISIONS = {"double": "", "float": "_f32"}
 
 _INSTALL_HINT = "Debian/Ubuntu: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm"
-_SUPPORT = ("aftc_controller.c", "hps_loop.c", "plant_hps.c")
 
 
 class ToolNotFound(CompilerNotFound):
@@ -46,6 +52,12 @@ class ToolNotFound(CompilerNotFound):
 def default_generated_dir(cl) -> Path:
     """The committed generated code of ``cl``: ``generated/<model>`` at the top of the source tree."""
     return HERE.parents[1] / "generated" / cl.name
+
+
+def model_defines(model: str, precision: str) -> tuple:
+    """The ``-D`` flags that select a model folder (and its precision) for the model-independent mains."""
+    return (f"-DAFTC_MODEL={model}", f'-DAFTC_LOOP_HEADER="{model}_loop.h"') + \
+        ((f"-D{model.upper()}_F32",) if precision == "float" else ())
 
 
 def find_tool(name: str) -> str:
@@ -73,64 +85,71 @@ def _run_checked(cmd: list) -> None:
         raise BuildError(f"command failed ({' '.join(map(str, cmd))}):\n{proc.stdout}{proc.stderr}")
 
 
-def _generated_step(gen_dir: Path, model: str, precision: str) -> Path:
+def _generated(gen_dir: Path, model: str, precision: str) -> dict:
     if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {tuple(PRECISIONS)}, got {precision!r}")
-    src = Path(gen_dir) / f"{model}_step{PRECISIONS[precision][0]}.c"
-    if not src.is_file():
-        raise FileNotFoundError(f"generated controller {src} not found; run `aftc codegen --out "
-                                f"{Path(gen_dir).parent}` first")
-    return src
+        raise ParameterError(f"precision must be one of {tuple(PRECISIONS)}, got {precision!r}")
+    files = {"step": Path(gen_dir) / f"{model}_step{PRECISIONS[precision]}.c",
+             "wrapper": Path(gen_dir) / f"{model}_controller.c",
+             "plant": Path(gen_dir) / f"{model}_plant.c",
+             "loop": Path(gen_dir) / f"{model}_loop.c"}
+    for src in files.values():
+        if not src.is_file():
+            raise StaleGenerated(f"generated file {src} not found; run `aftc codegen --out {Path(gen_dir).parent}` "
+                                 "for this model first")
+    return files
 
 
 def _build(cc: str, flags: tuple, link: tuple, gen_dir: Path, build_dir: Path, *, model: str, precision: str,
            main: str, extra_sources: tuple, obj_flags: tuple = (), stem: str, target: str, suffix: str = "") -> Build:
     gen_dir = Path(gen_dir).resolve()
-    step_c = _generated_step(gen_dir, model, precision)
+    src = _generated(gen_dir, model, precision)
     build_dir = Path(build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
-    flags = tuple(flags) + PRECISIONS[precision][1]
+    flags = tuple(flags) + model_defines(model, precision)
     inc = (f"-I{gen_dir}", f"-I{HERE}")
+    stem = f"{model}_{stem}"
     step_o = build_dir / f"{stem}_step.o"
     wrap_o = build_dir / f"{stem}_controller.o"
     commands = [
-        [cc, *flags, *obj_flags, *inc, "-c", str(step_c), "-o", str(step_o)],
-        [cc, *flags, *obj_flags, *inc, "-c", str(HERE / "aftc_controller.c"), "-o", str(wrap_o)],
+        [cc, *flags, *obj_flags, *inc, "-c", str(src["step"]), "-o", str(step_o)],
+        [cc, *flags, *obj_flags, *inc, "-c", str(src["wrapper"]), "-o", str(wrap_o)],
     ]
     program = build_dir / f"{stem}{suffix}"
-    commands.append([cc, *flags, *inc, *[str(HERE / s) for s in (main, *extra_sources, *_SUPPORT[1:])],
-                     str(wrap_o), str(step_o), *link, "-o", str(program)])
+    commands.append([cc, *flags, *inc, *[str(HERE / s) for s in (main, *extra_sources)], str(src["loop"]),
+                     str(src["plant"]), str(wrap_o), str(step_o), *link, "-o", str(program)])
     for cmd in commands:
         _run_checked(cmd)
     return Build(program, {"step": step_o, "wrapper": wrap_o}, commands, precision, target)
 
 
 def build_host(gen_dir, build_dir, *, model: str = "hps_aftc", precision: str = "double",
-               cc: str | None = None) -> Build:
+               cc: str | None = None, extra_flags=()) -> Build:
     """Compile ``main_host`` with :data:`HOST_CFLAGS` (``-Werror``: any warning fails the build).
 
     Examples
     --------
     >>> build_host("no-such-folder", "build")   # doctest: +IGNORE_EXCEPTION_DETAIL
     Traceback (most recent call last):
-    FileNotFoundError: generated controller .../no-such-folder/hps_aftc_step.c not found; ...
+    codegen._generation.StaleGenerated: generated file .../no-such-folder/hps_aftc_step.c not found; ...
     """
-    return _build(find_compiler(cc), HOST_CFLAGS, ("-lm",), gen_dir, build_dir, model=model,
+    return _build(find_compiler(cc), HOST_CFLAGS + tuple(extra_flags), ("-lm",), gen_dir, build_dir, model=model,
                   precision=precision, main="main_host.c", extra_sources=(), stem=f"host_{precision}",
                   target="host")
 
 
 def build_m4(gen_dir, build_dir, *, model: str = "hps_aftc", precision: str = "double",
-             print_every: int = 1) -> Build:
+             print_every: int = 1, t_final: float = 10.0, ts: float = 1e-3, count_from: int = 1000,
+             count_n: int = 1000) -> Build:
     """Cross-compile ``main_m4`` for the Cortex-M4F (``m4.ld``, own start-up, newlib semihosting).
 
     The controller objects are also compiled with ``-fstack-usage`` (``.su``
     files beside them, see :func:`stack_usage`).
     """
-    if isinstance(print_every, bool) or not isinstance(print_every, int) or print_every < 1:
-        raise ValueError(f"print_every must be an integer >= 1, got {print_every!r}")
+    print_every = check_int("print_every", print_every, low=1)
     cc = find_tool("arm-none-eabi-gcc")
-    flags = M4_CFLAGS + (f"-DHPS_M4_PRINT_EVERY={print_every}",)
+    flags = M4_CFLAGS + (f"-DAFTC_M4_PRINT_EVERY={print_every}", f"-DAFTC_M4_T_FINAL={float(t_final)!r}",
+                         f"-DAFTC_M4_TS={float(ts)!r}", f"-DAFTC_M4_COUNT_FROM={int(count_from)}",
+                         f"-DAFTC_M4_COUNT_N={int(count_n)}")
     link = ("-nostartfiles", "-T", str(HERE / "m4.ld"), "-Wl,--gc-sections", "-lm")
     return _build(cc, flags, link, gen_dir, build_dir, model=model, precision=precision, main="main_m4.c",
                   extra_sources=("startup_m4.c",), obj_flags=("-fstack-usage",), stem=f"m4_{precision}",

@@ -11,7 +11,7 @@ MEMORY
     STACK (rw)  : ORIGIN = 0x20000000, LENGTH = 4M
 }
 
-ENTRY(hps_m4_reset_handler)
+ENTRY(aftc_m4_reset_handler)
 __stack_top = ORIGIN(STACK) + LENGTH(STACK);
 
 SECTIONS

@@ -14,8 +14,8 @@ extern uint32_t __stack_top, __bss_start__, __bss_end__;
 
 #define SCB_CPACR (*(volatile uint32_t *)0xE000ED88u)
 
-void hps_m4_reset_handler(void);
-void hps_m4_fault_handler(void);
+void aftc_m4_reset_handler(void);
+void aftc_m4_fault_handler(void);
 void _init(void);
 void _fini(void);
 
@@ -39,12 +39,12 @@ static void semihosting_fail(void)
     }
 }
 
-void hps_m4_fault_handler(void)
+void aftc_m4_fault_handler(void)
 {
     semihosting_fail();
 }
 
-void hps_m4_reset_handler(void)
+void aftc_m4_reset_handler(void)
 {
     uint32_t *p;
     SCB_CPACR |= 0xFu << 20;   /* CP10 and CP11 full access: bits 20-23 */
@@ -60,10 +60,10 @@ void hps_m4_reset_handler(void)
 typedef union {
     const void *stack;
     void (*handler)(void);
-} hps_m4_vector;
+} aftc_m4_vector;
 
-__attribute__((section(".vectors"), used)) static const hps_m4_vector vectors[] = {
-    {.stack = &__stack_top}, {.handler = hps_m4_reset_handler}, {.handler = hps_m4_fault_handler},
-    {.handler = hps_m4_fault_handler}, {.handler = hps_m4_fault_handler}, {.handler = hps_m4_fault_handler},
-    {.handler = hps_m4_fault_handler},
+__attribute__((section(".vectors"), used)) static const aftc_m4_vector vectors[] = {
+    {.stack = &__stack_top}, {.handler = aftc_m4_reset_handler}, {.handler = aftc_m4_fault_handler},
+    {.handler = aftc_m4_fault_handler}, {.handler = aftc_m4_fault_handler}, {.handler = aftc_m4_fault_handler},
+    {.handler = aftc_m4_fault_handler},
 };

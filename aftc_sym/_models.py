@@ -1,0 +1,261 @@
+"""Models by name: the built-in ones, a user's ``PATH.py:FUNCTION``, and a picklable spec of either.
+
+Every command of the toolkit takes a model the same way:
+
+* a built-in name (:data:`MODELS`: ``hps`` is the paper's example, ``pendulum``
+  a plant with an input gain other than 1);
+* ``PATH.py:FUNCTION`` -- a Python file whose function (no arguments) returns
+  an :class:`~aftc_sym.ClosedLoop` built with the public API (``PATH.py``
+  alone means the function ``model``).
+
+On top of the model's own choices, controller options (gains, switching law,
+regressors, actuator limits), default plant and model parameters and the name
+can be changed. :class:`ModelSpec` records all of it as plain data, so that a
+model can be rebuilt in another process (a ``Plant`` holds Python functions,
+which do not pickle; a spec does) and written into a manifest.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import sys
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+from ._closed_loop import ClosedLoop
+from ._errors import ModelError
+from ._law import AFTCLaw
+from ._plants import hps, pendulum
+from ._surface import NTSMSurface
+
+__all__ = ["MODELS", "ModelEntry", "ModelSpec", "build_model", "load_model", "paper_closed_loop",
+           "register_model", "parse_model"]
+
+
+@dataclass(frozen=True)
+class ModelEntry:
+    """A built-in model: a function returning its closed loop, and one line about it."""
+
+    builder: Callable
+    description: str
+
+
+def _paper_law(n: int = 1) -> AFTCLaw:
+    # Section 4: k1 = 5, k2 = 10, k3 = 10, k4 = 5, alpha1 = 1/2 (so alpha2 = 2/3), eta = 15,
+    # kappa0 = 1, kappa1 = 0.05 (printed "alpha1 = 0.05", a typo), b_hat(0) = 0.
+    # The paper gives no rho; 0.01 is ours.
+    surface = NTSMSurface(k1=5, k2=10, k3=10, k4=5, alpha1=0.5, n=n)
+    return AFTCLaw(surface, eta=15, kappa=(1.0, 0.05), b_hat0=(0.0, 0.0), switch="sign", rho=0.01)
+
+
+def _hps_model() -> ClosedLoop:
+    return ClosedLoop(hps(), _paper_law())
+
+
+def _pendulum_model() -> ClosedLoop:
+    return ClosedLoop(pendulum(), _paper_law())
+
+
+#: Built-in models by name. :func:`register_model` adds one.
+MODELS = {
+    "hps": ModelEntry(_hps_model, "the paper's example: the chaotic HPS of Eq. (50) under the AFTC law with "
+                                  "the gains of Section 4"),
+    "pendulum": ModelEntry(_pendulum_model, "a damped pendulum with input gain 1/(m l^2) under the AFTC law "
+                                            "with the paper's gains"),
+}
+
+
+def register_model(name: str, builder: Callable, description: str) -> None:
+    """Add a built-in model (``builder()`` returns a :class:`ClosedLoop`)."""
+    MODELS[name] = ModelEntry(builder, description)
+
+
+def parse_model(text: str) -> tuple:
+    """``("builtin", name)`` or ``("file", absolute path, function)`` for a ``--model`` value.
+
+    Examples
+    --------
+    >>> parse_model("hps")
+    ('builtin', 'hps')
+    >>> kind, path, fn = parse_model("plants/duffing.py:build")
+    >>> kind, Path(path).name, fn
+    ('file', 'duffing.py', 'build')
+    """
+    if not isinstance(text, str) or not text:
+        raise ModelError(f"model must be a built-in name ({', '.join(sorted(MODELS))}) or PATH.py:FUNCTION, "
+                         f"got {text!r}")
+    path, sep, fn = text.rpartition(":")
+    if sep and path.endswith(".py"):
+        if not fn.isidentifier():
+            raise ModelError(f"model {text!r}: {fn!r} is not a Python function name")
+        return "file", str(Path(path).expanduser().resolve()), fn
+    if text.endswith(".py"):
+        return "file", str(Path(text).expanduser().resolve()), "model"
+    if text not in MODELS:
+        raise ModelError(f"unknown model {text!r}; built-in models: {', '.join(sorted(MODELS))}, "
+                         "or give a file as PATH.py:FUNCTION")
+    return "builtin", text
+
+
+_FILE_CACHE: dict = {}
+
+
+def _load_file(path: str, fn: str):
+    p = Path(path)
+    where = f"{path}:{fn}"
+    if not p.is_file():
+        raise ModelError(f"model file {path} does not exist" if not p.exists() else
+                         f"model file {path} is not a file")
+    key = (path, p.stat().st_mtime_ns)
+    module = _FILE_CACHE.get(key)
+    if module is None:
+        name = "aftc_model_" + hashlib.sha256(path.encode()).hexdigest()[:16]
+        spec = importlib.util.spec_from_file_location(name, p)
+        if spec is None or spec.loader is None:
+            raise ModelError(f"model file {path} cannot be imported as Python")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module          # dataclasses and pickle look modules up by name
+        try:
+            spec.loader.exec_module(module)
+        except Exception as exc:
+            sys.modules.pop(name, None)
+            raise ModelError(f"model file {path} raised {type(exc).__name__} while being imported: {exc}") from exc
+        _FILE_CACHE[key] = module
+    builder = getattr(module, fn, None)
+    if builder is None:
+        defined = sorted(k for k, v in vars(module).items() if callable(v) and not k.startswith("_")
+                         and getattr(v, "__module__", None) == module.__name__)
+        raise ModelError(f"model file {path} defines no function {fn!r}"
+                         + (f" (it defines: {', '.join(defined)})" if defined else ""))
+    if not callable(builder):
+        raise ModelError(f"{where} is a {type(builder).__name__}, not a function")
+    return builder, where
+
+
+def _call(builder, where: str) -> ClosedLoop:
+    try:
+        cl = builder()
+    except Exception as exc:
+        raise ModelError(f"{where}() raised {type(exc).__name__} while building the model: {exc}") from exc
+    if not isinstance(cl, ClosedLoop):
+        raise ModelError(f"{where}() returned {type(cl).__name__}, expected an aftc_sym.ClosedLoop "
+                         "(plant and controller, see the README)")
+    return cl
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """How to build a closed loop, as plain data (picklable, JSON-able).
+
+    Parameters
+    ----------
+    model : str
+        A built-in name (:data:`MODELS`) or ``PATH.py:FUNCTION``.
+    options : dict
+        Controller options applied on top of the model's own
+        (``{"eta": 20, "switch": "boundary"}``).
+    name : str, optional
+        Name and symbol prefix; default the model's.
+    plant_params, model_params : dict
+        Default ``p_plant`` / ``p_model`` overrides.
+
+    Examples
+    --------
+    >>> import pickle
+    >>> spec = ModelSpec("hps", options={"switch": "boundary"})
+    >>> cl = pickle.loads(pickle.dumps(spec)).build()
+    >>> cl.name, cl.controller.switch, cl.spec == spec
+    ('hps_aftc', 'boundary', True)
+    """
+
+    model: str = "hps"
+    options: dict = field(default_factory=dict)
+    name: str | None = None
+    plant_params: dict = field(default_factory=dict)
+    model_params: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        parse_model(self.model)          # fail early on an unknown name
+        for attr in ("options", "plant_params", "model_params"):
+            object.__setattr__(self, attr, dict(getattr(self, attr) or {}))
+
+    def build(self) -> ClosedLoop:
+        """The closed loop this spec describes."""
+        kind, *rest = parse_model(self.model)
+        if kind == "builtin":
+            cl = _call(MODELS[rest[0]].builder, rest[0])
+        else:
+            builder, where = _load_file(*rest)
+            cl = _call(builder, where)
+        if self.options:
+            cl = cl.with_options(**self.options)
+        if self.plant_params or self.model_params:
+            cl = cl.with_params(plant=self.plant_params, model=self.model_params)
+        if self.name is not None:
+            cl = cl.renamed(self.name)
+        return replace(cl, spec=self)
+
+    def with_changes(self, *, options=None, name=..., plant_params=None, model_params=None) -> "ModelSpec":
+        """A copy with options merged in and the other fields replaced where given."""
+        return replace(self, options={**self.options, **(options or {})},
+                       name=self.name if name is ... else name,
+                       plant_params=self.plant_params if plant_params is None else dict(plant_params),
+                       model_params=self.model_params if model_params is None else dict(model_params))
+
+    def to_json(self) -> dict:
+        return {"model": self.model, "options": _jsonable(self.options), "name": self.name,
+                "plant_params": self.plant_params, "model_params": self.model_params}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "ModelSpec":
+        return cls(model=d["model"], options=d.get("options") or {}, name=d.get("name"),
+                   plant_params=d.get("plant_params") or {}, model_params=d.get("model_params") or {})
+
+
+def _jsonable(v):
+    return json.loads(json.dumps(v, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+def build_model(model: str = "hps", *, name: str | None = None, plant_params=None, model_params=None,
+                **options) -> ClosedLoop:
+    """Build a model by name or ``PATH.py:FUNCTION``, with controller ``options`` on top.
+
+    Examples
+    --------
+    >>> cl = build_model("pendulum", eta=20)
+    >>> cl.name, cl.controller.eta.tolist()
+    ('pendulum_aftc', [20.0])
+    """
+    return ModelSpec(model, options=options, name=name, plant_params=plant_params or {},
+                     model_params=model_params or {}).build()
+
+
+def load_model(text: str) -> ClosedLoop:
+    """The model a ``--model`` value names, as the model defines it."""
+    return ModelSpec(text).build()
+
+
+def paper_closed_loop(*, switch: str = "sign", rho: float = 0.01, **law_overrides) -> ClosedLoop:
+    """The paper's example: HPS of Eq. (50) with the gains of Section 4.
+
+    ``k1 = 5, k2 = 10, k3 = 10, k4 = 5, alpha1 = 1/2`` (so ``alpha2 = 2/3``),
+    ``eta = 15, kappa0 = 1, kappa1 = 0.05`` (printed "alpha1 = 0.05", a typo),
+    ``b0_hat(0) = b1_hat(0) = 0``. The paper gives no ``rho``; 0.01 is ours.
+    Other keywords are controller options (``eta``, ``u_max``, ...).
+
+    Examples
+    --------
+    >>> cl = paper_closed_loop(switch="boundary", rho=0.02)
+    >>> cl.law.rho, cl.spec.model
+    (0.02, 'hps')
+    """
+    opts = dict(law_overrides)
+    if switch != "sign":
+        opts["switch"] = switch
+    if rho != 0.01:
+        opts["rho"] = rho
+    opts = {k: v for k, v in opts.items() if v is not None or k not in ("u_min", "u_max")}
+    return build_model("hps", **opts)

@@ -1,0 +1,91 @@
+"""The ``aftc`` command line: every command, the shared model option group, and the error contract.
+
+Each command module (``_simulate``, ``_reproduce``, ``_codegen``, ``_batch``,
+``_verify``, ``_embedded``) contributes ``register(subparsers)``; this module
+assembles them and runs the chosen one. The contract with the caller:
+
+* exit 0: done; exit 1: a check ran and found a difference (``verify``,
+  ``codegen --check``, ``embedded``);
+* exit 2: the input or the set-up is wrong -- any of the toolkit's own errors
+  (:class:`aftc_sym.AftcError`: a bad parameter, a model file that does not
+  load, a stale generated folder, a compiler that fails) or an unreadable
+  file: one line on stderr, no traceback;
+* exit 3: a tool the command needs is not installed (``embedded``);
+* exit 130: interrupted (Ctrl-C or SIGTERM); nothing half-written is left.
+
+Any other exception is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+
+from aftc_sym import AftcError, __version__
+
+from ._argtypes import Parser
+
+__all__ = ["main", "build_parser", "COMMAND_MODULES", "EXIT_INTERRUPTED"]
+
+COMMAND_MODULES = (
+    "codegen.cli._simulate",
+    "codegen.cli._reproduce",
+    "codegen.cli._codegen",
+    "codegen.cli._batch",
+    "codegen.cli._verify",
+    "codegen.cli._embedded",
+)
+EXIT_INTERRUPTED = 130
+
+
+def build_parser() -> Parser:
+    parser = Parser(
+        prog="aftc",
+        description="Adaptive finite-time sliding-mode control: symbolic model (CasADi), reference simulation, "
+                    "C code generation, compiled batch simulation and firmware, for the paper's example or any "
+                    "model of the class of Eq. (14)/(43) (--model).",
+    )
+    parser.add_argument("--version", action="version", version=f"aftc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for mod in COMMAND_MODULES:
+        importlib.import_module(mod).register(sub)
+    return parser
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _sigterm) if hasattr(signal, "SIGTERM") else None
+    try:
+        return int(args.func(args) or 0)
+    except AftcError as exc:
+        # Written for people: the message, not a traceback. Anything else is a bug.
+        print(f"aftc {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except BrokenPipeError:
+        # the reader of stdout went away (`aftc ... | head`): not an error of the command
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+    except OSError as exc:
+        print(f"aftc {args.command}: error: {exc.strerror or exc}"
+              + (f": {exc.filename}" if getattr(exc, "filename", None) else ""), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"aftc {args.command}: interrupted (no file is left half-written)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,180 @@
+"""``aftc batch``: many closed-loop trajectories of a model through a compiled batch back end.
+
+Initial states come from a file (``--x0 FILE``: ``.npy`` with one row per
+trajectory, or ``.csv`` with an optional header naming the state columns) or
+are drawn uniformly (``--n N --seed S --box LO HI``). The simulated plant's
+parameters per trajectory come from ``--params FILE`` and the controller's
+from ``--model-params FILE`` (``.npy`` with full rows, or ``.csv`` whose
+header names the parameters it sets; the rest keep the model's defaults). The
+result is written with :meth:`codegen.BatchResult.save`; the throughput is
+printed as nanoseconds per trajectory-step and trajectories per second.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aftc_sym import ParameterError
+from aftc_sym._files import check_writable_dir
+
+from ._argtypes import finite_float, path_with, positive_float, positive_int
+from ._files import load_table
+from ._options import add_model_options, closed_loop_from_args
+
+__all__ = ["register", "cmd_batch", "BACKENDS", "DEFAULT_BACKEND", "make_backend", "initial_states",
+           "param_table", "memory_needed"]
+
+#: Batch back ends of ``--backend``: name -> ``"module:callable"``; the callable takes the closed
+#: loop (and back-end options) and returns an object whose ``batch(x0, *, t_final, dt, params,
+#: model_params, threads, progress)`` returns a :class:`codegen.BatchResult`.
+BACKENDS = {
+    "casadi": "codegen.casadi_c._wrapper:CompiledModel.for_closed_loop",
+    "simd": "codegen.simd._batch:SimdBatch",
+}
+DEFAULT_BACKEND = "simd"
+#: Bytes per trajectory a batch holds at once, besides the state: parameters, results, padding.
+_BYTES_PER_VALUE = 8
+
+
+def _resolve(spec: str):
+    import importlib
+
+    mod_name, _, attr = spec.partition(":")
+    obj = importlib.import_module(mod_name)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def make_backend(name: str, cl, **options):
+    """The back end ``name`` built for the closed loop ``cl``, with back-end ``options``."""
+    if name not in BACKENDS:
+        raise ParameterError(f"backend must be one of {sorted(BACKENDS)}, got {name!r}")
+    return _resolve(BACKENDS[name])(cl, **options)
+
+
+def _box(cl, box) -> np.ndarray:
+    if box is None:
+        return np.asarray(cl.plant.box, dtype=float)
+    vals = np.asarray(box, dtype=float)
+    if vals.size == 2:
+        vals = np.tile(vals, cl.nx)
+    if vals.size != 2 * cl.nx:
+        raise ParameterError(f"--box takes LO HI for every state, or one LO HI pair per state ({cl.nx} pairs: "
+                             f"{', '.join(cl.layout.labels('x'))}), got {vals.size} numbers")
+    bx = vals.reshape(cl.nx, 2)
+    if not np.all(bx[:, 0] < bx[:, 1]):
+        raise ParameterError(f"--box needs LO < HI for every state, got {bx.tolist()}")
+    return bx
+
+
+def memory_needed(cl, n_traj: int) -> int:
+    """Bytes a batch of ``n_traj`` trajectories holds (states in and out, parameters, settle times)."""
+    per = (3 * cl.nxa + 4 * cl.n_params + 4) * _BYTES_PER_VALUE
+    return int(n_traj) * per
+
+
+def _check_memory(cl, n_traj: int) -> None:
+    need = memory_needed(cl, n_traj)
+    try:
+        import os
+
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return
+    if need > 0.8 * avail:
+        raise ParameterError(f"a batch of {n_traj:,} trajectories needs about {need / 2**30:.1f} GiB, more than "
+                             f"this machine has free ({avail / 2**30:.1f} GiB); run fewer trajectories per call")
+
+
+def initial_states(cl, *, x0_file=None, n=None, seed=0, box=None):
+    """``(x0 (N, 2n), description)`` from a file or drawn uniformly from a box."""
+    if x0_file is not None:
+        _, x0 = load_table(x0_file, columns=list(cl.layout.labels("x")), what="initial-state")
+        return x0, {"x0_file": str(x0_file)}
+    bx = _box(cl, box)
+    _check_memory(cl, n)
+    rng = np.random.default_rng(seed)
+    return rng.uniform(bx[:, 0], bx[:, 1], (n, cl.nx)), {"n": n, "seed": seed, "box": bx.tolist()}
+
+
+def param_table(cl, path, n_traj: int, what: str):
+    """Per-trajectory parameters from a file: a full (N, n_params) array or ``{name: (N,) array}``."""
+    if path is None:
+        return None
+    names, rows = load_table(path, columns=list(cl.param_names), what=f"{what}-parameter", subset=True)
+    if rows.shape[0] != n_traj:
+        raise ParameterError(f"{path}: expected {n_traj} rows (one per trajectory), got {rows.shape[0]}")
+    return {h: rows[:, j] for j, h in enumerate(names)}
+
+
+def cmd_batch(args) -> int:
+    check_writable_dir(args.out, what="--out")
+    cl = closed_loop_from_args(args)
+    if args.portable and args.backend != "simd":
+        raise ParameterError(f"--portable applies to --backend simd only, got --backend {args.backend}")
+    if (args.x0 is None) == (args.n is None):
+        raise ParameterError("give the initial states either as a file (--x0 FILE) or as a count (--n N)")
+    x0, source = initial_states(cl, x0_file=args.x0, n=args.n, seed=args.seed, box=args.box)
+    params = param_table(cl, args.params, x0.shape[0], "plant")
+    model_params = param_table(cl, args.model_params, x0.shape[0], "model")
+    t_final = cl.plant.horizon if args.t_final is None else args.t_final
+    model = make_backend(args.backend, cl, **({"portable": True} if args.portable else {}))
+    res = model.batch(x0, t_final=t_final, dt=args.dt, params=params, model_params=model_params,
+                      threads=args.threads, progress=not args.no_progress)
+    res.info.update(source, t_final=t_final, dt=args.dt, spec=cl.spec.to_json() if cl.spec else None,
+                    params_file=None if args.params is None else str(args.params),
+                    model_params_file=None if args.model_params is None else str(args.model_params))
+    res.save(args.out)
+    n, steps, wall = res.n_traj, res.info["n_steps"], res.info["wall_s"]
+    settled = res.settled
+    print(f"{cl.name} ({res.info.get('backend', args.backend)} back end): {n} trajectories x {steps} RK4 steps "
+          f"({cl.controller.describe()}) in {wall:.3f} s on {res.info.get('threads', '?')} thread(s): "
+          f"{res.ns_per_step():.1f} ns per trajectory-step, {n / wall:.1f} trajectories per second")
+    print(f"  flags {' '.join(res.info.get('flags', []))}")
+    msg = f"  settled (||x|| < {res.info['settle_tol']:g} to the end): {int(settled.sum())} of {n}"
+    if settled.any():
+        msg += f", median settle time {float(np.median(res.settle_time[settled])):.3f} s"
+    print(msg)
+    if not res.finite.all():
+        print(f"  diverged (non-finite state): {int((~res.finite).sum())} trajectories")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "batch", help="many closed-loop trajectories of a model in compiled C, in parallel",
+        description="Run a model's closed loop from every initial state, with RK4 in compiled C over all cores; "
+                    "write final states, controller states and settle times to an .npz file.")
+    add_model_options(p)
+    src = p.add_argument_group("initial states (one of --x0 or --n)")
+    src.add_argument("--x0", type=path_with(".npy", ".csv"), default=None, metavar="FILE",
+                     help="initial states: .npy or .csv, one row per trajectory, columns x1, x2 (a .csv header "
+                          "may name them in any order) (default: --n)")
+    src.add_argument("--n", type=positive_int, default=None, metavar="N",
+                     help="draw N initial states uniformly from the box instead (default: --x0)")
+    src.add_argument("--seed", type=int, default=0, help="random seed for --n (default 0)")
+    src.add_argument("--box", type=finite_float, nargs="+", default=None, metavar="LO HI",
+                     help="box of --n: LO HI for every state, or one LO HI pair per state (default: the model's, "
+                          "hps -3 3)")
+    p.add_argument("--t-final", type=positive_float, default=None, metavar="T",
+                   help="horizon in seconds, a whole multiple of --dt (default: the model's, hps 10)")
+    p.add_argument("--dt", type=positive_float, default=1e-3, metavar="DT", help="RK4 step (default 1e-3)")
+    p.add_argument("--out", type=path_with(".npz"), required=True, metavar="OUT.npz", help="result file")
+    p.add_argument("--params", type=path_with(".npy", ".csv"), default=None, metavar="FILE",
+                   help="per-trajectory parameters of the simulated plant: .npy with full rows, or .csv whose "
+                        "header names the parameters it sets (default: the model's)")
+    p.add_argument("--model-params", type=path_with(".npy", ".csv"), default=None, metavar="FILE",
+                   help="per-trajectory parameters the controller believes (p_model), the same way (default: the "
+                        "model's)")
+    p.add_argument("--threads", type=positive_int, default=None, metavar="K",
+                   help="threads (default: all CPUs available)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (default: a bar on runs longer than half a second)")
+    p.add_argument("--backend", choices=sorted(BACKENDS), default=DEFAULT_BACKEND,
+                   help=f"compiled batch back end (default {DEFAULT_BACKEND})")
+    p.add_argument("--portable", action="store_true",
+                   help="simd back end: build for any CPU of this architecture without fast-math "
+                        "(default: -march=native -ffast-math, falling back to portable where the "
+                        "compiler has no vector math)")
+    p.set_defaults(func=cmd_batch)

@@ -1,0 +1,86 @@
+"""``aftc embedded``: build and run the generated firmware loop on the host and a Cortex-M4F, check, report.
+
+Without ``--model``, every model folder under ``--generated`` is taken, each
+rebuilt from the spec its manifest records (``make embedded``). Writes
+``report.json`` with instructions per controller step, flash and static RAM
+per model and precision. Exit status: 0 all checks passed, 1 a check failed,
+2 a build or run failed, 3 a tool (cross compiler, QEMU) is missing.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from aftc_sym import EXIT_FAILED, EXIT_TOOL
+
+from ._argtypes import path_with, positive_float, positive_int
+from ._options import add_model_options, spec_from_args
+
+__all__ = ["register", "cmd_embedded"]
+
+
+def cmd_embedded(args) -> int:
+    import sys
+
+    from .._generation import model_folders, spec_of_folder
+    from ..embedded import ToolNotFound, check_embedded, write_report
+
+    root = Path(args.generated)
+    if args.model is None:
+        folders = model_folders(root)
+        if not folders:
+            from aftc_sym import ParameterError
+            raise ParameterError(f"{root} holds no model folders; run `aftc codegen` first or give --generated")
+        models = [(spec_of_folder(f).build(), f) for f in folders]
+    else:
+        cl = spec_from_args(args).build()
+        models = [(cl, root / cl.name)]
+    build_root = Path(args.build_dir)
+    reports = []
+    try:
+        for cl, folder in models:
+            with tempfile.TemporaryDirectory(prefix="aftc-embedded-") as tmp:
+                build = build_root / cl.name if args.keep_builds else Path(tmp)
+                rep = check_embedded(cl, folder, build, m4=not args.host_only, print_every=args.print_every,
+                                     qemu_timeout=args.qemu_timeout, t_final=args.t_final)
+            print(f"embedded: {cl.name}, generated code from {folder}")
+            print(rep.format())
+            print()
+            reports.append(rep)
+    except ToolNotFound as exc:
+        print(f"aftc embedded: cannot build or run the Cortex-M4F part: {exc}; install the tools, or pass "
+              "--host-only to check the host part alone", file=sys.stderr)
+        return EXIT_TOOL
+    path = write_report(reports, args.report)
+    print(f"wrote {path}")
+    failed = [r.model for r in reports if r.failures]
+    if failed:
+        print(f"FAILED: {', '.join(failed)}")
+        return EXIT_FAILED
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "embedded", help="the generated firmware of every model on the host and a Cortex-M4F (QEMU), checked",
+        description="Build each model folder's controller wrapper, generated step, plant and loop for the host "
+                    "and for a Cortex-M4F (arm-none-eabi-gcc, run under qemu-system-arm -M mps2-an386 -icount "
+                    "shift=0), compare every run with the symbolic sampled-data loop, and report instructions per "
+                    "controller step, flash and static RAM (report.json).")
+    add_model_options(p, default_model=None)
+    p.add_argument("--generated", default="generated", metavar="DIR",
+                   help="parent of the model folders (default: generated)")
+    p.add_argument("--report", type=path_with(".json"), default=Path("build/embedded/report.json"), metavar="FILE",
+                   help="where to write the report (default: %(default)s)")
+    p.add_argument("--build-dir", default="build/embedded", metavar="DIR",
+                   help="with --keep-builds, the builds go to DIR/<model> (default: %(default)s)")
+    p.add_argument("--keep-builds", action="store_true", help="keep the builds (default: a temporary folder)")
+    p.add_argument("--host-only", action="store_true", help="skip the Cortex-M4F build and QEMU (default: both targets)")
+    p.add_argument("--print-every", type=positive_int, default=10, metavar="N",
+                   help="the M4F prints every N-th sample (default 10)")
+    p.add_argument("--qemu-timeout", type=positive_float, default=300.0, metavar="S",
+                   help="seconds a QEMU run may take (default: %(default)s)")
+    p.add_argument("--t-final", type=positive_float, default=None, metavar="T",
+                   help="horizon of the loops in s (default: the model's, hps 10)")
+    p.set_defaults(func=cmd_embedded)

@@ -1,0 +1,72 @@
+"""``aftc reproduce``: a worked example end to end (the paper's: Figs. 1-5 and summary.json)."""
+
+from __future__ import annotations
+
+import argparse
+
+from aftc_sym import METHODS
+from aftc_sym._files import check_writable_dir
+
+from ._argtypes import positive_float, positive_int
+from ._options import add_model_options, spec_from_args
+
+__all__ = ["register", "cmd_reproduce", "EXAMPLES"]
+
+#: worked examples: model name -> what ``reproduce`` writes
+EXAMPLES = {"hps": "the paper's Section 4: the chaotic HPS of Eq. (50), Figs. 1-5 and summary.json"}
+
+
+def cmd_reproduce(args) -> int:
+    """Run the example with the command-line options; return 0."""
+    from aftc_sym import ParameterError, reproduce
+
+    if args.model not in EXAMPLES:
+        raise ParameterError(f"--example must be one of {sorted(EXAMPLES)} (the worked examples), got "
+                             f"{args.model!r}; for other models use `aftc simulate`")
+    check_writable_dir(args.out, what="--out")
+    cl = spec_from_args(args).build()
+    reproduce(args.out, cl=cl, method=args.method, dt=args.dt, t_final=args.t_final,
+              lyapunov=not args.no_lyapunov, lyapunov_t_final=args.lyapunov_t_final, lyapunov_dt=args.lyapunov_dt,
+              open_loop_t_final=args.open_loop_t_final, open_loop_periods=args.open_loop_periods,
+              verbose=not args.quiet)
+    if not args.quiet:
+        print(f"wrote {args.out}/fig1..fig5 (*.png) and {args.out}/summary.json")
+    return 0
+
+
+def register(sub) -> None:
+    examples = "; ".join(f"{k}: {v}" for k, v in EXAMPLES.items())
+    p = sub.add_parser(
+        "reproduce",
+        help="reproduce a worked example (default: the paper's, Figs. 1-5 and summary.json)",
+        description="Reproduce a worked example and print a summary table. Examples: " + examples + ". The "
+                    "paper's: the chaotic horizontal platform system (Eq. 50) under the AFTC law with the "
+                    "paper's gains from x(0) = (-2, 1); writes fig1_open_loop_phase.png ... fig5_estimates.png "
+                    "and summary.json into --out. Controller options (--switch, --eta, ...) change the example.",
+    )
+    add_model_options(p, params=False)
+    p.add_argument("--example", dest="model", metavar="NAME", default=argparse.SUPPRESS,
+                   help="the same as --model: which worked example (default: hps)")
+    p.add_argument("--out", default="out/paper", metavar="DIR",
+                   help="output folder, created if missing (default: %(default)s)")
+    p.add_argument("--method", choices=METHODS, default="rk4",
+                   help="closed-loop integrator: 'rk4' = fixed-step RK4 inside CasADi (handles the sign law), "
+                        "'cvodes' = SUNDIALS CVODES, only with --switch boundary (default: %(default)s)")
+    p.add_argument("--dt", type=positive_float, default=1e-4, metavar="SEC",
+                   help="RK4 step, or CVODES output spacing, in s (default: %(default)s)")
+    p.add_argument("--t-final", type=positive_float, default=10.0, metavar="SEC",
+                   help="horizon in s, a whole multiple of --dt (default: %(default)s)")
+    p.add_argument("--no-lyapunov", action="store_true",
+                   help="skip the open-loop Lyapunov exponent (summary value null; saves about 2 s) "
+                        "(default: computed)")
+    p.add_argument("--lyapunov-t-final", type=positive_float, default=2000.0, metavar="SEC",
+                   help="horizon of the Lyapunov estimate in s, whole seconds (default: %(default)s)")
+    p.add_argument("--lyapunov-dt", type=positive_float, default=2e-3, metavar="SEC",
+                   help="RK4 step of the Lyapunov estimate in s, dividing 1 s (default: %(default)s)")
+    p.add_argument("--open-loop-t-final", type=positive_float, default=200.0, metavar="SEC",
+                   help="length of the uncontrolled run drawn in Figs. 1a and 2, in s (default: %(default)s)")
+    p.add_argument("--open-loop-periods", type=positive_int, default=1000, metavar="N",
+                   help="forcing periods 2 pi / w sampled for the Poincare section of Fig. 1b "
+                        "(default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="print nothing (default: progress and a summary table)")
+    p.set_defaults(func=cmd_reproduce)

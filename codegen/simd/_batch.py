@@ -1,0 +1,424 @@
+"""Run batches on the SIMD kernel: inputs, padding, threads, progress, Ctrl-C, results.
+
+:class:`SimdBatch` generates the kernel of :mod:`codegen.simd._generate` for a
+closed loop (or takes a committed one), builds it (:mod:`codegen.simd._kernel`)
+and runs batches through ctypes.
+
+Fast-math stays inside the kernel and is made safe around it: every input is
+checked finite before the run, and non-finite results are found afterwards on
+the bit pattern by integer code that ``-ffinite-math-only`` cannot fold away.
+
+Results do not depend on the thread count or the block size: the batch is
+padded to whole vectors and blocks start at multiples of the vector width, so
+every trajectory runs in a vector lane of the same code.
+
+The kernel runs in a worker thread while the calling thread shows progress and
+waits; Ctrl-C (or SIGTERM turned into an exception) sets the kernel's cancel
+flag, every block stops at its next step, and the interrupt is re-raised with
+nothing returned, so no partial result is ever written.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import re
+import threading
+import time
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from aftc_sym import ParameterError, paper_closed_loop
+
+from .._batch_result import SETTLE_TOL, BatchResult
+from .._progress import progress_bar
+from ._generate import SIMD_GENERATOR_VERSION, generate_simd
+from ._kernel import LANES, MAX_BLOCK, Kernel, StaleKernel, aligned
+
+__all__ = ["SimdBatch", "available_cpus"]
+
+
+def available_cpus() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+class _Progress:
+    """:func:`codegen._progress.progress_bar` fed from the kernel's counter; shown only when the run
+    lasts more than ``delay`` seconds, so short batches print nothing."""
+
+    def __init__(self, total: int, desc: str, delay: float = 0.5):
+        self.total, self.delay, self.desc = total, delay, desc
+        self.bar, self.done = None, 0
+        self.t0 = time.perf_counter()
+
+    def update(self, done: int):
+        if self.bar is None:
+            if time.perf_counter() - self.t0 < self.delay:
+                return
+            self.bar = progress_bar(self.total, desc=self.desc, unit="traj-step")
+        done = min(done, self.total)
+        if done > self.done:
+            self.bar.update(done - self.done)
+            self.done = done
+
+    def close(self, done: int):
+        if self.bar is not None:
+            self.update(done)
+            self.bar.close()
+
+
+class SimdBatch:
+    """The SIMD batch kernel of a closed loop, compiled and ready to run batches.
+
+    Parameters
+    ----------
+    cl : aftc_sym.ClosedLoop, optional
+        The closed loop; the paper's example (exact ``sign`` law) if omitted.
+    varying, varying_model : sequence of str
+        Plant (``p_plant``) and controller (``p_model``) parameters the kernel
+        reads per trajectory. A batch that varies others gets a kernel that
+        also reads those (generated and built once, then cached); results are
+        the same either way up to the last bits of the vector math.
+    tie : None, True or False
+        Use the kernel built for ``p_model = p_plant`` (one parameter vector,
+        the plant's ``F`` and the controller's copy merged) for batches where
+        the two are equal: None (default) does so whenever they are; False
+        always runs the general kernel (two parameter vectors).
+    portable : bool
+        Build with :data:`PORTABLE_FLAGS` (no ``-march=native``, no fast-math)
+        instead of :data:`NATIVE_FLAGS`.
+    cheap_powers : bool
+        See :func:`codegen.generate_simd`; False with ``portable=True``
+        reproduces CasADi's evaluation bit for bit.
+    name : str, optional
+        Symbol prefix (default ``cl.name``).
+    source : path, optional
+        A committed kernel (``<name>_simd.c`` or its folder, e.g.
+        ``generated/hps_aftc``) to build instead of generating one; it must
+        match ``cl`` and ``varying`` (:class:`StaleKernel` otherwise).
+    flags : sequence of str, optional
+        Explicit compiler flags (overrides ``portable``).
+    cc, cache_dir
+        Compiler and build cache, as for :func:`codegen.compile_shared`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> sb = SimdBatch(portable=True)
+    >>> res = sb.batch(np.array([[-2.0, 1.0], [0.5, 0.0]]), t_final=0.01, dt=1e-3, progress=False)
+    >>> res.x_final.shape, res.info["backend"], bool(res.finite.all())
+    ((2, 2), 'simd', True)
+    """
+
+    def __init__(self, cl=None, *, varying=(), varying_model=(), tie=None, portable: bool = False,
+                 cheap_powers: bool = True, name=None, source=None, flags=None, cc=None, cache_dir=None):
+        cl = paper_closed_loop() if cl is None else cl
+        if name is not None and name != cl.name:
+            cl = cl.renamed(name)
+        self.cl = cl
+        self.name = cl.name
+        self.portable = bool(portable)
+        self._opts = dict(portable=self.portable, cc=cc, cache_dir=None if cache_dir is None else Path(cache_dir),
+                          flags=None if flags is None else tuple(flags))
+        self.cheap_powers = bool(cheap_powers)
+        if tie not in (None, True, False):
+            raise ParameterError(f"tie must be None (automatic), True or False, got {tie!r}")
+        self.tie = tie
+        # A committed kernel is the general one (its own p_model); otherwise start with the kernel the
+        # model's defaults ask for.
+        tied = False if source is not None else (tie if tie is not None else
+                                                  bool(np.array_equal(cl.p_plant, cl.p_model)) and not varying_model)
+        src = generate_simd(cl, varying=varying, varying_model=() if tied else varying_model, tied=tied,
+                            cheap_powers=self.cheap_powers)
+        source_file = None
+        if source is not None:
+            source_file = Path(source)
+            if source_file.is_dir():
+                source_file = source_file / src.c_name
+            if not source_file.exists():
+                raise StaleKernel(f"no kernel {source_file}; generate it with `aftc codegen`")
+            m = re.search(r"model\+options hash ([0-9a-f]{16})", source_file.read_text())
+            if not m or m.group(1) != src.digest:
+                raise StaleKernel(f"{source_file} was generated for hash {m.group(1) if m else '?'}, but the model "
+                                  f"and options give {src.digest}; regenerate it (aftc codegen)")
+        self._key = (src.varying, src.varying_model, src.tied)
+        self._kernels = {self._key: Kernel(src, source_file=source_file, **self._opts)}
+
+    # -- facts ----------------------------------------------------------------
+    @property
+    def varying(self) -> tuple:
+        return self._key[0]
+
+    @property
+    def kernel(self) -> Kernel:
+        return self._kernels[self._key]
+
+    @property
+    def flags(self) -> tuple:
+        return self.kernel.flags
+
+    @property
+    def library(self):
+        return self.kernel.library
+
+    def describe(self) -> str:
+        k = self.kernel
+        vm = ", ".join(k.vector_math) or "none"
+        return (f"{self.cl.name} SIMD kernel ({k.build}): {k.library.compiler}; flags {' '.join(k.flags)}; "
+                f"vector math {vm}" + "".join(f"; {n}" for n in k.notes))
+
+    def _kernel_for(self, key: tuple) -> Kernel:
+        if key not in self._kernels:
+            src = generate_simd(self.cl, varying=key[0], varying_model=key[1], tied=key[2],
+                                cheap_powers=self.cheap_powers)
+            self._kernels[key] = Kernel(src, source_file=None, **self._opts)
+        return self._kernels[key]
+
+    # -- inputs ---------------------------------------------------------------
+    def _params(self, what: str, base: np.ndarray, params, n_traj: int) -> np.ndarray:
+        names = self.cl.param_names
+        if params is None:
+            return np.tile(base, (n_traj, 1))
+        if isinstance(params, dict):
+            unknown = sorted(set(params) - set(names))
+            if unknown:
+                raise ParameterError(f"unknown {what} parameter(s) {unknown} for plant {self.cl.plant.name!r}; "
+                                     f"known: {list(names)}")
+            out = np.tile(base, (n_traj, 1))
+            for k, v in params.items():
+                arr = np.asarray(v, dtype=float)
+                if arr.ndim == 0 or arr.shape == (n_traj,):
+                    out[:, names.index(k)] = arr
+                else:
+                    raise ParameterError(f"{what} params[{k!r}] must be a number or have shape ({n_traj},), got "
+                                         f"shape {arr.shape}")
+            return out
+        arr = np.asarray(params, dtype=float)
+        if arr.shape == (len(names),):
+            return np.tile(arr, (n_traj, 1))
+        if arr.shape != (n_traj, len(names)):
+            raise ParameterError(f"{what} params must be None, a dict, or have shape ({n_traj}, {len(names)}) "
+                                 f"(columns {', '.join(names)}), got shape {arr.shape}")
+        return arr.copy()
+
+    @staticmethod
+    def _steps(t_final, dt) -> int:
+        from aftc_sym._simulate import time_grid
+
+        for name, v in (("t_final", t_final), ("dt", dt)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise ParameterError(f"{name} must be a real number, got {v!r}")
+        return time_grid(float(t_final), float(dt)).size - 1
+
+    # -- the run --------------------------------------------------------------
+    def batch(self, x0, *, t_final: float, dt: float, params=None, model_params=None, threads: int | None = None,
+              progress: bool = True, history=None, block: int | None = None) -> BatchResult:
+        """Run the closed loop from every row of ``x0`` over ``[0, t_final]`` with RK4 steps ``dt``.
+
+        Parameters
+        ----------
+        x0 : (N, 2n) array
+            Initial plant states; the controller starts from its ``xc(0)``.
+        t_final, dt : float
+            Horizon (a whole multiple of ``dt``) and step.
+        params : None, (N, n_params) array, (n_params,) array or dict
+            The simulated plant's parameters (``p_plant``): the model's default;
+            one row per trajectory (columns in ``cl.param_names`` order); one
+            row for all; or name -> number or (N,) array.
+        model_params : same forms
+            The controller's parameters (``p_model``), default the model's.
+        threads : int, optional
+            OpenMP threads (default: the CPUs this process may use).
+        progress : bool
+            Show a progress bar when the run takes more than half a second.
+        history : dict, optional
+            ``{"index": [j, ...], "every": k}``: keep every k-th state (step 0
+            included) of trajectories ``j``; returned in ``BatchResult.history``
+            as ``t`` (R,), ``index`` (m,), ``x`` (m, R, 2n), one array per
+            controller block (m, R, size), ``s`` and ``u`` (m, R, n).
+        block : int, optional
+            Trajectories per OpenMP task (rounded up to a multiple of 16).
+
+        Returns
+        -------
+        BatchResult
+            ``finite`` is False where the final state holds Inf or NaN (a
+            warning says how many); their ``settle_time`` is NaN.
+        """
+        cl = self.cl
+        t_wall0 = time.perf_counter()
+        x0 = np.asarray(x0, dtype=float)
+        if x0.ndim != 2 or x0.shape[1] != cl.nx or x0.shape[0] < 1:
+            raise ParameterError(f"x0 must have shape (N, {cl.nx}) with N >= 1 (columns "
+                                 f"{', '.join(cl.layout.labels('x'))}), got shape {x0.shape}")
+        n_traj = x0.shape[0]
+        n_steps = self._steps(t_final, dt)
+        pp = self._params("plant", cl.p_plant, params, n_traj)
+        pm = self._params("model", cl.p_model, model_params, n_traj)
+        for name, arr in (("x0", x0), ("params", pp), ("model_params", pm)):
+            if not np.all(np.isfinite(arr)):
+                rows = np.nonzero(~np.all(np.isfinite(arr.reshape(n_traj, -1)), axis=1))[0]
+                raise ParameterError(f"{name} must be finite; rows {rows[:10].tolist()} hold Inf or NaN")
+        if threads is None:
+            threads = available_cpus()
+        if isinstance(threads, bool) or int(threads) != threads or threads < 1:
+            raise ParameterError(f"threads must be an integer >= 1, got {threads!r}")
+        threads = int(threads)
+
+        names = cl.param_names
+
+        def varies(P):
+            return tuple(nm for i, nm in enumerate(names) if np.any(P[:, i] != P[0, i]))
+
+        vp, vm = varies(pp), varies(pm)
+        same = bool(np.array_equal(pp, pm))
+        if self.tie is True and not same:
+            raise ParameterError("tie=True: this batch's p_model differs from its p_plant; use tie=None or False")
+        tied = same and self.tie is not False
+        vary_p = tuple(nm for nm in names if nm in set(self._key[0]) | set(vp))
+        vary_m = () if tied else tuple(nm for nm in names if nm in set(self._key[1]) | set(vm))
+        key = (vary_p, vary_m, tied)
+        if key not in self._kernels and not tied and self._key[2] is False and set(vary_p) <= set(self._key[0]) \
+                and set(vary_m) <= set(self._key[1]):
+            key = self._key            # the kernel we have reads at least these per trajectory
+        kern = self._kernel_for(key)
+        src = kern.src
+        if not kern.openmp:
+            threads = 1
+
+        n_pad = -(-n_traj // LANES) * LANES
+        lay = cl.layout
+        nxa, xs = cl.nxa, lay.slice("x")
+        xa = aligned((nxa, n_pad))
+        xa[:, :] = cl.initial_state(np.zeros(cl.nx))[:, None]
+        xa[xs, :n_traj] = x0.T
+        xa[xs, n_traj:] = x0[0][:, None]     # padding lanes repeat trajectory 0
+
+        def arrays(P, traj_names, shared_names):
+            P_pad = np.vstack([P, np.repeat(P[:1], n_pad - n_traj, axis=0)])
+            vi = [names.index(nm) for nm in traj_names]
+            si = [names.index(nm) for nm in shared_names]
+            traj = aligned((max(len(vi), 1), n_pad))
+            if vi:
+                traj[:, :] = P_pad[:, vi].T
+            shared = np.ascontiguousarray(P[0, si]) if si else np.zeros(1)
+            return traj, shared
+
+        p_traj, p_shared = arrays(pp, src.varying, src.shared)
+        pm_traj, pm_shared = arrays(pm, src.varying_model, src.shared_model)
+        settle = aligned((n_pad,))
+
+        hist_idx, h_every, h_order = self._history(history, n_traj, n_steps)
+        n_rec = n_steps // h_every + 1 if hist_idx.size else 0
+        hist = np.zeros((hist_idx.size, n_rec, nxa)) if hist_idx.size else np.zeros(1)
+
+        if block is None:
+            per_thread = -(-n_pad // threads)
+            block = min(MAX_BLOCK, -(-per_thread // LANES) * LANES)
+        if isinstance(block, bool) or int(block) != block or block < 1:
+            raise ParameterError(f"block must be an integer >= 1, got {block!r}")
+        block = -(-int(block) // LANES) * LANES
+
+        counter = ctypes.c_longlong(0)
+        cancel = ctypes.c_int(0)
+        total = n_pad * n_steps
+        status = []
+
+        def call():
+            status.append(kern.run(n_pad, n_steps, float(dt), xa.ctypes.data, p_traj.ctypes.data,
+                                   p_shared.ctypes.data, pm_traj.ctypes.data, pm_shared.ctypes.data, SETTLE_TOL,
+                                   settle.ctypes.data, h_every, hist_idx.size,
+                                   hist_idx.ctypes.data if hist_idx.size else None, hist.ctypes.data, threads, block,
+                                   ctypes.addressof(counter), ctypes.addressof(cancel)))
+
+        t0 = time.perf_counter()
+        worker = threading.Thread(target=call, name=f"{src.name}_simd_batch", daemon=True)
+        worker.start()
+        bar = _Progress(total, f"{cl.name} simd batch") if progress else None
+        try:
+            while worker.is_alive():
+                worker.join(0.1)
+                if bar is not None:
+                    bar.update(counter.value)
+        except BaseException:
+            cancel.value = 1            # Ctrl-C / SIGTERM: stop the kernel at its next step, return nothing
+            worker.join()
+            if bar is not None:
+                bar.close(counter.value)
+            raise
+        if bar is not None:
+            bar.close(counter.value)
+        wall = time.perf_counter() - t0
+        if status != [0]:
+            raise RuntimeError(f"{src.name}_simd_batch rejected its arguments (status {status})")
+
+        bad = np.zeros(n_pad, dtype=np.uint8)
+        kern.nonfinite(n_pad, nxa, xa.ctypes.data, bad.ctypes.data)
+        finite = bad[:n_traj] == 0
+        idx = settle[:n_traj]
+        settle_time = np.where(idx <= n_steps, idx * float(dt), np.nan)
+        settle_time[~finite] = np.nan
+        final = xa[:, :n_traj].T
+        n_bad = int(n_traj - finite.sum())
+        if n_bad:
+            warnings.warn(f"{n_bad} of {n_traj} trajectories ended with a non-finite state (rows "
+                          f"{np.nonzero(~finite)[0][:10].tolist()}{' ...' if n_bad > 10 else ''}); see "
+                          "BatchResult.finite", RuntimeWarning, stacklevel=2)
+        ctrl = cl.controller
+        info = dict(
+            backend="simd", model=cl.name, controller=ctrl.kind, switch=ctrl.switch, rho=ctrl.rho, integrator="rk4",
+            t_final=float(t_final), dt=float(dt), n_steps=n_steps, n_traj=n_traj, threads=threads,
+            block=block, build=kern.build, flags=list(kern.flags), openmp=kern.openmp, compiler=kern.library.compiler,
+            library=str(kern.library.path), vector_math=kern.vector_math, notes=list(kern.notes),
+            varying=list(src.varying), shared=list(src.shared), varying_model=list(src.varying_model), tied=src.tied,
+            generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest, settle_tol=SETTLE_TOL,
+            n_nonfinite=n_bad, wall_s=wall,
+            params={nm: (float(pp[0, i]) if nm not in vp else "per trajectory") for i, nm in enumerate(names)},
+            model_params={nm: (float(pm[0, i]) if nm not in vm else "per trajectory") for i, nm in enumerate(names)},
+        )
+        xc = {b.name: final[:, lay.slice(b.name)].copy() for b in ctrl.state_blocks()}
+        res = BatchResult(x0=x0.copy(), x_final=final[:, xs].copy(), xc_final=xc, settle_time=settle_time,
+                          finite=finite, info=info)
+        if hist_idx.size:
+            res.history.update(self._history_out(hist, h_order, hist_idx, h_every, n_rec, float(dt), pp, pm))
+        res.info["wall_total_s"] = time.perf_counter() - t_wall0
+        return res
+
+    @staticmethod
+    def _history(history, n_traj, n_steps):
+        if history is None:
+            return np.zeros(0, dtype=np.int64), 1, None
+        if not isinstance(history, dict):
+            raise ParameterError(f"history must be a dict {{'index': [...], 'every': k}}, got "
+                                 f"{type(history).__name__}")
+        unknown = sorted(set(history) - {"index", "every"})
+        if unknown:
+            raise ParameterError(f"history got unknown key(s) {unknown}; allowed: ['every', 'index']")
+        idx = np.atleast_1d(np.asarray(history.get("index", []), dtype=np.int64))
+        every = history.get("every", 1)
+        if isinstance(every, bool) or int(every) != every or every < 1:
+            raise ParameterError(f"history['every'] must be an integer >= 1, got {every!r}")
+        if idx.ndim != 1 or np.any(idx < 0) or np.any(idx >= n_traj) or np.unique(idx).size != idx.size:
+            raise ParameterError(f"history['index'] must be distinct trajectory indices in [0, {n_traj}), got "
+                                 f"{idx.tolist()}")
+        order = np.argsort(idx, kind="stable")
+        return np.ascontiguousarray(idx[order]), int(every), order
+
+    def _history_out(self, hist, order, idx_sorted, every, n_rec, dt, pp, pm) -> dict:
+        cl = self.cl
+        inv = np.empty_like(order)
+        inv[order] = np.arange(order.size)
+        xa = hist[inv]                                   # back to the caller's order
+        t = np.arange(n_rec) * every * dt
+        m = xa.shape[0]
+        out = cl.output_function().map(m * n_rec)
+        rows = idx_sorted[inv]
+        u, s = out(ca.DM(np.tile(t, m)).T, ca.DM(xa.reshape(-1, cl.nxa).T),
+                   ca.DM(np.repeat(pp[rows], n_rec, axis=0).T), ca.DM(np.repeat(pm[rows], n_rec, axis=0).T))
+        lay = cl.layout
+        blocks = {b.name: xa[..., lay.slice(b.name)] for b in cl.controller.state_blocks()}
+        return dict(t=t, index=rows, x=xa[..., lay.slice("x")], **blocks,
+                    s=np.asarray(s).T.reshape(m, n_rec, cl.n), u=np.asarray(u).T.reshape(m, n_rec, cl.n))

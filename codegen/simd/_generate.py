@@ -1,0 +1,807 @@
+"""A second C generator beside CasADi's: a SIMD batch kernel walked from the SX graph.
+
+CasADi's generated code evaluates the scalar closed-loop step once per
+trajectory through its work arrays; compilers do not vectorise that across
+trajectories. This generator reads the instruction list of the SX Function
+``cl.rk4_step_function()`` (operation, inputs, outputs, constants) and writes
+C99 in the layout that vectorises:
+
+* states as a structure of arrays (one array per state component), the time
+  loop outside and the trajectory loop inside under ``#pragma omp simd``;
+* every instruction is classified by what it depends on: *once* (constants,
+  ``dt`` and batch-shared parameters), *per step* (also the time ``t``) and
+  *per trajectory* (the state or per-trajectory parameters). Once-values are
+  computed at the start of a block, per-step values once per step for the
+  whole block (``h cos(w t)``, the disturbance's time functions, at
+  ``t``, ``t + dt/2`` and ``t + dt``), only the rest inside the trajectory loop;
+* identical instructions are merged (value numbering: CasADi repeats, e.g.,
+  ``sin(x1)`` and the RK4 stage times), which changes no value; CasADi's
+  ``if_else`` (``c ? a : 0`` plus ``!c ? b : 0``) becomes one select, and a
+  comparison used only as a condition stays a mask instead of a 0/1 double;
+* constant exponents with cheaper exact forms become ``sqrt``/``cbrt`` and
+  multiplications (``pow(r, 2/3)`` -> ``cbrt(r*r)`` where ``r >= 0`` is known);
+* trajectories are split into blocks; each OpenMP thread takes whole blocks and
+  runs the whole time loop over a block, so there is no barrier per step;
+* each trajectory's settle step (the last step with ``||x|| >= tol``) is
+  tracked inside the loop; a decimated history of chosen trajectories is
+  copied out every k-th step, outside the vector loop;
+* non-finite final states are found with integer operations on the bit
+  pattern, which ``-ffast-math`` cannot remove.
+
+Works for any :class:`aftc_sym.ClosedLoop`: nothing here knows the plant or
+the controller. The plant's parameters (``p_plant``) and the controller's
+(``p_model``) are separate inputs; each parameter of either is read as one
+scalar for the whole batch unless named as varying per trajectory.
+
+The graph walked is the whole RK4 step, not the right-hand side with the
+stages written here: the step is the same Function the rest of the toolkit
+integrates with, so the kernel repeats CasADi's operations one for one (built
+without fast-math and with ``cheap_powers=False`` it reproduces CasADi's
+evaluation bit for bit), and the time-only part of all four stages
+(``t + dt/2`` shared by stages 2 and 3, ``dt/2``, ``dt/6``) falls out of the
+same dependency analysis.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+
+import casadi as ca
+
+from aftc_sym import ModelTypeError, ParameterError
+
+__all__ = ["SIMD_GENERATOR_VERSION", "SimdSource", "UnsupportedOperation", "generate_simd", "simd_generator",
+           "write_simd"]
+
+#: Bumped whenever the emitted C changes for the same model and options.
+SIMD_GENERATOR_VERSION = "2"
+
+# Dependency levels of a value.
+ONCE, STEP, TRAJ = 0, 1, 2
+_LEVEL_NAMES = ("once", "step", "traj")
+
+
+class UnsupportedOperation(ModelTypeError):
+    """The SX graph holds an operation the SIMD generator has no C form for."""
+
+
+def _opname(code: int) -> str:
+    for k in dir(ca):
+        if k.startswith("OP_") and getattr(ca, k) == code:
+            return k
+    return f"op {code}"
+
+
+# C forms of the elementwise operations, as in CasADi's own generated code.
+_UNARY = {
+    ca.OP_ASSIGN: "{0}", ca.OP_NEG: "(-{0})", ca.OP_TWICE: "(2.*{0})", ca.OP_SQ: "({0}*{0})",
+    ca.OP_INV: "(1./{0})", ca.OP_SQRT: "sqrt({0})", ca.OP_EXP: "exp({0})", ca.OP_LOG: "log({0})",
+    ca.OP_SIN: "sin({0})", ca.OP_COS: "cos({0})", ca.OP_TAN: "tan({0})", ca.OP_ASIN: "asin({0})",
+    ca.OP_ACOS: "acos({0})", ca.OP_ATAN: "atan({0})", ca.OP_SINH: "sinh({0})", ca.OP_COSH: "cosh({0})",
+    ca.OP_TANH: "tanh({0})", ca.OP_ASINH: "asinh({0})", ca.OP_ACOSH: "acosh({0})",
+    ca.OP_ATANH: "atanh({0})", ca.OP_ERF: "erf({0})", ca.OP_FLOOR: "floor({0})", ca.OP_CEIL: "ceil({0})",
+    ca.OP_FABS: "fabs({0})", ca.OP_LOG1P: "log1p({0})", ca.OP_EXPM1: "expm1({0})",
+    # casadi_sign: -1, 1, or the argument itself (0, -0, NaN)
+    ca.OP_SIGN: "({0}<0 ? -1. : ({0}>0 ? 1. : {0}))",
+    ca.OP_NOT: "(double)(!{0})",
+}
+_BINARY = {
+    ca.OP_ADD: "({0}+{1})", ca.OP_SUB: "({0}-{1})", ca.OP_MUL: "({0}*{1})", ca.OP_DIV: "({0}/{1})",
+    ca.OP_POW: "pow({0},{1})", ca.OP_CONSTPOW: "pow({0},{1})", ca.OP_ATAN2: "atan2({0},{1})",
+    ca.OP_FMOD: "fmod({0},{1})", ca.OP_REMAINDER: "remainder({0},{1})", ca.OP_COPYSIGN: "copysign({0},{1})",
+    ca.OP_HYPOT: "hypot({0},{1})", ca.OP_FMIN: "fmin({0},{1})", ca.OP_FMAX: "fmax({0},{1})",
+    ca.OP_LT: "(double)({0}<{1})", ca.OP_LE: "(double)({0}<={1})", ca.OP_EQ: "(double)({0}=={1})",
+    ca.OP_NE: "(double)({0}!={1})", ca.OP_AND: "(double)({0}&&{1})", ca.OP_OR: "(double)({0}||{1})",
+    ca.OP_IF_ELSE_ZERO: "({0} ? {1} : 0.)",
+}
+_SELECT = -1      # pseudo-operation (c, x, y) -> (c ? x : y) + 0.
+_CMP = {ca.OP_LT: "<", ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!="}
+_LOGIC = {ca.OP_NOT, ca.OP_AND, ca.OP_OR}
+# Exactly commutative in IEEE arithmetic, so operand order can be normalised for merging.
+_COMMUTATIVE = {ca.OP_ADD, ca.OP_MUL, ca.OP_EQ, ca.OP_NE, ca.OP_AND, ca.OP_OR}
+# Operations whose result is >= 0 (or NaN) whatever the argument.
+_NONNEG = {ca.OP_FABS, ca.OP_SQRT, ca.OP_SQ, ca.OP_EXP, ca.OP_COSH, ca.OP_HYPOT, ca.OP_NOT, ca.OP_LT,
+           ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_AND, ca.OP_OR}
+
+
+@dataclass
+class _Node:
+    op: int
+    args: tuple
+    const: float | None = None
+    ref: tuple | None = None      # (role, index) for inputs
+    level: int = ONCE
+    power: Fraction | None = None  # set where pow(x, e) is emitted in a cheaper exact form
+
+
+def _c_double(v: float) -> str:
+    if v != v:
+        return "NAN"
+    if v in (float("inf"), float("-inf")):
+        return "HUGE_VAL" if v > 0 else "(-HUGE_VAL)"
+    s = repr(float(v))
+    if "e" not in s and "." not in s:
+        s += "."
+    return f"({s})" if s.startswith("-") else s
+
+
+def _int_power(x: str, k: int) -> str:
+    """``x**k`` for an integer ``k >= 1`` by repeated squaring (compilers merge the repeats)."""
+    if k == 1:
+        return x
+    half = _int_power(x, k // 2)
+    sq = f"({half}*{half})"
+    return f"({sq}*{x})" if k % 2 else sq
+
+
+class _Graph:
+    """The SX instruction list in SSA form, merged, leveled and pruned."""
+
+    def __init__(self, f: ca.Function, roles: dict, traj_params: dict, cheap_powers: bool = True):
+        if not f.is_a("SXFunction"):
+            raise TypeError(f"the SIMD generator needs an SX Function, got {f.class_name()}")
+        self.f = f
+        self.nodes: list[_Node] = []
+        self._key: dict = {}
+        self.outputs: dict = {}       # (output index, nz) -> node id
+        in_role = {f.index_in(name): role for name, role in roles.items()}
+        work: dict = {}
+        for k in range(f.n_instructions()):
+            op = f.instruction_id(k)
+            ins, outs = f.instruction_input(k), f.instruction_output(k)
+            if op == ca.OP_OUTPUT:
+                self.outputs[(outs[0], outs[1])] = work[ins[0]]
+                continue
+            if op == ca.OP_INPUT:
+                role = in_role.get(ins[0])
+                if role is None:
+                    raise TypeError(f"input {f.name_in(ins[0])!r} of {f.name()} has no role")
+                if role in traj_params:
+                    lvl = TRAJ if ins[1] in traj_params[role] else ONCE
+                else:
+                    lvl = {"time": STEP, "step": ONCE, "state": TRAJ}[role]
+                work[outs[0]] = self._add(_Node(op, (), ref=(role, ins[1]), level=lvl))
+            elif op == ca.OP_CONST:
+                work[outs[0]] = self._add(_Node(op, (), const=float(f.instruction_constant(k))))
+            elif op in _UNARY or op in _BINARY:
+                args = tuple(work[i] for i in (ins[:1] if op in _UNARY else ins[:2]))
+                if op in _COMMUTATIVE:
+                    args = tuple(sorted(args))
+                lvl = max(self.nodes[a].level for a in args)
+                work[outs[0]] = self._add(_Node(op, args, level=lvl))
+            else:
+                raise UnsupportedOperation(
+                    f"{f.name()}: operation {_opname(op)} (instruction {k}) has no C form in the SIMD "
+                    "generator; express the model with elementwise SX operations")
+        self.n_pow = 0
+        if cheap_powers:
+            self._rewrite_powers()
+        self._fuse_selects()
+        self._prune()
+
+    def _fuse_selects(self):
+        """``if_else_zero(c, x) + if_else_zero(!c, y)`` (CasADi's ``if_else``) -> one select.
+
+        ``(c ? x : y) + 0.`` is the same value in every case (the ``+ 0.`` keeps
+        ``-0 + 0 = +0`` of the original sum); compilers then emit a single blend.
+        """
+        nodes = self.nodes
+        for n in nodes:
+            if n.op != ca.OP_ADD:
+                continue
+            a, b = (nodes[i] for i in n.args)
+            if a.op != ca.OP_IF_ELSE_ZERO or b.op != ca.OP_IF_ELSE_ZERO:
+                continue
+            ca_, cb = a.args[0], b.args[0]
+            if nodes[cb].op == ca.OP_NOT and nodes[cb].args[0] == ca_:
+                n.op, n.args = _SELECT, (ca_, a.args[1], b.args[1])
+            elif nodes[ca_].op == ca.OP_NOT and nodes[ca_].args[0] == cb:
+                n.op, n.args = _SELECT, (cb, b.args[1], a.args[1])
+
+    def _rewrite_powers(self):
+        """Constant rational exponents get a cheaper exact form (the exponent node may die)."""
+        memo: dict = {}
+        for n in self.nodes:
+            if n.op in (ca.OP_POW, ca.OP_CONSTPOW) and self.nodes[n.args[1]].op == ca.OP_CONST:
+                e = _rational(self.nodes[n.args[1]].const)
+                if e is not None and (e.denominator != 3 or self.nonneg(n.args[0], memo)):
+                    n.power = e
+                    n.args = n.args[:1]
+                    self.n_pow += 1
+
+    def _add(self, node: _Node) -> int:
+        if node.op == ca.OP_CONST:
+            key = (node.op, float(node.const).hex())
+        elif node.op == ca.OP_INPUT:
+            key = (node.op, node.ref)
+        else:
+            key = (node.op, node.args)
+        hit = self._key.get(key)
+        if hit is not None:
+            return hit
+        self.nodes.append(node)
+        self._key[key] = len(self.nodes) - 1
+        return len(self.nodes) - 1
+
+    def _prune(self):
+        """Keep what the outputs need. A comparison used only as a condition is inlined
+        there (a mask for the compiler), not stored as a 0/1 double."""
+        nodes = self.nodes
+        live = set(self.outputs.values())
+
+        def as_condition(i):
+            n = nodes[i]
+            if n.op in _CMP:
+                live.update(n.args)
+            elif n.op in _LOGIC:
+                for a in n.args:
+                    as_condition(a)
+            else:
+                live.add(i)
+
+        for i in range(len(nodes) - 1, -1, -1):
+            if i in live:
+                n = nodes[i]
+                for pos, a in enumerate(n.args):
+                    if pos == 0 and n.op in (ca.OP_IF_ELSE_ZERO, _SELECT):
+                        as_condition(a)
+                    else:
+                        live.add(a)
+        self.live = live
+
+    def condition(self, i: int, var: dict) -> str:
+        """C condition for node ``i`` (truth as C's: nonzero), inlining comparisons and logic."""
+        n = self.nodes[i]
+        if n.op in _CMP:
+            return f"({var[n.args[0]]}{_CMP[n.op]}{var[n.args[1]]})"
+        if n.op == ca.OP_NOT:
+            return f"(!{self.condition(n.args[0], var)})"
+        if n.op in (ca.OP_AND, ca.OP_OR):
+            j = "&&" if n.op == ca.OP_AND else "||"
+            return f"({self.condition(n.args[0], var)}{j}{self.condition(n.args[1], var)})"
+        return var[i]
+
+    def nonneg(self, i: int, _memo=None) -> bool:
+        """True where the value is provably ``>= 0`` (or NaN), so a cube root may replace ``pow``."""
+        memo = {} if _memo is None else _memo
+        if i in memo:
+            return memo[i]
+        n = self.nodes[i]
+        if n.op == ca.OP_CONST:
+            r = n.const >= 0
+        elif n.op in _NONNEG:
+            r = True
+        elif n.op == ca.OP_MUL and n.args[0] == n.args[1]:
+            r = True
+        elif n.op in (ca.OP_ADD, ca.OP_MUL, ca.OP_DIV, ca.OP_FMIN):
+            r = all(self.nonneg(a, memo) for a in n.args)
+        elif n.op == ca.OP_FMAX:
+            r = any(self.nonneg(a, memo) for a in n.args)
+        elif n.op == ca.OP_IF_ELSE_ZERO:
+            r = self.nonneg(n.args[1], memo)
+        elif n.op in (ca.OP_TWICE, ca.OP_ASSIGN):
+            r = self.nonneg(n.args[0], memo)
+        else:
+            r = False
+        memo[i] = r
+        return r
+
+
+def _rational(v: float) -> Fraction | None:
+    frac = Fraction(v).limit_denominator(4)
+    return frac if float(frac) == v and frac.denominator in (1, 2, 3, 4) and abs(frac) <= 16 else None
+
+
+def _pow_form(x: str, e: Fraction) -> str:
+    """A cheaper form of ``pow(x, e)`` for ``e = m/q``, ``q`` in 1..4, exact to about an ulp.
+
+    Halves and quarters use ``sqrt`` (correctly rounded); thirds use ``cbrt``,
+    only where ``x >= 0`` is proven by the caller (``cbrt(-8) = -2`` where
+    ``pow(-8, 1/3)`` is NaN); integer parts are multiplications.
+
+    ``x^(2/3)`` is ``cbrt(x*x)``: measured against a long-double reference it
+    is within 1.9 ulp with libmvec's vector ``cbrt`` (3.3 ulp with glibc's
+    scalar one). ``x*x`` leaves the double range for ``x < 1.5e-154`` or
+    ``x > 1.3e154``, where the form loses accuracy; ``cbrt(x)*cbrt(x)`` would
+    not, but GCC's fast-math folds it back into a scalar ``pow`` (ten times
+    slower here).
+    """
+    m, q = abs(e.numerator), e.denominator
+    whole, rem = divmod(m, q)
+    parts = [_int_power(x, whole)] if whole else []
+    if q == 2 and rem:
+        parts.append(f"sqrt({x})")
+    elif q == 3 and rem:
+        parts.append(f"cbrt({x})" if rem == 1 else f"cbrt({x}*{x})")
+    elif q == 4 and rem:
+        parts.append({1: f"sqrt(sqrt({x}))", 2: f"sqrt({x})", 3: f"(sqrt({x})*sqrt(sqrt({x})))"}[rem])
+    if not parts:
+        return "1."
+    body = parts[0] if len(parts) == 1 else f"({parts[0]}*{parts[1]})"
+    return f"(1./{body})" if e < 0 else body
+
+
+@dataclass(frozen=True)
+class SimdSource:
+    """The generated kernel: C text, header text and what the wrapper needs to call it.
+
+    Attributes
+    ----------
+    name : str
+        Model name, the prefix of every C symbol.
+    c, h : str
+        Source and header text (``<name>_simd.c``, ``<name>_simd.h``).
+    state_names, param_names : tuple of str
+        Augmented state order and plant parameter order (the same names for
+        ``p_plant`` and ``p_model``).
+    varying, varying_model : tuple of str
+        Plant (``p_plant``) and controller (``p_model``) parameters read per
+        trajectory (arrays); the others are shared scalars.
+    tied : bool
+        True for a kernel built with ``p_model = p_plant`` (it reads no
+        ``p_model`` arrays).
+    digest : str
+        SHA-256 (16 hex) of the model's instruction list and the options.
+    counts : dict
+        Live statements per level: ``once``, ``step``, ``traj``; plus ``merged``
+        (instructions removed by value numbering) and ``pow_rewritten``.
+    """
+
+    name: str
+    c: str
+    h: str
+    nxa: int
+    n_norm: int
+    state_names: tuple
+    param_names: tuple
+    varying: tuple
+    varying_model: tuple
+    digest: str
+    counts: dict = field(default_factory=dict)
+    tied: bool = False
+
+    @property
+    def shared(self) -> tuple:
+        return tuple(p for p in self.param_names if p not in self.varying)
+
+    @property
+    def shared_model(self) -> tuple:
+        return () if self.tied else tuple(p for p in self.param_names if p not in self.varying_model)
+
+    @property
+    def dims(self) -> tuple:
+        return (self.nxa, self.n_norm, len(self.varying), len(self.shared), len(self.varying_model),
+                len(self.shared_model))
+
+    @property
+    def c_name(self) -> str:
+        return f"{self.name}_simd.c"
+
+    @property
+    def h_name(self) -> str:
+        return f"{self.name}_simd.h"
+
+
+def _digest(f: ca.Function, options: dict) -> str:
+    h = hashlib.sha256()
+    h.update(f"{SIMD_GENERATOR_VERSION}\0{f.name()}\0{f.name_in()}\0{f.name_out()}".encode())
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        extra = float(f.instruction_constant(k)).hex() if op == ca.OP_CONST else ""
+        h.update(f"{op},{f.instruction_input(k)},{f.instruction_output(k)},{extra};".encode())
+    h.update(json.dumps(options, sort_keys=True).encode())
+    return h.hexdigest()[:16]
+
+
+def _varying(names, varying, what: str, plant: str) -> tuple:
+    if isinstance(varying, str):
+        varying = (varying,)
+    unknown = [v for v in varying if v not in names]
+    if unknown:
+        raise ParameterError(f"{what} names unknown parameter(s) {unknown} of plant {plant!r}; known: {list(names)}")
+    return tuple(p for p in names if p in set(varying))      # plant order, no repeats
+
+
+def generate_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap_powers: bool = True,
+                  name: str | None = None) -> SimdSource:
+    """Generate the SIMD batch kernel of a closed loop from its RK4 step's SX graph.
+
+    Parameters
+    ----------
+    cl : aftc_sym.ClosedLoop
+        Any plant under any controller.
+    varying : sequence of str
+        Plant parameters (``p_plant``) given per trajectory (as arrays). All
+        others are shared by the whole batch, so the terms that depend only on
+        them and on time are hoisted out of the trajectory loop.
+    varying_model : sequence of str
+        The same for the controller's parameters (``p_model``).
+    tied : bool
+        Build the kernel for batches in which the controller's parameters
+        equal the plant's (``p_model = p_plant``, the nominal case): the step
+        is taken with one parameter vector for both, so that value numbering
+        merges the plant's ``F`` and the controller's copy of it, as one would
+        write it by hand. The kernel then takes no ``p_model`` arrays.
+    cheap_powers : bool
+        Emit constant rational exponents as ``sqrt``/``cbrt``/multiplications
+        (exact to an ulp, several times cheaper than ``pow``). With False the
+        kernel repeats CasADi's operations one for one, so a build without
+        fast-math reproduces CasADi's own evaluation bit for bit.
+    name : str, optional
+        Prefix of every C symbol (default ``cl.name``, e.g. ``hps_aftc``).
+
+    Returns
+    -------
+    SimdSource
+
+    Examples
+    --------
+    >>> from aftc_sym import paper_closed_loop
+    >>> src = generate_simd(paper_closed_loop())
+    >>> src.c_name, src.shared[:2], src.counts["step"] > 0
+    ('hps_aftc_simd.c', ('a', 'b'), True)
+    >>> "int hps_aftc_simd_batch(" in src.h
+    True
+    """
+    name = cl.name if name is None else name
+    if not isinstance(name, str) or not name.isidentifier() or not name.islower():
+        raise ParameterError(f"name must be a lower-case C identifier, got {name!r}")
+    names = cl.param_names
+    varying = _varying(names, varying, "varying", cl.plant.name)
+    varying_model = _varying(names, varying_model, "varying_model", cl.plant.name)
+    f = cl.rk4_step_function()
+    if f.name_in() != ["t", "xa", "p_plant", "p_model", "dt"] or f.name_out() != ["xa_next"]:
+        raise ModelTypeError(f"{f.name()} must map (t, xa, p_plant, p_model, dt) to xa_next, got {f.name_in()} -> "
+                             f"{f.name_out()}")
+    roles = {"t": "time", "xa": "state", "p_plant": "param", "p_model": "param_model", "dt": "step"}
+    if tied:
+        if varying_model:
+            raise ParameterError("a tied kernel (p_model = p_plant) has no varying_model parameters of its own")
+        t, xa, pp, dt = (ca.SX.sym(nm, f.sparsity_in(nm)) for nm in ("t", "xa", "p_plant", "dt"))
+        f = ca.Function(f.name(), [t, xa, pp, dt], [f(t, xa, pp, pp, dt)], ["t", "xa", "p_plant", "dt"], ["xa_next"])
+        del roles["p_model"]
+    if f.sparsity_in("xa").nnz() != cl.nxa or f.sparsity_out("xa_next").nnz() != cl.nxa:
+        raise ModelTypeError(f"{f.name()}: xa and xa_next must be dense of length nxa = {cl.nxa}")
+    traj = {"param": {names.index(v) for v in varying}, "param_model": {names.index(v) for v in varying_model}}
+    n_norm = cl.layout.size_of("x")
+    options = {"name": name, "varying": list(varying), "varying_model": list(varying_model), "norm_states": n_norm,
+               "cheap_powers": bool(cheap_powers), "tied": bool(tied)}
+    digest = _digest(f, options)
+    g = _Graph(f, roles, traj, cheap_powers=bool(cheap_powers))
+    return _emit(cl, f, g, varying, () if tied else varying_model, digest, name, tied=bool(tied))
+
+
+# -- emission ---------------------------------------------------------------------
+
+def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = False) -> SimdSource:
+    PU = P.upper()
+    nxa, n_norm = cl.nxa, cl.layout.size_of("x")
+    names = cl.param_names
+    shared = tuple(p for p in names if p not in varying)
+    shared_m = () if tied else tuple(p for p in names if p not in varying_model)
+    pos = {"param": ({names.index(p): k for k, p in enumerate(varying)},
+                     {names.index(p): k for k, p in enumerate(shared)}, "q", "p_shared"),
+           "param_model": ({names.index(p): k for k, p in enumerate(varying_model)},
+                           {names.index(p): k for k, p in enumerate(shared_m)}, "m", "pm_shared")}
+    prefix = {ONCE: "c", STEP: "h", TRAJ: "w"}
+    lines = {ONCE: [], STEP: [], TRAJ: []}
+    var = {}
+    order = sorted(g.live)
+    for i in order:
+        n = g.nodes[i]
+        v = f"{prefix[n.level]}{i}"
+        var[i] = v
+        if n.op == ca.OP_CONST:
+            expr = _c_double(n.const)
+        elif n.op == ca.OP_INPUT:
+            role, k = n.ref
+            if role == "time":
+                expr = "t"
+            elif role == "step":
+                expr = "dt"
+            elif role == "state":
+                expr = f"x_{k}[j]"
+            else:
+                traj_pos, shared_pos, arr, sh = pos[role]
+                expr = f"{arr}_{traj_pos[k]}[j]" if k in traj_pos else f"{sh}[{shared_pos[k]}]"
+        else:
+            if n.power is not None:
+                expr = _pow_form(var[n.args[0]], n.power)
+            elif n.op == _SELECT:
+                expr = f"({g.condition(n.args[0], var)} ? {var[n.args[1]]} : {var[n.args[2]]}) + 0."
+            elif n.op == ca.OP_IF_ELSE_ZERO:
+                expr = f"({g.condition(n.args[0], var)} ? {var[n.args[1]]} : 0.)"
+            elif n.op == ca.OP_COS and n.level == TRAJ:
+                expr = f"cos({PU}_SIMD_COSARG({var[n.args[0]]}))"
+            else:
+                expr = (_UNARY.get(n.op) or _BINARY[n.op]).format(*(var[x] for x in n.args))
+        lines[n.level].append(f"const double {v} = {expr};")
+    out = [var[g.outputs[(0, k)]] for k in range(nxa)]
+    counts = {_LEVEL_NAMES[lv]: len(lines[lv]) for lv in (ONCE, STEP, TRAJ)}
+    counts["merged"] = sum(1 for k in range(f.n_instructions())
+                           if f.instruction_id(k) not in (ca.OP_OUTPUT,)) - len(g.nodes)
+    counts["pow_rewritten"] = g.n_pow
+
+    head = _header_comment(cl, P, digest, varying, shared, varying_model, shared_m, tied)
+    h = _emit_h(P, PU, cl, head, nxa, n_norm, varying, shared, varying_model, shared_m)
+    c = _emit_c(P, PU, head, nxa, n_norm, len(varying), len(varying_model), lines, out, digest)
+    return SimdSource(name=P, c=c, h=h, nxa=nxa, n_norm=n_norm, state_names=tuple(cl.state_names),
+                      param_names=tuple(names), varying=tuple(varying), varying_model=tuple(varying_model),
+                      digest=digest, counts=counts, tied=tied)
+
+
+def _header_comment(cl, P, digest, varying, shared, varying_m, shared_m, tied) -> str:
+    law = cl.controller.describe()
+    model = (" * Controller parameters (p_model): the plant's (a kernel for p_model = p_plant)." if tied else
+             f" * Controller parameters (p_model), shared: {', '.join(shared_m) or '(none)'};"
+             f" per trajectory: {', '.join(varying_m) or '(none)'}.")
+    return "\n".join([
+        f"/* {P}_simd: SIMD batch kernel of the closed loop {cl.name} (RK4 step; {law}).",
+        f" * Generated by the codegen SIMD generator version {SIMD_GENERATOR_VERSION} from the SX graph of",
+        f" * {cl.name}_rk4; model+options hash {digest}. Do not edit: regenerate.",
+        f" * State arrays (structure of arrays): {', '.join(cl.state_names)}.",
+        f" * Plant parameters (p_plant), shared: {', '.join(shared) or '(none)'};"
+        f" per trajectory: {', '.join(varying) or '(none)'}.",
+        model,
+        " * Meant for -O3 -march=native -ffast-math -fopenmp (vector math from glibc's libmvec);",
+        " * also valid strict C99 without them. Non-finite results are detected on the bit pattern. */",
+    ])
+
+
+def _emit_h(P, PU, cl, head, nxa, n_norm, varying, shared, varying_m, shared_m) -> str:
+    return f"""{head}
+#ifndef {PU}_SIMD_H
+#define {PU}_SIMD_H
+
+#define {PU}_SIMD_NXA {nxa}
+#define {PU}_SIMD_NNORM {n_norm}
+#define {PU}_SIMD_NP_TRAJ {len(varying)}
+#define {PU}_SIMD_NP_SHARED {len(shared)}
+#define {PU}_SIMD_NPM_TRAJ {len(varying_m)}
+#define {PU}_SIMD_NPM_SHARED {len(shared_m)}
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+/* Dimensions: nxa, n_norm (leading states in ||x||), per-trajectory and shared counts of the
+ * plant's parameters, then of the controller's. */
+void {P}_simd_dims(long long dims[6]);
+
+/* Model+options hash of this kernel (16 hex digits). */
+const char *{P}_simd_digest(void);
+
+/* Integrate n_traj trajectories over n_steps RK4 steps of size dt from t = 0.
+ *   xa        {nxa} x n_traj, component-major (xa[c*n_traj + j]); initial state in, final out
+ *   p_traj    {len(varying)} x n_traj per-trajectory plant parameters, same layout (NULL if none)
+ *   p_shared  {len(shared)} shared plant parameters
+ *   pm_traj, pm_shared  the same for the controller's parameters ({len(varying_m)} and {len(shared_m)})
+ *   settle    n_traj out: 1 + the last step index k with ||x(t_k)|| >= settle_tol (0 if none),
+ *             so the settle time is settle*dt, and settle = n_steps + 1 means never settled;
+ *             a non-finite ||x|| counts as not settled
+ *   hist_every, n_hist, hist_idx, hist: every hist_every-th state (step 0 included) of the
+ *             trajectories hist_idx[0..n_hist-1] (ascending) into
+ *             hist[(h*(n_steps/hist_every + 1) + r)*{nxa} + c]; n_hist = 0 for none
+ *   n_threads OpenMP threads (<= 0: the runtime's default); block: trajectories per task
+ *   progress  if not NULL, trajectory-steps done are added to *progress while running
+ *   cancel    if not NULL and *cancel becomes non-zero, every block stops at its next step
+ * Returns 0; 1 for invalid sizes; 2 when cancelled (the states are then partial). */
+int {P}_simd_batch(long long n_traj, long long n_steps, double dt, double *xa, const double *p_traj,
+    const double *p_shared, const double *pm_traj, const double *pm_shared, double settle_tol, double *settle,
+    long long hist_every, long long n_hist, const long long *hist_idx, double *hist, int n_threads,
+    long long block, long long *progress, const volatile int *cancel);
+
+/* bad[j] = 1 where some component of trajectory j is Inf or NaN (tested on the bits), else 0.
+ * Returns the number of such trajectories. */
+long long {P}_simd_nonfinite(long long n_traj, long long n_comp, const double *xa, unsigned char *bad);
+
+#ifdef __cplusplus
+}}
+#endif
+#endif
+"""
+
+
+def _emit_c(P, PU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, digest) -> str:
+    ind3, ind4 = " " * 6, " " * 8
+    x_ptrs = "\n".join(f"  double *const x_{c} = xa + {c}*n_traj;" for c in range(nxa))
+    q_ptrs = "\n".join(f"  const double *const q_{k} = p_traj + {k}*n_traj;" for k in range(n_traj_params))
+    m_ptrs = "\n".join(f"  const double *const m_{k} = pm_traj + {k}*n_traj;" for k in range(n_traj_model))
+    once = "\n".join("  " + s for s in lines[ONCE])
+    step = "\n".join(ind3 + s for s in lines[STEP])
+    traj = "\n".join(ind4 + s for s in lines[TRAJ])
+    stores = "\n".join(f"{ind4}x_{c}[j] = {out[c]};" for c in range(nxa))
+    norm0 = " + ".join(f"x_{c}[j]*x_{c}[j]" for c in range(n_norm))
+    norm1 = " + ".join(f"{out[c]}*{out[c]}" for c in range(n_norm))
+    hist_copy = "\n".join(f"        row[{c}] = x_{c}[jj];" for c in range(nxa))
+    body = once + step + traj
+    unused = []
+    if n_traj_params == 0:
+        unused.append("  (void)p_traj;")
+    if n_traj_model == 0:
+        unused.append("  (void)pm_traj;")
+    if "p_shared" not in body:
+        unused.append("  (void)p_shared;")
+    if "pm_shared" not in body:
+        unused.append("  (void)pm_shared;")
+    if "dt" not in once and "dt" not in step:
+        unused.append("  (void)dt;")
+    unused = "\n".join(unused)
+    ptrs = "\n".join(x for x in (x_ptrs, q_ptrs, m_ptrs) if x)
+    return f"""{head}
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "{P}_simd.h"
+
+#ifdef __FAST_MATH__
+/* GCC fuses sin(x) and cos(x) of one argument into sincos, which it does not vectorise;
+   fmax(x, -DBL_MAX) is x for every finite x (all that fast-math assumes) and keeps them apart. */
+#include <float.h>
+#define {PU}_SIMD_COSARG(x) fmax((x), -DBL_MAX)
+#else
+#define {PU}_SIMD_COSARG(x) (x)
+#endif
+
+#ifdef _OPENMP
+#include <omp.h>
+#define {PU}_SIMD_LOOP _Pragma("omp simd")
+#define {PU}_SIMD_ATOMIC _Pragma("omp atomic")
+#define {PU}_SIMD_PARALLEL _Pragma("omp parallel for schedule(dynamic, 1) num_threads(n_threads)")
+#else
+#define {PU}_SIMD_LOOP
+#define {PU}_SIMD_ATOMIC
+#define {PU}_SIMD_PARALLEL
+#endif
+
+void {P}_simd_dims(long long dims[6])
+{{
+  dims[0] = {nxa};
+  dims[1] = {n_norm};
+  dims[2] = {PU}_SIMD_NP_TRAJ;
+  dims[3] = {PU}_SIMD_NP_SHARED;
+  dims[4] = {PU}_SIMD_NPM_TRAJ;
+  dims[5] = {PU}_SIMD_NPM_SHARED;
+}}
+
+const char *{P}_simd_digest(void)
+{{
+  return "{digest}";
+}}
+
+/* One block of trajectories [lo, hi) through the whole time loop; returns 1 if cancelled. */
+static int {P}_simd_block(long long lo, long long hi, long long n_traj, long long n_steps, double dt,
+    double *xa, const double *p_traj, const double *p_shared, const double *pm_traj, const double *pm_shared,
+    double tol2, double *settle, long long hist_every, long long n_hist, const long long *hist_idx, double *hist,
+    long long *progress, const volatile int *cancel)
+{{
+{ptrs}
+  long long j, k, h, h_lo = 0, h_hi = 0, r = 0;
+  const long long n_rec = hist_every > 0 ? n_steps / hist_every + 1 : 0;
+  const long long tick = 64;
+{unused}
+  /* values that depend only on constants, dt and shared parameters */
+{once}
+  while (h_lo < n_hist && hist_idx[h_lo] < lo) ++h_lo;
+  h_hi = h_lo;
+  while (h_hi < n_hist && hist_idx[h_hi] < hi) ++h_hi;
+  {PU}_SIMD_LOOP
+  for (j = lo; j < hi; ++j) {{
+    const double n2 = {norm0};
+    settle[j] = n2 < tol2 ? 0. : 1.;
+  }}
+  for (k = 0; ; ++k) {{
+    if (h_hi > h_lo && k % hist_every == 0) {{
+      for (h = h_lo; h < h_hi; ++h) {{
+        const long long jj = hist_idx[h];
+        double *const row = hist + (h*n_rec + r)*{nxa};
+{hist_copy}
+      }}
+      ++r;
+    }}
+    if (k == n_steps) break;
+    if (k > 0 && k % tick == 0) {{
+      if (cancel && *cancel) return 1;
+      if (progress) {{
+        {PU}_SIMD_ATOMIC
+        *progress += tick*(hi - lo);
+      }}
+    }}
+    {{
+      const double t = (double)k*dt;
+      const double mark = (double)(k + 2);
+      /* values that depend on time but on no trajectory */
+{step}
+      {PU}_SIMD_LOOP
+      for (j = lo; j < hi; ++j) {{
+{traj}
+{stores}
+        {{
+          const double n2 = {norm1};
+          settle[j] = n2 < tol2 ? settle[j] : mark;
+        }}
+      }}
+    }}
+  }}
+  if (progress) {{
+    {PU}_SIMD_ATOMIC
+    *progress += (n_steps - (n_steps > 0 ? (n_steps - 1)/tick*tick : 0))*(hi - lo);
+  }}
+  return 0;
+}}
+
+int {P}_simd_batch(long long n_traj, long long n_steps, double dt, double *xa, const double *p_traj,
+    const double *p_shared, const double *pm_traj, const double *pm_shared, double settle_tol, double *settle,
+    long long hist_every, long long n_hist, const long long *hist_idx, double *hist, int n_threads,
+    long long block, long long *progress, const volatile int *cancel)
+{{
+  long long b, n_blocks;
+  int stopped = 0;
+  const double tol2 = settle_tol*settle_tol;
+  if (n_traj < 0 || n_steps < 0 || block < 1 || n_hist < 0 || (n_hist > 0 && hist_every < 1)) return 1;
+  if (!xa || !settle || ({n_traj_params} > 0 && !p_traj) || ({PU}_SIMD_NP_SHARED > 0 && !p_shared)) return 1;
+  if (({n_traj_model} > 0 && !pm_traj) || ({PU}_SIMD_NPM_SHARED > 0 && !pm_shared)) return 1;
+  if (n_hist > 0 && (!hist_idx || !hist)) return 1;
+  n_blocks = (n_traj + block - 1)/block;
+#ifndef _OPENMP
+  (void)n_threads;
+#else
+  if (n_threads < 1) n_threads = omp_get_max_threads();
+#endif
+  {PU}_SIMD_PARALLEL
+  for (b = 0; b < n_blocks; ++b) {{
+    const long long lo = b*block;
+    const long long hi = lo + block < n_traj ? lo + block : n_traj;
+    if ({P}_simd_block(lo, hi, n_traj, n_steps, dt, xa, p_traj, p_shared, pm_traj, pm_shared, tol2, settle,
+        hist_every, n_hist, hist_idx, hist, progress, cancel)) {{
+      {PU}_SIMD_ATOMIC
+      stopped |= 1;
+    }}
+  }}
+  return stopped ? 2 : 0;
+}}
+
+long long {P}_simd_nonfinite(long long n_traj, long long n_comp, const double *xa, unsigned char *bad)
+{{
+  /* Integer operations on the bits: -ffinite-math-only may fold isfinite() to 1, but not this. */
+  const uint64_t exp_mask = (uint64_t)0x7ff << 52;
+  long long j, c, count = 0;
+  for (j = 0; j < n_traj; ++j) {{
+    unsigned char b = 0;
+    for (c = 0; c < n_comp; ++c) {{
+      uint64_t bits;
+      memcpy(&bits, xa + c*n_traj + j, sizeof bits);
+      b |= (unsigned char)((bits & exp_mask) == exp_mask);
+    }}
+    bad[j] = b;
+    count += b;
+  }}
+  return count;
+}}
+"""
+
+
+def simd_generator(ctx) -> list:
+    """The SIMD batch kernel as a generator of the model folder (``<m>_simd.c``, ``<m>_simd.h``).
+
+    ``ctx`` is the :class:`codegen._generation.GenerationContext` of the folder;
+    the kernel reads every parameter as shared (per-trajectory variants are
+    generated on demand by :class:`codegen.SimdBatch`). Each file starts with
+    the folder's common header, then the kernel's own comment.
+    """
+    from .._generation import GeneratedFile
+
+    src = generate_simd(ctx.cl, name=ctx.name)
+    fn = {f"{ctx.name}_simd_batch": {
+        "file": src.c_name, "header": src.h_name, "kind": "c", "casadi_real": "double",
+        "digest": src.digest, "shared_params": list(src.shared), "traj_params": list(src.varying),
+        "shared_model_params": list(src.shared_model), "traj_model_params": list(src.varying_model),
+        "statements": {k: src.counts[k] for k in ("once", "step", "traj")},
+    }}
+    return [GeneratedFile(src.c_name, ctx.header(src.c_name, generator="simd") + src.c, "simd", fn),
+            GeneratedFile(src.h_name, ctx.header(src.h_name, generator="simd") + src.h, "simd")]

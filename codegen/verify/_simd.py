@@ -1,0 +1,305 @@
+"""The SIMD kernel against CasADi's own generated code, over a batch of any model.
+
+:func:`verify_simd` runs the kernel and an independent reference from the same
+initial states -- CasADi's C code of the same RK4 step exactly as CasADi
+writes it (``fold`` over the steps, ``map`` over the trajectories), or the
+toolkit's compiled batch -- and measures the differences; :func:`simd_sections`
+turns them into rows of ``aftc verify``. The kernel verified is the committed
+one when the model folder holds it, so ``aftc verify`` checks what
+``generated/`` ships.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import threading
+import time
+
+import casadi as ca
+import numpy as np
+
+from aftc_sym import ParameterError, paper_closed_loop
+
+from .._batch_result import SETTLE_TOL
+from .._build import DEFAULT_CFLAGS, cache_root, compile_shared
+from ..simd._batch import SimdBatch, available_cpus
+from ._common import Comparison, VerifyContext
+
+__all__ = ["reference_batch", "verify_simd", "SimdVerifyReport", "simd_sections", "SECTION"]
+
+SECTION = "simd kernel vs casadi"
+_P = ctypes.c_void_p
+
+def _reference_function(cl, n_steps: int, settle_tol: float) -> ca.Function:
+    """One trajectory over ``n_steps`` RK4 steps, settle index carried along, with CasADi's step.
+
+    State ``(xa, settle, k)``; ``settle`` follows the kernel's definition (1 + the
+    last step index with ``||x|| >= tol``), ``t = k dt`` as on the kernel's grid.
+    """
+    step = cl.rk4_step_function()
+    s = ca.SX.sym("s", cl.nxa + 2)
+    n_p = cl.n_params
+    p = ca.SX.sym("p", 2 * n_p)             # p_plant, then p_model
+    dt = ca.SX.sym("dt")
+    xa, idx, k = s[: cl.nxa], s[cl.nxa], s[cl.nxa + 1]
+    xn = step(k * dt, xa, p[:n_p], p[n_p:], dt)
+    n2 = ca.sumsqr(cl.layout.get(xn, "x"))
+    # not (n2 < tol^2): a NaN norm counts as not settled, as in the kernel
+    g = ca.Function("g", [s, p, dt], [ca.vertcat(xn, ca.if_else(n2 < settle_tol ** 2, idx, k + 2), k + 1)],
+                    ["s", "p", "dt"], ["s_next"])
+    acc = g.fold(n_steps)
+    S, Pm, D = ca.MX.sym("s", cl.nxa + 2), ca.MX.sym("p", 2 * n_p), ca.MX.sym("dt")
+    return ca.Function(f"{cl.name}_ref", [S, Pm, D], [acc(S, ca.repmat(Pm, 1, n_steps), ca.repmat(D, 1, n_steps))],
+                       ["s0", "p", "dt"], ["s_final"])
+
+
+def reference_batch(cl, x0, *, t_final, dt, params=None, model_params=None, compiled=False, threads=None,
+                    cache_dir=None):
+    """Final augmented states and settle times by CasADi (its VM, or its generated C when ``compiled``).
+
+    ``params`` / ``model_params``: ``p_plant`` / ``p_model`` as one row or one
+    row per trajectory (default: the model's). Returns ``(xa_final (N, nxa),
+    settle_time (N,))``; the settle time follows :data:`codegen.SETTLE_TOL`
+    like the kernel's.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    n_traj = x0.shape[0]
+    n_steps = SimdBatch._steps(float(t_final), float(dt))
+
+    def rows(P, default):
+        P = default if P is None else np.asarray(P, dtype=float)
+        return np.tile(P, (n_traj, 1)) if P.ndim == 1 else P
+
+    p = np.hstack([rows(params, cl.p_plant), rows(model_params, cl.p_model)])
+    f = _reference_function(cl, n_steps, SETTLE_TOL)
+    threads = threads or available_cpus()
+    s0 = np.zeros((n_traj, cl.nxa + 2))
+    for j in range(n_traj):
+        s0[j, : cl.nxa] = cl.initial_state(x0[j])
+    s0[:, cl.nxa] = (~(np.sum(x0 ** 2, axis=1) < SETTLE_TOL ** 2)).astype(float)
+    if compiled:
+        out = _run_generated(f, s0, p, float(dt), threads, cache_dir)
+    else:
+        out = np.asarray(f.map(n_traj, "thread", threads)(s0.T, p.T, float(dt)))
+    out = out.T
+    idx = out[:, cl.nxa]
+    settle = np.where(idx <= n_steps, idx * float(dt), np.nan)
+    return out[:, : cl.nxa], settle
+
+
+def _run_generated(f: ca.Function, s0: np.ndarray, p: np.ndarray, dt: float, threads: int, cache_dir) -> np.ndarray:
+    """Evaluate ``f`` over the columns of ``s0``/``p`` in CasADi's generated C, one chunk per thread.
+
+    CasADi's ``map`` with OpenMP needs a CasADi built with it; instead the
+    generated serial ``map`` is called through ctypes from ``threads`` Python
+    threads (ctypes releases the GIL), each with its own work arrays.
+    """
+    n_traj = s0.shape[0]
+    chunk = -(-n_traj // threads)
+    name = f"{f.name()}_map{chunk}"
+    fm = f.map(name, "serial", chunk, [2], [])      # dt shared by every column
+    folder = (cache_root() if cache_dir is None else __import__("pathlib").Path(cache_dir)) / "simd-ref"
+    folder.mkdir(parents=True, exist_ok=True)
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "casadi_int": "long long int",
+                                        "casadi_real": "double"})
+    cg.add(fm)
+    text = cg.dump()
+    c_path = folder / f"{name}-{hashlib.sha256(text.encode()).hexdigest()[:16]}.c"
+    if not c_path.exists():
+        tmp = c_path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(text)
+        os.replace(tmp, c_path)
+    lib = ctypes.CDLL(str(compile_shared([c_path], name=c_path.stem.replace("-", "_"), flags=DEFAULT_CFLAGS,
+                                         cache_dir=cache_dir).path))
+    fn, work = getattr(lib, name), getattr(lib, f"{name}_work")
+    LL = ctypes.c_longlong
+    sz = [LL() for _ in range(4)]
+    work.argtypes = [ctypes.POINTER(LL)] * 4
+    work(*[ctypes.byref(v) for v in sz])
+    n_arg, n_res, n_iw, n_w = (v.value for v in sz)
+    fn.argtypes = [_P, _P, _P, _P, ctypes.c_int]
+    fn.restype = ctypes.c_int
+    nxs = s0.shape[1]
+    out = np.zeros((n_traj, nxs))
+    sp = np.vstack([s0, np.repeat(s0[:1], chunk * threads - n_traj, axis=0)])
+    pp = np.vstack([p, np.repeat(p[:1], chunk * threads - n_traj, axis=0)])
+    res_all = np.zeros((chunk * threads, nxs))
+    dt_arr = np.array([dt])
+    status = []
+
+    def run(c):
+        lo = c * chunk
+        s_c, p_c = np.ascontiguousarray(sp[lo:lo + chunk]), np.ascontiguousarray(pp[lo:lo + chunk])
+        r_c = np.zeros_like(s_c)
+        arg = (_P * max(n_arg, 3))(s_c.ctypes.data, p_c.ctypes.data, dt_arr.ctypes.data)
+        res = (_P * max(n_res, 1))(r_c.ctypes.data)
+        iw = np.zeros(max(n_iw, 1), dtype=np.int64)
+        w = np.zeros(max(n_w, 1))
+        status.append(fn(arg, res, iw.ctypes.data, w.ctypes.data, 0))
+        res_all[lo:lo + chunk] = r_c
+
+    workers = [threading.Thread(target=run, args=(c,)) for c in range(threads)]
+    for t in workers:
+        t.start()
+    for t in workers:
+        t.join()
+    if any(status):
+        raise RuntimeError(f"{name} returned {status}")
+    out[:] = res_all[:n_traj]
+    return out.T
+
+
+class SimdVerifyReport(dict):
+    """Result of :func:`verify_simd`: a dict with a ``table()`` for printing and ``ok``."""
+
+    @property
+    def ok(self) -> bool:
+        return bool(self["ok"])
+
+    def table(self) -> str:
+        lines = [f"{self['model']}: SIMD kernel versus CasADi's generated code ({self['reference']}): "
+                 f"{self['n_traj']} trajectories, "
+                 f"t_final={self['t_final']}, dt={self['dt']}, {self['switch']} law, "
+                 f"kernel {self['kernel_build']} ({' '.join(self['kernel_flags'])})",
+                 f"{'quantity':<10} {'max abs':>10} {'max rel':>10} {'> rtol':>7} {'max scaled':>11} {'> rtol':>7}"]
+        for q, r in self["quantities"].items():
+            lines.append(f"{q:<10} {r['max_abs']:10.3e} {r['max_rel']:10.3e} {r['n_beyond']:7d} "
+                         f"{r['max_scaled']:11.3e} {r['n_beyond_scaled']:7d}")
+        lines.append(f"trajectories beyond {self['rtol']:g} relative: {self['n_beyond']}; beyond {self['rtol']:g} "
+                     f"of max(|reference|, ||x0||): {self['n_beyond_scaled']}; largest absolute difference "
+                     f"{self['worst_abs']:.3e}")
+        lines.append(f"settle times equal: {self['settle_equal']} of {self['n_traj']}; "
+                     f"largest difference {self['settle_max_diff']:.3e} s")
+        lines.append(f"kernel {self['kernel_wall_s']:.2f} s, reference {self['reference_wall_s']:.2f} s")
+        return "\n".join(lines)
+
+
+def verify_simd(n_traj: int = 10000, *, cl=None, t_final: float | None = None, dt: float = 1e-3,
+                rtol: float = 1e-12, seed: int = 0, box=None, portable: bool = False, threads=None,
+                reference: str = "casadi", kernel: SimdBatch | None = None, cache_dir=None,
+                reference_cache: dict | None = None) -> SimdVerifyReport:
+    """Compare the SIMD kernel with CasADi's own generated code over a batch of a model.
+
+    ``cl`` is the model (default the paper's example); the initial states are
+    uniform in ``box`` (default the plant's ``box``, seeded) and the horizon
+    ``t_final`` defaults to the plant's ``horizon``.
+
+    ``reference="casadi"`` is CasADi's C code of the same RK4 step (``fold``
+    over the steps, ``map`` over the trajectories) exactly as CasADi writes
+    it, compiled with :data:`codegen.DEFAULT_CFLAGS`;
+    ``reference="compiled-model"`` is :meth:`codegen.CompiledModel.batch`
+    (CasADi's code after the toolkit's exact passes; the same numbers, found
+    bit for bit equal here, in less than half the time). ``reference_cache``
+    (a dict) keeps the reference run for another kernel of the same model and
+    inputs.
+
+    The kernel rounds differently: fast-math contracts multiply-adds,
+    reassociates, and ``cbrt(x*x)`` replaces ``pow(x, 2/3)``. Under the
+    ``sign`` law the final state sits in the chattering band at the origin,
+    ``|x1|`` down to 1e-12, where a relative difference measures the rounding
+    of the last increments (absolute differences near 1e-20), not an error of
+    the state; so the report counts differences beyond ``rtol`` both relative
+    to the reference value and relative to the trajectory's scale
+    ``max(|reference|, ||x0||)``, and passes on the latter. ``sign(s)`` would
+    amplify a difference if ``s`` sat within rounding of 0 at some step and
+    the two codes took different branches.
+
+    Examples
+    --------
+    >>> r = verify_simd(40, t_final=0.05, portable=True)
+    >>> sorted(r["quantities"])
+    ['b0_hat', 'b1_hat', 'x1', 'x2', 'z']
+    """
+    if reference not in ("casadi", "compiled-model"):
+        raise ParameterError(f"reference must be 'casadi' or 'compiled-model', got {reference!r}")
+    cl = (kernel.cl if kernel is not None else paper_closed_loop()) if cl is None else cl
+    t_final = cl.plant.horizon if t_final is None else t_final
+    sb = kernel or SimdBatch(cl, portable=portable, cache_dir=cache_dir)
+    rng = np.random.default_rng(seed)
+    bx = np.asarray(cl.plant.box if box is None else (box if np.ndim(box) == 2 else [box] * cl.nx), dtype=float)
+    x0 = rng.uniform(bx[:, 0], bx[:, 1], size=(n_traj, cl.nx))
+    res = sb.batch(x0, t_final=t_final, dt=dt, threads=threads, progress=False)
+    got = np.hstack([res.x_final, *res.xc_final.values()])
+    t0 = time.perf_counter()
+    key = (cl.name, n_traj, float(t_final), float(dt), seed, bx.tobytes(), reference)
+    if reference_cache is not None and key in reference_cache:
+        want, ref_settle, t_ref = reference_cache[key]
+    else:
+        if reference == "casadi":
+            ref_xa, ref_settle = reference_batch(cl, x0, t_final=t_final, dt=dt, compiled=True, threads=threads,
+                                                 cache_dir=cache_dir)
+            want = ref_xa
+        else:
+            from ..casadi_c._wrapper import CompiledModel
+            ref = CompiledModel.for_closed_loop(cl, cache_dir=cache_dir).batch(x0, t_final=t_final, dt=dt,
+                                                                               threads=threads, progress=False)
+            want, ref_settle = np.hstack([ref.x_final, *ref.xc_final.values()]), ref.settle_time
+        t_ref = time.perf_counter() - t0
+        if reference_cache is not None:
+            reference_cache[key] = (want, ref_settle, t_ref)
+    labels = list(cl.state_names)
+    err = np.abs(got - want)
+    rel = err / np.maximum(np.abs(want), 1e-300)
+    # The states end at the origin (|x1| down to 1e-12), where a relative difference measures
+    # rounding of the increments rather than of the state: also compare against the scale of
+    # the trajectory, max(|reference|, ||x0||).
+    scale = np.maximum(np.abs(want), np.linalg.norm(x0, axis=1)[:, None])
+    scaled = err / scale
+    beyond, beyond_scaled = rel > rtol, scaled > rtol
+    quantities = {lab: dict(max_abs=float(err[:, i].max()), max_rel=float(rel[:, i].max()),
+                            n_beyond=int(beyond[:, i].sum()), max_scaled=float(scaled[:, i].max()),
+                            n_beyond_scaled=int(beyond_scaled[:, i].sum())) for i, lab in enumerate(labels)}
+    any_beyond = beyond.any(axis=1)
+    same_settle = (res.settle_time == ref_settle) | (np.isnan(res.settle_time) & np.isnan(ref_settle))
+    diff_settle = np.abs(res.settle_time - ref_settle)
+    report = SimdVerifyReport(
+        model=cl.name, n_traj=n_traj, t_final=t_final, dt=dt, switch=cl.controller.switch, rtol=rtol,
+        quantities=quantities, n_beyond=int(any_beyond.sum()), n_beyond_scaled=int(beyond_scaled.any(axis=1).sum()),
+        worst_abs=float(err.max()), beyond_rows=np.nonzero(any_beyond)[0].tolist(),
+        settle_equal=int(same_settle.sum()),
+        settle_max_diff=float(np.nanmax(diff_settle)) if np.any(~np.isnan(diff_settle)) else 0.0,
+        all_finite=bool(res.finite.all()), kernel_build=res.info["build"], kernel_flags=res.info["flags"],
+        kernel_wall_s=res.info["wall_s"], reference=reference, reference_wall_s=t_ref, tied=res.info["tied"],
+    )
+    report["ok"] = bool(report["all_finite"] and report["n_beyond_scaled"] == 0)
+    return report
+
+
+def simd_sections(ctx: VerifyContext) -> list:
+    """Rows for two kernels: the model folder's (its own ``p_model``, as ``generated/`` ships it) and the
+    one batches run when ``p_model = p_plant`` (tied); each final quantity relative to the trajectory's
+    scale, and the settle times."""
+    n_traj = int(ctx.options.get("simd_trajectories", 10000))
+    if n_traj == 0:
+        return []
+    folder = getattr(ctx.model, "folder", None)
+    committed = folder is not None and (folder / f"{ctx.model.name}_simd.c").is_file()
+    dt = 1e-3
+    t_final = ctx.options.get("t_final", ctx.cl.plant.horizon)
+    cache: dict = {}
+    rows = []
+    kernels = [("general", SimdBatch(ctx.cl, source=folder if committed else None, tie=False))]
+    if np.array_equal(ctx.cl.p_plant, ctx.cl.p_model):
+        kernels.append(("tied", SimdBatch(ctx.cl, tie=True)))
+    for label, kernel in kernels:
+        rep = verify_simd(n_traj, cl=ctx.cl, t_final=t_final, dt=dt, rtol=1e-12, seed=ctx.seed,
+                          reference="compiled-model", kernel=kernel, reference_cache=cache)
+        xs = ctx.cl.layout.labels("x")
+        x_abs = max(rep["quantities"][q]["max_abs"] for q in xs)
+        what = ("committed kernel" if committed else "kernel") + " with its own p_model" if label == "general" \
+            else "kernel for p_model = p_plant"
+        note = (f"{what}: {n_traj} trajectories, {t_final:g} s, dt={dt:g}, {rep['kernel_build']} "
+                f"({' '.join(rep['kernel_flags'])}); error relative to max(|reference|, ||x0||). "
+                f"{rep['n_beyond']} trajectories differ beyond 1e-12 relative to the value itself, by at most "
+                f"{x_abs:.1e} absolute in the states")
+        sfx = "" if label == "general" else " (tied)"
+        rows += [Comparison(SECTION, f"{ctx.model.name}_simd{sfx}: {q}", n_traj, r["max_abs"], r["max_scaled"],
+                            r["n_beyond_scaled"] == 0, "rel 1e-12 of scale", note)
+                 for q, r in rep["quantities"].items()]
+        # settle times are grid times: any difference is a whole step, so they must be equal
+        rows.append(Comparison(SECTION, f"{ctx.model.name}_simd{sfx}: settle_time", n_traj, rep["settle_max_diff"],
+                               rep["settle_max_diff"] / max(t_final, 1e-300),
+                               rep["settle_equal"] == n_traj and rep["all_finite"], "equal, all finite", note))
+    return rows
