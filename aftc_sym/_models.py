@@ -131,7 +131,7 @@ def _load_file(path: str, fn: str):
         raise ModelError(f"model file {path} defines no function {fn!r}"
                          + (f" (it defines: {', '.join(defined)})" if defined else ""))
     if not callable(builder):
-        raise ModelError(f"{where} is a {type(builder).__name__}, not a function")
+        raise ModelError(f"{where} is not a function (it is of type {type(builder).__name__})")
     return builder, where
 
 

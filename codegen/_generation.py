@@ -157,7 +157,8 @@ def model_info(cl: ClosedLoop, name: str) -> dict:
 
 
 def _options(chunk: int, cube_roots: bool) -> dict:
-    passes = ["cse", "static_helpers", "f32_math", "hoist_time"] + (["cube_roots"] if cube_roots else [])
+    passes = ["cse", "static_helpers", "f32_math", "hoist_time", "step_cube_roots"] + \
+        (["cube_roots"] if cube_roots else [])
     return {"chunk": chunk, "casadi_int": CASADI_INT, "passes": passes}
 
 

@@ -186,9 +186,17 @@ def test_check_detects_every_kind_of_difference(tmp_path):
 
 
 def test_committed_generated_code_is_current():
-    # What `make check-generated` runs: the committed folder equals a fresh generation.
-    diffs = check_generated(paper_closed_loop(), REPO / "generated")
-    assert diffs == [], "\n".join(map(str, diffs))
+    # What `make check-generated` runs: every committed folder equals a fresh generation of the
+    # model its manifest records, and the paper's example is among them.
+    from codegen import model_folders, spec_of_folder
+
+    folders = model_folders(REPO / "generated")
+    assert "hps_aftc" in [f.name for f in folders]
+    for folder in folders:
+        cl = spec_of_folder(folder).build()
+        assert cl.name == folder.name
+        diffs = check_generated(cl, REPO / "generated")
+        assert diffs == [], "\n".join(map(str, diffs))
 
 
 def test_registered_generator_files_join_the_folder(tmp_path):

@@ -68,11 +68,13 @@ def _before_close(text: str, insert: str) -> str:
 
 
 def casadi_files(ctx: GenerationContext, base: str, funcs, *, real: str, extra_c=None, extra_h: str = "",
-                 extra_functions=None, generator: str = "casadi") -> list:
+                 extra_functions=None, generator: str = "casadi", cube_roots: bool | None = None) -> list:
     """One CasADi-generated ``.c``/``.h`` pair with the passes of :mod:`codegen._c_rewrite` applied.
 
     ``extra_c``, if given, is called with the work sizes the generated C
     reports and returns C to append inside the file's ``extern "C"`` block.
+    ``cube_roots`` writes ``|x|^(m/3)`` with ``cbrt`` (None: as the generation
+    options say).
     """
     with tempfile.TemporaryDirectory(prefix="aftc-cg-") as tmp:
         cg = ca.CodeGenerator(f"{base}.c", {"with_header": True, "casadi_int": CASADI_INT, "casadi_real": real})
@@ -83,7 +85,7 @@ def casadi_files(ctx: GenerationContext, base: str, funcs, *, real: str, extra_c
         h_text = (Path(tmp) / f"{base}.h").read_text()
     work = work_sizes(h_text)
     c_text = make_helpers_static(c_text)
-    if "cube_roots" in ctx.options["passes"]:
+    if cube_roots if cube_roots is not None else "cube_roots" in ctx.options["passes"]:
         c_text, _ = rewrite_third_powers(c_text, base)
     if real == "float":
         c_text = to_single_precision(c_text)
@@ -106,8 +108,11 @@ def casadi_generator(ctx: GenerationContext) -> list:
     """CasADi's code generator: controller (double, float) and closed-loop simulator."""
     mf, m = context_functions(ctx), ctx.name
     files = []
-    files += casadi_files(ctx, f"{m}_step", [mf.step], real="double")
-    files += casadi_files(ctx, f"{m}_step_f32", [mf.step_f32], real="float")
+    # The controller step is for microcontrollers: newlib's pow costs what six cbrt do on a
+    # Cortex-M4F (powf 250 instructions, cbrtf(x*x) 43; pow 6,980, cbrt 3,710: benchmarks/m4_libm.py),
+    # so |x|^(2/3) is always written with cbrt there ("step_cube_roots").
+    files += casadi_files(ctx, f"{m}_step", [mf.step], real="double", cube_roots=True)
+    files += casadi_files(ctx, f"{m}_step_f32", [mf.step_f32], real="float", cube_roots=True)
     names = ctx.model["param_names"]
     time_params = {"p_plant": [names[i] for i in mf.split.reads.get("p_plant", [])],
                    "p_model": [names[i] for i in mf.split.reads.get("p_model", [])]}
