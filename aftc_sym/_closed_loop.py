@@ -55,8 +55,9 @@ class ClosedLoop:
         its dimension must equal ``plant.n``.
     name : str, optional
         Prefix of everything generated from the model; default
-        ``<plant>_<controller kind>``, with ``_sat`` when actuator limits are
-        compiled in (``hps_aftc``, ``hps_aftc_sat``).
+        ``<plant>_<controller kind>`` with a suffix for each option compiled
+        into the code: ``_bl`` boundary layer, ``_dz`` dead zone, ``_lk``
+        leakage, ``_sat`` actuator limits (``hps_aftc``, ``hps_aftc_bl_sat``).
     plant_params, model_params : mapping of str to float, optional
         Defaults of ``p_plant`` (the simulated truth) and ``p_model`` (what the
         controller believes), as overrides of the plant's nominal values.
@@ -99,7 +100,7 @@ class ClosedLoop:
         object.__setattr__(self, "_default_name", self.name is None)
         if self.name is None:
             object.__setattr__(self, "name", f"{self.plant.name}_{self.controller.kind}"
-                               + ("_sat" if self.controller.limited else ""))
+                               + self.controller.name_suffix())
         if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
             raise ParameterError(f"name must match {_NAME_RE.pattern} (a C identifier prefix), got {self.name!r}")
         object.__setattr__(self, "plant_params", _overrides(self.plant, "plant", self.plant_params))

@@ -178,6 +178,14 @@ class Controller:
     def limited(self) -> bool:
         return self.u_min is not None or self.u_max is not None
 
+    def name_suffix(self) -> str:
+        """What the default model name adds for options compiled into the code (``_sat`` for limits).
+
+        Such a controller is a different model: its own folder and symbol prefix
+        let it sit beside the plain one instead of overwriting it.
+        """
+        return "_sat" if self.limited else ""
+
     def replace(self, **options) -> "Controller":
         """A copy with ``options`` changed (validated like the constructor).
 

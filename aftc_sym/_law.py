@@ -70,6 +70,15 @@ class AFTCLaw(Controller):
     u_min, u_max : float or sequence of float, optional
         Actuator limits. The paper has none (default); when given, ``U`` is
         saturated element by element -- an explicit, documented clip.
+    dead_zone : float, optional
+        ``epsilon > 0``: adaptation stops while ``||S|| < epsilon`` (a dead
+        zone). Off by default (the paper's law). With measurement noise or a
+        sample period ``|S|`` never reaches 0 and Eqs. (30)-(31) integrate
+        for ever; the dead zone keeps the estimates bounded.
+    leakage : float or sequence of float, optional
+        ``sigma > 0``, one value or one per estimate: ``Bh_i' = kappa_i ||S||
+        phi_i - sigma_i Bh_i`` (sigma-modification). Off by default. The
+        estimates then stay bounded, and may decrease.
 
     Examples
     --------
@@ -89,9 +98,12 @@ class AFTCLaw(Controller):
     regressors: str = "state_norm"
     u_min: object = None
     u_max: object = None
+    dead_zone: object = None
+    leakage: object = None
 
     kind = "aftc"
-    option_names = _SURFACE_OPTIONS + ("eta", "kappa", "b_hat0", "switch", "rho", "regressors", "u_min", "u_max")
+    option_names = _SURFACE_OPTIONS + ("eta", "kappa", "b_hat0", "switch", "rho", "regressors", "u_min", "u_max",
+                                       "dead_zone", "leakage")
 
     def __post_init__(self):
         if not isinstance(self.surface, NTSMSurface):
@@ -109,6 +121,12 @@ class AFTCLaw(Controller):
         b0 = np.zeros(nb) if self.b_hat0 is None else as_vector("b_hat0", self.b_hat0, nb)
         check_nonnegative("b_hat0", b0)
         rho = check_finite_scalar("rho", self.rho, low=0)
+        if self.dead_zone is not None:
+            object.__setattr__(self, "dead_zone", check_finite_scalar("dead_zone", self.dead_zone, low=0))
+        if self.leakage is not None:
+            sigma = as_vector("leakage", self.leakage, nb)
+            check_positive("leakage", sigma)
+            object.__setattr__(self, "leakage", sigma)
         self._limits(self, n)
         object.__setattr__(self, "eta", eta)
         object.__setattr__(self, "kappa", kappa)
@@ -137,17 +155,29 @@ class AFTCLaw(Controller):
 
     def gain_layout(self) -> tuple:
         n, nb = self.n, self.n_estimates
-        return (("k1", n), ("k2", n), ("k3", n), ("k4", n), ("eta", n), ("kappa", nb), ("rho", 1))
+        layout = (("k1", n), ("k2", n), ("k3", n), ("k4", n), ("eta", n), ("kappa", nb), ("rho", 1))
+        # the remedies are compiled in only when asked for: the paper's law keeps its gain vector
+        if self.dead_zone is not None:
+            layout += (("epsilon", 1),)
+        if self.leakage is not None:
+            layout += (("sigma", nb),)
+        return layout
 
     def gains(self) -> dict:
-        """Run-time gains: ``k1..k4`` (n each), ``eta`` (n), ``kappa`` (nb), ``rho`` (1)."""
+        """Run-time gains: ``k1..k4`` (n each), ``eta`` (n), ``kappa`` (nb), ``rho`` (1), and with the
+        remedies ``epsilon`` (1, the dead zone) and ``sigma`` (nb, the leakage)."""
         g = self.surface.gains()
         g.update(eta=self.eta.copy(), kappa=self.kappa.copy(), rho=np.array([self.rho]))
+        if self.dead_zone is not None:
+            g["epsilon"] = np.array([self.dead_zone])
+        if self.leakage is not None:
+            g["sigma"] = self.leakage.copy()
         return g
 
     def gain_bounds(self) -> dict:
-        # Eq. (16): k1..k4 > 0; Eq. (29): eta > 0; Eqs. (30)-(31): kappa > 0; Remark 2: rho > 0.
-        return {k: (0.0, True) for k in ("k1", "k2", "k3", "k4", "eta", "kappa", "rho")}
+        # Eq. (16): k1..k4 > 0; Eq. (29): eta > 0; Eqs. (30)-(31): kappa > 0; Remark 2: rho > 0;
+        # the remedies: epsilon > 0, sigma > 0.
+        return {k: (0.0, True) for k in ("k1", "k2", "k3", "k4", "eta", "kappa", "rho", "epsilon", "sigma")}
 
     def initial_state(self) -> np.ndarray:
         """``(Z(0) = 0, Bh(0) = b_hat0)``."""
@@ -163,6 +193,8 @@ class AFTCLaw(Controller):
             "switch": self.switch, "rho": self.rho, "regressors": self.regressors,
             "u_min": None if self.u_min is None else self.u_min.tolist(),
             "u_max": None if self.u_max is None else self.u_max.tolist(),
+            "dead_zone": self.dead_zone,
+            "leakage": None if self.leakage is None else self.leakage.tolist(),
         }
 
     def _replace(self, **options):
@@ -179,9 +211,16 @@ class AFTCLaw(Controller):
             options.setdefault("b_hat0", None)
         return replace(self, surface=surface, **options)
 
+    def name_suffix(self) -> str:
+        # boundary layer (Remark 2), dead zone, leakage and limits change the generated code
+        return "".join(["_bl" if self.switch == "boundary" else "", "_dz" if self.dead_zone is not None else "",
+                        "_lk" if self.leakage is not None else "", super().name_suffix()])
+
     def describe(self) -> str:
         law = "sign law" if self.switch == "sign" else f"boundary layer rho = {self.rho:g}"
-        return f"AFTC, Eqs. (29)-(31), {law}"
+        extra = "".join([f", dead zone {self.dead_zone:g}" if self.dead_zone is not None else "",
+                         f", leakage {', '.join(f'{v:g}' for v in self.leakage)}" if self.leakage is not None else ""])
+        return f"AFTC, Eqs. (29)-(31), {law}{extra}"
 
     # -- the law -----------------------------------------------------------------------
     def regressor(self, x1, x2):
@@ -220,12 +259,18 @@ class AFTCLaw(Controller):
         """``Z'`` (the integrand of Eq. 16) and ``Bh_i' = kappa_i ||S|| phi_i`` (Eqs. 30-31, 47-49)."""
         gn = ci.gains
         z_dot = self.surface.equivalent_term(ci.e1, ci.e2, {k: gn[k] for k in SURFACE_GAINS})
-        s_norm = ca.fabs(s) if self.n == 1 else safe_norm(s)
-        bh_dot = sym(gn["kappa"]) * s_norm * self.regressor(ci.x1, ci.x2)
-        return {"z": z_dot, "b_hat": bh_dot}
+        return {"z": z_dot, "b_hat": self.adaptation(ci.x1, ci.x2, s, gn, ci.xc["b_hat"])}
 
-    def adaptation(self, x1, x2, s, gains=None):
-        """``Bh_i' = kappa_i ||S|| phi_i`` alone (Eqs. 30-31 with ``||x||`` restored, and 47-49)."""
+    def adaptation(self, x1, x2, s, gains=None, b_hat=None):
+        """``Bh_i' = kappa_i ||S|| phi_i`` (Eqs. 30-31 with ``||x||`` restored, and 47-49), with the
+        dead zone (``||S|| < epsilon``: 0) and the leakage (``- sigma_i Bh_i``) when they are on."""
         gn = self.numeric_gains() if gains is None else gains
         s_norm = ca.fabs(s) if self.n == 1 else safe_norm(s)
-        return sym(gn["kappa"]) * s_norm * self.regressor(x1, x2)
+        rate = sym(gn["kappa"]) * s_norm * self.regressor(x1, x2)
+        if self.dead_zone is not None:
+            rate = ca.if_else(s_norm < gn["epsilon"], ca.DM.zeros(rate.shape), rate)
+        if self.leakage is not None:
+            if b_hat is None:
+                raise ParameterError("adaptation with leakage needs the estimates b_hat")
+            rate = rate - sym(gn["sigma"]) * b_hat
+        return rate

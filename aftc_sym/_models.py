@@ -168,7 +168,7 @@ class ModelSpec:
     >>> spec = ModelSpec("hps", options={"switch": "boundary"})
     >>> cl = pickle.loads(pickle.dumps(spec)).build()
     >>> cl.name, cl.controller.switch, cl.spec == spec
-    ('hps_aftc', 'boundary', True)
+    ('hps_aftc_bl', 'boundary', True)
     """
 
     model: str = "hps"

@@ -44,6 +44,11 @@ CONTROLLER_OPTIONS = {
     "u_min": dict(type=finite_float, nargs="+", metavar="U", help="lower actuator limit, one value or one per "
                                                                   "input (the paper has none)"),
     "u_max": dict(type=finite_float, nargs="+", metavar="U", help="upper actuator limit (the paper has none)"),
+    "dead_zone": dict(type=positive_float, metavar="EPS", help="adaptation stops while ||s|| < EPS (a remedy for "
+                                                               "estimate drift under noise; off in the paper's law)"),
+    "leakage": dict(type=positive_float, nargs="+", metavar="SIGMA", help="sigma-modification b_hat_i' = ... - "
+                                                                          "sigma_i b_hat_i, one value or one per "
+                                                                          "regressor (off in the paper's law)"),
 }
 
 
