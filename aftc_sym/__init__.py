@@ -13,7 +13,7 @@ microcontroller) and the paper's example. A library: no command line here
 from ._closed_loop import ClosedLoop
 from ._controller import ControlInputs, Controller, SWITCHES
 from ._controller_step import controller_step_function
-from ._errors import EXIT_FAILED, EXIT_TOOL, EXIT_USAGE, AftcError, ModelError, ModelTypeError, ParameterError
+from ._errors import EXIT_DIVERGED, EXIT_FAILED, EXIT_TOOL, EXIT_USAGE, AftcError, ModelError, ModelTypeError, ParameterError
 from ._plot import plot_trajectory
 from ._files import atomic_write
 from ._law import AFTCLaw, REGRESSORS
@@ -34,6 +34,7 @@ __all__ = [
     "AFTCLaw",
     "AftcError",
     "Block",
+    "EXIT_DIVERGED",
     "EXIT_FAILED",
     "EXIT_TOOL",
     "EXIT_USAGE",

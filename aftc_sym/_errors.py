@@ -11,7 +11,7 @@ Where the input is at fault the error is also a ``ValueError`` (or a
 
 from __future__ import annotations
 
-__all__ = ["AftcError", "ParameterError", "ModelError", "ModelTypeError", "EXIT_USAGE", "EXIT_FAILED", "EXIT_TOOL"]
+__all__ = ["AftcError", "ParameterError", "ModelError", "ModelTypeError", "EXIT_USAGE", "EXIT_FAILED", "EXIT_TOOL", "EXIT_DIVERGED"]
 
 #: Exit status of the command line for an ``AftcError``: the input or the set-up is wrong.
 EXIT_USAGE = 2
@@ -19,6 +19,8 @@ EXIT_USAGE = 2
 EXIT_FAILED = 1
 #: Exit status when a tool the command needs (cross compiler, QEMU) is not installed.
 EXIT_TOOL = 3
+#: Exit status of a simulation that ran but diverged (a non-finite state); the result is written.
+EXIT_DIVERGED = 4
 
 
 class AftcError(Exception):

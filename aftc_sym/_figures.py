@@ -21,6 +21,7 @@ __all__ = [
     "fig4_sliding_surface",
     "fig5_estimates",
     "plot_trajectory",
+    "render_trajectory",
 ]
 
 _DPI = 120
@@ -319,6 +320,19 @@ def fig5_estimates(tr: Trajectory, path, *, true_bounds=None, labels=None) -> Pa
     return _save(fig, path)
 
 
+def render_trajectory(tr: Trajectory, fmt: str = "png", *, title: str = "closed loop", units=None) -> bytes:
+    """The figure of :func:`plot_trajectory` as the bytes of a ``png``, ``pdf`` or ``svg`` file.
+
+    Rendering before anything is written lets a command that writes a
+    trajectory and its plot fail before writing either.
+    """
+    import io
+
+    buf = io.BytesIO()
+    _trajectory_figure(tr, title=title, units=units).savefig(buf, dpi=_DPI, format=fmt)
+    return buf.getvalue()
+
+
 def plot_trajectory(tr: Trajectory, path, *, title: str = "closed loop", units=None) -> Path:
     """Four panels of one closed-loop run: states, control, sliding variable, controller state.
 
@@ -345,6 +359,10 @@ def plot_trajectory(tr: Trajectory, path, *, title: str = "closed loop", units=N
     >>> plot_trajectory(tr, os.path.join(tempfile.mkdtemp(), "run.png")).name
     'run.png'
     """
+    return _save(_trajectory_figure(tr, title=title, units=units), path)
+
+
+def _trajectory_figure(tr: Trajectory, *, title: str, units) -> Figure:
     units = tuple(units if units is not None else tr.info.get("units", ("", "", "")))
 
     def lab(base, unit):
@@ -380,4 +398,4 @@ def plot_trajectory(tr: Trajectory, path, *, title: str = "closed loop", units=N
             ax.legend(loc="upper right", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    return _save(fig, path)
+    return fig

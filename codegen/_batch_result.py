@@ -39,6 +39,9 @@ class BatchResult:
         Back end, t_final, dt, threads, flags, wall time and the rest.
     history : dict, optional
         Decimated histories for chosen trajectories, when asked for.
+    metrics : dict of str to (N,) or (N, k) arrays, optional
+        Per-trajectory measures a back end computed on the way (the
+        sampled-data loop: ``band``, ``chatter``, ``refused``, ``u_final``).
     """
 
     x0: np.ndarray
@@ -48,6 +51,7 @@ class BatchResult:
     finite: np.ndarray
     info: dict = field(default_factory=dict)
     history: dict = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)
 
     @property
     def n_traj(self) -> int:
@@ -74,6 +78,7 @@ class BatchResult:
         if path.suffix != ".npz":
             raise ParameterError(f"batch result file must end in .npz (lower case), got {path.name!r}")
         extra = {f"history_{k}": v for k, v in self.history.items()}
+        extra.update({f"metric_{k}": v for k, v in self.metrics.items()})
         arrays = dict(x0=self.x0, x_final=self.x_final, settle_time=self.settle_time, finite=self.finite,
                       b_hat_final=self.b_hat_final, **{f"xc_final_{k}": v for k, v in self.xc_final.items()})
         options = json.dumps({**self.info, "blocks": list(self.xc_final)}, sort_keys=True, default=str)
@@ -85,5 +90,7 @@ class BatchResult:
             info = json.loads(str(d["options"]))
             blocks = info.pop("blocks", [])
             history = {k[len("history_"):]: d[k] for k in d.files if k.startswith("history_")}
+            metrics = {k[len("metric_"):]: d[k] for k in d.files if k.startswith("metric_")}
             return cls(x0=d["x0"], x_final=d["x_final"], xc_final={b: d[f"xc_final_{b}"] for b in blocks},
-                       settle_time=d["settle_time"], finite=d["finite"], info=info, history=history)
+                       settle_time=d["settle_time"], finite=d["finite"], info=info, history=history,
+                       metrics=metrics)

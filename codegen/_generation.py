@@ -36,9 +36,12 @@ the ground floor: it knows no generator.
 from __future__ import annotations
 
 import difflib
+import functools
 import hashlib
 import importlib
 import json
+import os
+import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,7 +54,7 @@ from aftc_sym._files import atomic_write
 
 __all__ = ["GENERATORS", "GeneratedFile", "GenerationContext", "Difference", "StaleGenerated", "generate",
            "check_generated", "model_hash", "model_info", "read_manifest", "spec_of_folder", "model_folders",
-           "MANIFEST_NAME", "CASADI_INT", "CHUNK"]
+           "cached_folder", "MANIFEST_NAME", "CASADI_INT", "CHUNK"]
 
 #: Generators run for every model folder, as ``"module:function"``; a module
 #: that is not installed is skipped. Add a line here to plug in another one.
@@ -377,3 +380,55 @@ def model_folders(out_dir) -> list:
     if not root.is_dir():
         return []
     return sorted(p for p in root.iterdir() if (p / MANIFEST_NAME).is_file())
+
+
+@functools.lru_cache(maxsize=None)
+def _code_digest() -> str:
+    """SHA-256 of the generators' own code (this package's modules and C templates).
+
+    The model hash covers the model, not the code that writes the C; a cached
+    folder must also follow an edit of a generator or a template.
+    """
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for f in sorted(list(root.rglob("*.py")) + list(root.rglob("*.in"))):
+        h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
+
+
+def cached_folder(cl: ClosedLoop, *, generators=None, cache_dir=None) -> Path:
+    """A model folder of ``cl`` in the build cache, generated once per model hash and generator set.
+
+    The folder is ``<cache>/models/<hash>-<generators>/<name>/``; it is
+    generated into a temporary sibling and moved into place, so a concurrent
+    process (another thread, a Dask worker) never sees half of it.
+
+    Examples
+    --------
+    >>> from aftc_sym import paper_closed_loop
+    >>> cached_folder(paper_closed_loop()).name
+    'hps_aftc'
+    """
+    from ._build import cache_root
+
+    specs = GENERATORS if generators is None else list(generators)
+    gen_key = hashlib.sha256(("\0".join(s if isinstance(s, str) else repr(s) for s in specs) + _code_digest())
+                             .encode()).hexdigest()[:8]
+    h = model_hash(cl)
+    root = Path(cache_dir) if cache_dir is not None else cache_root()
+    parent = root / "models" / f"{h[:16]}-{gen_key}"
+    folder = parent / cl.name
+    if (folder / MANIFEST_NAME).is_file() and read_manifest(folder).get("hash") == h:
+        return folder
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=".gen-"))
+    try:
+        generate(cl, tmp, generators=specs)
+        try:
+            os.replace(tmp / cl.name, folder)      # atomic; a concurrent twin may have won
+        except OSError:
+            if not (folder / MANIFEST_NAME).is_file():
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return folder

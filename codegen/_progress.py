@@ -9,13 +9,21 @@ __all__ = ["progress_bar"]
 
 
 class _Line:
-    """Minimal stand-in for tqdm: rewrites one stderr line at most twice a second."""
+    """Minimal stand-in for tqdm: rewrites one stderr line at most twice a second.
+
+    Where the stream is not a terminal (a log file, a pipe), rewriting a line
+    with carriage returns only clutters it: the bar then writes one line when
+    it closes.
+    """
 
     def __init__(self, total: int, desc: str, stream):
         self.total, self.desc, self.stream = total, desc, stream
         self.n = 0
         self._t0 = self._shown = time.perf_counter()
-        self._draw()
+        isatty = getattr(stream, "isatty", None)
+        self._live = bool(isatty()) if callable(isatty) else False
+        if self._live:
+            self._draw()
 
     def _draw(self):
         elapsed = time.perf_counter() - self._t0
@@ -26,7 +34,7 @@ class _Line:
     def update(self, n: int) -> None:
         self.n += n
         now = time.perf_counter()
-        if now - self._shown >= 0.5 or self.n >= self.total:
+        if self._live and (now - self._shown >= 0.5 or self.n >= self.total):
             self._shown = now
             self._draw()
 
@@ -53,8 +61,8 @@ def progress_bar(total: int, *, enabled: bool = True, desc: str = "batch", unit:
     >>> buf = io.StringIO()
     >>> bar = progress_bar(4, desc="demo", stream=buf)
     >>> bar.update(4); bar.close()
-    >>> "4/4" in buf.getvalue()
-    True
+    >>> buf.getvalue().split()[:3]
+    ['demo:', '4/4', '(100%)']
     """
     if not enabled:
         return _Off()

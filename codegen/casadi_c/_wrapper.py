@@ -16,11 +16,8 @@ thread-safe; :meth:`CompiledModel.batch` runs its own threads inside C.
 from __future__ import annotations
 
 import ctypes
-import json
 import math
 import os
-import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -30,8 +27,8 @@ from aftc_sym import ClosedLoop, ParameterError, Trajectory
 from aftc_sym._simulate import time_grid
 
 from .._batch_result import SETTLE_TOL, BatchResult
-from .._build import DEFAULT_CFLAGS, Library, cache_root, compile_shared, openmp_flags
-from .._generation import MANIFEST_NAME, StaleGenerated, generate, model_hash, read_manifest
+from .._build import DEFAULT_CFLAGS, Library, compile_shared, openmp_flags
+from .._generation import StaleGenerated, cached_folder, read_manifest
 from .._progress import progress_bar
 from ._batch_c import batch_prototypes
 
@@ -262,8 +259,9 @@ class CompiledModel:
                         cc: str | None = None, cache_dir=None, force: bool = False) -> "CompiledModel":
         """Generate ``cl`` into the cache (once per model hash) and compile it.
 
-        The model folder goes to ``<cache>/models/<hash>/<name>/``; the other
-        options are those of the constructor.
+        The model folder goes to the build cache
+        (:func:`codegen._generation.cached_folder`); the other options are
+        those of the constructor.
 
         Examples
         --------
@@ -274,24 +272,7 @@ class CompiledModel:
         """
         if name is not None:
             cl = cl.renamed(name)
-        h = model_hash(cl)
-        root = Path(cache_dir) if cache_dir is not None else cache_root()
-        parent = root / "models" / h[:16]
-        folder = next((mp.parent for mp in sorted(parent.glob(f"*/{MANIFEST_NAME}"))
-                       if json.loads(mp.read_text()).get("hash") == h), None)
-        if folder is None:
-            parent.mkdir(parents=True, exist_ok=True)
-            tmp = Path(tempfile.mkdtemp(dir=parent, prefix=".gen-"))
-            try:
-                model = generate(cl, tmp, generators=["codegen.casadi_c._generator:casadi_generator"])["model"]
-                folder = parent / model
-                try:
-                    os.replace(tmp / model, folder)  # atomic; a concurrent twin may have won
-                except OSError:
-                    if not (folder / MANIFEST_NAME).is_file():
-                        raise
-            finally:
-                shutil.rmtree(tmp, ignore_errors=True)
+        folder = cached_folder(cl, generators=["codegen.casadi_c._generator:casadi_generator"], cache_dir=cache_dir)
         return cls(folder, flags=flags, openmp=openmp, cc=cc, cache_dir=cache_dir, force=force)
 
     def _declare_batch(self):

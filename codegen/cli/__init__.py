@@ -35,6 +35,7 @@ COMMAND_MODULES = (
     "codegen.cli._batch",
     "codegen.cli._verify",
     "codegen.cli._embedded",
+    "codegen.cli._studies",
 )
 EXIT_INTERRUPTED = 130
 

@@ -7,7 +7,8 @@ import math
 import re
 from pathlib import Path
 
-__all__ = ["finite_float", "positive_float", "positive_int", "nonnegative_int", "name_value", "path_with",
+__all__ = ["finite_float", "positive_float", "nonnegative_float", "positive_int", "nonnegative_int", "name_value",
+           "path_with",
            "allow_negative_numbers", "Parser"]
 
 # argparse takes "-1e-3" for an option (its own pattern knows only -1 and -1.5), so that
@@ -46,6 +47,14 @@ def positive_float(text: str) -> float:
     v = finite_float(text)
     if not v > 0:
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def nonnegative_float(text: str) -> float:
+    """A finite real number >= 0."""
+    v = finite_float(text)
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
     return v
 
 

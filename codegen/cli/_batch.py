@@ -19,7 +19,7 @@ from aftc_sym._files import check_writable_dir
 
 from ._argtypes import finite_float, path_with, positive_float, positive_int
 from ._files import load_table
-from ._options import add_model_options, closed_loop_from_args
+from ._options import add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
 
 __all__ = ["register", "cmd_batch", "BACKENDS", "DEFAULT_BACKEND", "make_backend", "initial_states",
            "param_table", "memory_needed"]
@@ -111,24 +111,42 @@ def param_table(cl, path, n_traj: int, what: str):
 def cmd_batch(args) -> int:
     check_writable_dir(args.out, what="--out")
     cl = closed_loop_from_args(args)
-    if args.portable and args.backend != "simd":
-        raise ParameterError(f"--portable applies to --backend simd only, got --backend {args.backend}")
+    sampled = sampled_from_args(args)
+    backend = args.backend or ("firmware" if sampled else DEFAULT_BACKEND)
+    if sampled and backend != "firmware":
+        raise ParameterError(f"--sampled runs the generated firmware loop; --backend {backend} does not apply")
+    if not sampled and backend == "firmware":
+        raise ParameterError("--backend firmware is the sampled-data loop: give --sampled TS")
+    if args.portable and backend != "simd":
+        raise ParameterError(f"--portable applies to --backend simd only, got --backend {backend}")
+    if args.precision != "double" and not sampled:
+        raise ParameterError("--precision single applies to the firmware loop (--sampled TS)")
     if (args.x0 is None) == (args.n is None):
         raise ParameterError("give the initial states either as a file (--x0 FILE) or as a count (--n N)")
     x0, source = initial_states(cl, x0_file=args.x0, n=args.n, seed=args.seed, box=args.box)
     params = param_table(cl, args.params, x0.shape[0], "plant")
     model_params = param_table(cl, args.model_params, x0.shape[0], "model")
     t_final = cl.plant.horizon if args.t_final is None else args.t_final
-    model = make_backend(args.backend, cl, **({"portable": True} if args.portable else {}))
-    res = model.batch(x0, t_final=t_final, dt=args.dt, params=params, model_params=model_params,
-                      threads=args.threads, progress=not args.no_progress)
-    res.info.update(source, t_final=t_final, dt=args.dt, spec=cl.spec.to_json() if cl.spec else None,
+    if sampled:
+        from ..embedded._sampled import SampledLoop
+
+        loop = SampledLoop(cl, precision=args.precision)
+        res = loop.run(x0, t_final=t_final, params=params, model_params=model_params, threads=args.threads,
+                       progress=not args.no_progress, **sampled)
+    else:
+        model = make_backend(backend, cl, **({"portable": True} if args.portable else {}))
+        res = model.batch(x0, t_final=t_final, dt=args.dt, params=params, model_params=model_params,
+                          threads=args.threads, progress=not args.no_progress)
+    res.info.update(source, t_final=t_final, spec=cl.spec.to_json() if cl.spec else None,
                     params_file=None if args.params is None else str(args.params),
                     model_params_file=None if args.model_params is None else str(args.model_params))
+    if not sampled:
+        res.info["dt"] = args.dt
     res.save(args.out)
     n, steps, wall = res.n_traj, res.info["n_steps"], res.info["wall_s"]
     settled = res.settled
-    print(f"{cl.name} ({res.info.get('backend', args.backend)} back end): {n} trajectories x {steps} RK4 steps "
+    what = "samples" if sampled else "RK4 steps"
+    print(f"{cl.name} ({res.info.get('backend', backend)} back end): {n} trajectories x {steps} {what} "
           f"({cl.controller.describe()}) in {wall:.3f} s on {res.info.get('threads', '?')} thread(s): "
           f"{res.ns_per_step():.1f} ns per trajectory-step, {n / wall:.1f} trajectories per second")
     print(f"  flags {' '.join(res.info.get('flags', []))}")
@@ -136,6 +154,11 @@ def cmd_batch(args) -> int:
     if settled.any():
         msg += f", median settle time {float(np.median(res.settle_time[settled])):.3f} s"
     print(msg)
+    if sampled:
+        m = res.metrics
+        print(f"  max ||x|| over the last second: median {float(np.median(m['band'])):.3g}, largest "
+              f"{float(np.max(m['band'])):.3g}; chattering sum |du| / T: median {float(np.median(m['chatter'])):.3g}; "
+              f"samples refused: {int(m['refused'].sum())}")
     if not res.finite.all():
         print(f"  diverged (non-finite state): {int((~res.finite).sum())} trajectories")
     print(f"wrote {args.out}")
@@ -171,10 +194,15 @@ def register(subparsers) -> None:
     p.add_argument("--threads", type=positive_int, default=None, metavar="K",
                    help="threads (default: all CPUs available)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (default: a bar on runs longer than half a second)")
-    p.add_argument("--backend", choices=sorted(BACKENDS), default=DEFAULT_BACKEND,
-                   help=f"compiled batch back end (default {DEFAULT_BACKEND})")
+    p.add_argument("--backend", choices=sorted(BACKENDS) + ["firmware"], default=None,
+                   help=f"compiled batch back end; 'firmware' is the generated firmware controller in the "
+                        f"sampled-data loop, which --sampled selects (default: {DEFAULT_BACKEND}, or firmware "
+                        f"with --sampled)")
+    p.add_argument("--precision", choices=("double", "single"), default="double",
+                   help="precision of the firmware controller with --sampled (default: %(default)s)")
     p.add_argument("--portable", action="store_true",
                    help="simd back end: build for any CPU of this architecture without fast-math "
                         "(default: -march=native -ffast-math, falling back to portable where the "
                         "compiler has no vector math)")
+    add_sampled_options(p)
     p.set_defaults(func=cmd_batch)

@@ -15,9 +15,10 @@ import argparse
 
 from aftc_sym import MODELS, REGRESSORS, SWITCHES, ModelSpec, ParameterError
 
-from ._argtypes import finite_float, name_value, positive_float
+from ._argtypes import finite_float, name_value, nonnegative_float, positive_float, positive_int
 
-__all__ = ["add_model_options", "spec_from_args", "closed_loop_from_args", "CONTROLLER_OPTIONS"]
+__all__ = ["add_model_options", "add_sampled_options", "sampled_from_args", "spec_from_args", "closed_loop_from_args",
+           "CONTROLLER_OPTIONS"]
 
 #: option name -> (argparse kwargs, help); nargs="+" options take one value or one per axis/regressor
 CONTROLLER_OPTIONS = {
@@ -110,3 +111,34 @@ def spec_from_args(args) -> ModelSpec:
 def closed_loop_from_args(args):
     """Build the closed loop the model options describe (model errors become clear messages)."""
     return spec_from_args(args).build()
+
+
+def add_sampled_options(p: argparse.ArgumentParser, *, required: bool = False) -> None:
+    """The options of the controller as firmware runs it: sample period, plant sub-steps, noise, delay."""
+    g = p.add_argument_group("sampled-data loop", "the discrete controller at a sample period against the continuous "
+                                                  "plant, with a zero-order hold")
+    g.add_argument("--sampled", type=positive_float, default=None, required=required, metavar="TS",
+                   help="run the controller at sample period TS s, its output held while the plant advances "
+                        + ("(required)" if required else "(default: the continuous-time closed loop)"))
+    g.add_argument("--substeps", type=positive_int, default=1, metavar="N",
+                   help="RK4 steps of the plant per sample (default: %(default)s)")
+    g.add_argument("--noise", type=nonnegative_float, nargs="+", default=None, metavar="STD",
+                   help="standard deviation of the Gaussian measurement noise, one value or one per state "
+                        "(default: none)")
+    g.add_argument("--noise-seed", type=int, default=0, metavar="S", help="seed of the noise (default: %(default)s)")
+    g.add_argument("--delay", action="store_true",
+                   help="one-sample computation delay: the control of a sample is applied from the next one "
+                        "(default: none)")
+
+
+def sampled_from_args(args) -> dict:
+    """Keyword arguments of the sampled-data loop from the parsed options (``sampled`` None: off)."""
+    if getattr(args, "sampled", None) is None:
+        used = [o for o, v in (("--substeps", args.substeps != 1), ("--noise", args.noise is not None),
+                               ("--delay", args.delay)) if v]
+        if used:
+            raise ParameterError(f"{', '.join(used)}: only with the sampled-data loop; give --sampled TS as well")
+        return {}
+    noise = None if args.noise is None else (args.noise[0] if len(args.noise) == 1 else list(args.noise))
+    return {"ts": args.sampled, "substeps": args.substeps, "noise": noise, "seed": args.noise_seed,
+            "delay": args.delay}

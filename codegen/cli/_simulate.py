@@ -1,14 +1,22 @@
-"""``aftc simulate``: one closed-loop run of any model written to CSV or .npz, optionally plotted."""
+"""``aftc simulate``: one closed-loop run of any model written to CSV or .npz, optionally plotted.
+
+With ``--sampled TS`` the run is the sampled-data loop of a microcontroller
+(:func:`aftc_sym.discrete_closed_loop`): the discrete controller at period
+``TS`` against the continuous plant, with plant sub-steps, measurement noise
+and a one-sample delay as options.
+"""
 
 from __future__ import annotations
 
 import math
 
-from aftc_sym import METHODS, simulate
-from aftc_sym._files import check_writable_dir
+import numpy as np
+
+from aftc_sym import EXIT_DIVERGED, METHODS, ParameterError, discrete_closed_loop, simulate
+from aftc_sym._files import atomic_write, check_writable_dir
 
 from ._argtypes import finite_float, path_with, positive_float
-from ._options import add_model_options, closed_loop_from_args
+from ._options import add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
 
 __all__ = ["register", "cmd_simulate", "SETTLE_TOL", "REACH_TOL"]
 
@@ -16,36 +24,57 @@ SETTLE_TOL = 1e-3
 REACH_TOL = 1e-2
 
 
+def _summary(tr) -> list:
+    if not tr.finite:
+        bad = np.nonzero(~np.isfinite(tr.as_table()).all(axis=1))[0]
+        return [f"the run diverged: non-finite values from t = {tr.t[bad[0]]:.4g} s"]
+    parts = []
+    settle = tr.first_time_below(tr.e1_norm if tr.ref is not None else tr.x_norm, SETTLE_TOL)
+    reach = tr.first_time_below(tr.s_norm, REACH_TOL)
+    what = "||E1||" if tr.ref is not None else "||x||"
+    parts.append(f"{what} < {SETTLE_TOL:g} from t = {settle:.4g} s" if math.isfinite(settle) else
+                 f"{what} not below {SETTLE_TOL:g} at the end")
+    parts.append(f"|s| < {REACH_TOL:g} from t = {reach:.4g} s" if math.isfinite(reach) else
+                 f"|s| not below {REACH_TOL:g} at the end")
+    if tr.info.get("method") == "sampled-data":
+        last = tr.t >= tr.t[-1] - 1.0
+        chatter = float(np.abs(np.diff(tr.u, axis=0)).sum() / max(tr.t[-1] - tr.t[0], 1e-300))
+        parts.append(f"max ||x|| over the last second {float(tr.x_norm[last].max()):.3g}")
+        parts.append(f"chattering sum |du| / T = {chatter:.3g}")
+    return parts
+
+
 def cmd_simulate(args) -> int:
-    """One closed-loop simulation written to ``--out`` (and plotted to ``--plot``); return 0."""
+    """One closed-loop simulation written to ``--out`` (and plotted to ``--plot``); return the exit code."""
     check_writable_dir(args.out, what="--out")          # before the run, not after it
     if args.plot is not None:
         check_writable_dir(args.plot, what="--plot")
     cl = closed_loop_from_args(args)
-    tr = simulate(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method)
-    path = tr.save(args.out)
-    if args.plot is not None:
-        from aftc_sym import plot_trajectory
-
-        plot_trajectory(tr, args.plot, title=f"{cl.describe()}; {args.method} dt = {args.dt:g} s")
-    parts = [f"wrote {path} ({tr.t.size} samples, {tr.info['integrator']})"]
-    if not tr.finite:
-        import numpy as np
-
-        bad = np.nonzero(~np.isfinite(tr.as_table()).all(axis=1))[0]
-        parts.append(f"the run diverged: non-finite values from t = {tr.t[bad[0]]:.4g} s")
+    sampled = sampled_from_args(args)
+    if sampled:
+        if args.method != "rk4":
+            raise ParameterError("--sampled runs the discrete controller with an RK4 plant; --method does not "
+                                 "apply (give --method rk4 or leave it out)")
+        tr = discrete_closed_loop(cl, x0=args.x0, t_final=args.t_final, **sampled)
+        how = f"sampled Ts = {sampled['ts']:g} s" + (", noise" if sampled["noise"] is not None else "") + \
+            (", delay" if sampled["delay"] else "")
     else:
-        settle = tr.first_time_below(tr.e1_norm if tr.ref is not None else tr.x_norm, SETTLE_TOL)
-        reach = tr.first_time_below(tr.s_norm, REACH_TOL)
-        what = "||E1||" if tr.ref is not None else "||x||"
-        parts.append(f"{what} < {SETTLE_TOL:g} from t = {settle:.4g} s" if math.isfinite(settle) else
-                     f"{what} not below {SETTLE_TOL:g} at the end")
-        parts.append(f"|s| < {REACH_TOL:g} from t = {reach:.4g} s" if math.isfinite(reach) else
-                     f"|s| not below {REACH_TOL:g} at the end")
+        tr = simulate(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method)
+        how = f"{args.method} dt = {args.dt:g} s"
+    plot = None
+    if args.plot is not None:
+        from aftc_sym._figures import render_trajectory
+
+        # rendered before anything is written: a failing plot leaves no trajectory file behind
+        plot = render_trajectory(tr, args.plot.suffix[1:], title=f"{cl.describe()}; {how}")
+    path = tr.save(args.out)
+    if plot is not None:
+        atomic_write(args.plot, plot)
+    parts = [f"wrote {path} ({tr.t.size} samples, {tr.info['integrator']})", *_summary(tr)]
     if args.plot is not None:
         parts.append(f"plot {args.plot}")
     print("; ".join(parts))
-    return 0
+    return 0 if tr.finite else EXIT_DIVERGED
 
 
 def register(sub) -> None:
@@ -54,7 +83,8 @@ def register(sub) -> None:
         help="one closed-loop simulation of a model written to CSV or .npz",
         description="Simulate one closed loop (any model: a built-in one or PATH.py:FUNCTION) and write the "
                     "trajectory (t, x, s, u and the controller's state) to a CSV or .npz file. Gains default to "
-                    "the model's (for hps, the paper's example).",
+                    "the model's (for hps, the paper's example). Exit status 4 when the run diverged (the file is "
+                    "written).",
     )
     add_model_options(p)
     p.add_argument("--method", choices=METHODS, default="rk4",
@@ -63,11 +93,12 @@ def register(sub) -> None:
     p.add_argument("--dt", type=positive_float, default=1e-4, metavar="SEC",
                    help="RK4 step, or CVODES output spacing, in s (default: %(default)s)")
     p.add_argument("--t-final", type=positive_float, default=10.0, metavar="SEC",
-                   help="horizon in s, a whole multiple of --dt (default: %(default)s)")
+                   help="horizon in s, a whole multiple of --dt (or of --sampled) (default: %(default)s)")
     p.add_argument("--x0", type=finite_float, nargs="+", default=None, metavar="X",
                    help="initial plant state X1(0) X2(0), 2n numbers (default: the model's, hps -2 1)")
     p.add_argument("--out", type=path_with(".csv", ".npz"), required=True, metavar="FILE",
                    help="trajectory file, .csv (header row, options as a JSON comment) or .npz (required)")
     p.add_argument("--plot", type=path_with(".png", ".pdf", ".svg"), default=None, metavar="FILE",
                    help="also plot states, u, |s| and the controller state to FILE.png/.pdf/.svg (default: no plot)")
+    add_sampled_options(p)
     p.set_defaults(func=cmd_simulate)

@@ -45,4 +45,42 @@ int hps_aftc_loop_run(FILE *out, const char *source, double t_final, double ts, 
  * "t,x1,x2" each (other lines are skipped); prints as hps_aftc_loop_run. */
 int hps_aftc_loop_replay(FILE *out, FILE *in, double ts);
 
+/* Columns of a record row of hps_aftc_loop_sampled: t, x, u, xc. */
+#define HPS_AFTC_LOOP_RECORD_COLS (1 + HPS_AFTC_NX + HPS_AFTC_NU + HPS_AFTC_NXC)
+
+/* The sampled-data loop as firmware runs it, for n_traj trajectories of n_samples samples of
+ * period ts (samples k = 0 .. n_samples; the controller runs at every one, the plant advances
+ * between them by substeps RK4 steps with the input held). The controller reads x_k + n_k,
+ * n_k Gaussian with standard deviations noise_std (NULL: none) from hps_aftc_loop_noise's stream
+ * of (seed, trajectory); with delay != 0 the control of sample k is applied from t_{k+1}
+ * (0 over the first sample). A refused sample (hps_aftc_controller_step not OK) applies the held
+ * control and is counted.
+ *   x0 [n_traj][NX]; p_plant rows of NP with pp_stride (NULL: HPS_AFTC_P_PLANT for all);
+ *   p_model likewise (NULL: HPS_AFTC_P_MODEL); gains NK values (NULL: HPS_AFTC_K_DEFAULT)
+ *   out per trajectory: x_final [NX], xc_final [NXC], u_final [NU], settle_time (first t
+ *     after which ||x|| < settle_tol holds to the end; NaN if not at the end), band (max ||x||
+ *     over samples k >= band_from), chatter (sum over k of |u_k - u_{k-1}|, over the time),
+ *     refused (samples refused), finite (0 if the plant state stopped being finite: the
+ *     trajectory ends there); any output pointer may be NULL
+ *   record: every record_every-th sample (k = 0 included) of every trajectory as rows of
+ *     HPS_AFTC_LOOP_RECORD_COLS, record[(j*n_rec + r)*COLS + c], n_rec = n_samples/record_every + 1;
+ *     NULL for none
+ *   n_threads OpenMP threads over trajectories (without OpenMP: 1); progress (if not NULL)
+ *   counts samples done; cancel (if not NULL and set) stops every trajectory early.
+ * Returns 0; 1 for invalid arguments; 2 when cancelled; or the controller's negative init code. */
+int hps_aftc_loop_sampled(long n_traj, long n_samples, double ts, int substeps, int delay, const double *x0,
+                      const double *p_plant, long pp_stride, const double *p_model, long pm_stride,
+                      const double *gains, const double *noise_std, unsigned long long seed,
+                      double settle_tol, long band_from, long record_every, double *record,
+                      double *x_final, double *xc_final, double *u_final, double *settle_time, double *band,
+                      double *chatter, long *refused, int *finite, int n_threads, long long *progress,
+                      const volatile int *cancel);
+
+/* The measurement noise stream of trajectory traj: n samples x NX values, the noise of sample k
+ * at out[k*NX + c], standard deviations std (NX values). */
+void hps_aftc_loop_noise(unsigned long long seed, long traj, long n, const double *std, double *out);
+
+/* sizeof(hps_aftc_controller), for callers that allocate it themselves. */
+unsigned long hps_aftc_loop_sizeof_controller(void);
+
 #endif /* HPS_AFTC_LOOP_H */

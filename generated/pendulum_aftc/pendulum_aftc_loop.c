@@ -5,10 +5,23 @@
 /* pendulum_aftc_loop.c -- controller (pendulum_aftc_controller.c) and plant (pendulum_aftc_plant.c) in one sampled-data loop. */
 #include "pendulum_aftc_loop.h"
 
+#include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "pendulum_aftc_plant.h"
+
+#ifdef _OPENMP
+#include <omp.h>
+#define PENDULUM_AFTC_LOOP_PARALLEL _Pragma("omp parallel for schedule(dynamic, 1) num_threads(n_threads)")
+#define PENDULUM_AFTC_LOOP_ATOMIC _Pragma("omp atomic")
+#define PENDULUM_AFTC_LOOP_CRITICAL _Pragma("omp critical")
+#else
+#define PENDULUM_AFTC_LOOP_PARALLEL
+#define PENDULUM_AFTC_LOOP_ATOMIC
+#define PENDULUM_AFTC_LOOP_CRITICAL
+#endif
 
 #ifdef PENDULUM_AFTC_F32
 #define PENDULUM_AFTC_LOOP_PRECISION "float"
@@ -126,4 +139,203 @@ int pendulum_aftc_loop_replay(FILE *out, FILE *in, double ts)
     fprintf(out, "# end %ld samples\n", rows);
     pendulum_aftc_controller_release(&ctl);
     return 0;
+}
+
+unsigned long pendulum_aftc_loop_sizeof_controller(void)
+{
+    return (unsigned long)sizeof(pendulum_aftc_controller);
+}
+
+/* splitmix64: a small, well-mixed generator; one independent stream per (seed, trajectory). */
+static uint64_t pendulum_aftc_loop_next(uint64_t *s)
+{
+    uint64_t z = (*s += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+}
+
+typedef struct pendulum_aftc_loop_rng {
+    uint64_t s;
+    double spare;
+    int have_spare;
+} pendulum_aftc_loop_rng;
+
+static void pendulum_aftc_loop_rng_init(pendulum_aftc_loop_rng *g, unsigned long long seed, long traj)
+{
+    uint64_t s = (uint64_t)seed ^ (0xD1B54A32D192ED03ull * (uint64_t)(traj + 1));
+    g->s = pendulum_aftc_loop_next(&s);
+    g->have_spare = 0;
+    g->spare = 0;
+}
+
+/* A standard normal variate (Box-Muller on two uniforms in (0, 1]). */
+static double pendulum_aftc_loop_normal(pendulum_aftc_loop_rng *g)
+{
+    double u1, u2, r;
+    if (g->have_spare) {
+        g->have_spare = 0;
+        return g->spare;
+    }
+    u1 = ((double)(pendulum_aftc_loop_next(&g->s) >> 11) + 1.0) * 0x1.0p-53;
+    u2 = ((double)(pendulum_aftc_loop_next(&g->s) >> 11) + 1.0) * 0x1.0p-53;
+    r = sqrt(-2.0 * log(u1));
+    g->spare = r * sin(6.283185307179586 * u2);
+    g->have_spare = 1;
+    return r * cos(6.283185307179586 * u2);
+}
+
+void pendulum_aftc_loop_noise(unsigned long long seed, long traj, long n, const double *std, double *out)
+{
+    pendulum_aftc_loop_rng g;
+    long k;
+    int c;
+    pendulum_aftc_loop_rng_init(&g, seed, traj);
+    for (k = 0; k < n; ++k)
+        for (c = 0; c < PENDULUM_AFTC_NX; ++c) out[k * PENDULUM_AFTC_NX + c] = std[c] * pendulum_aftc_loop_normal(&g);
+}
+
+/* One trajectory of pendulum_aftc_loop_sampled; returns 1 if cancelled. */
+static int pendulum_aftc_loop_one(long j, long n_samples, double ts, int substeps, int delay, const double *x0,
+                         const double *pp, const double *pm, const double *gains, const double *noise_std,
+                         unsigned long long seed, double settle_tol, long band_from, long record_every,
+                         double *record, double *x_final, double *xc_final, double *u_final, double *settle_time,
+                         double *band, double *chatter, long *refused, int *finite, long long *progress,
+                         const volatile int *cancel, int *init_rc)
+{
+    pendulum_aftc_controller ctl;
+    pendulum_aftc_loop_rng g;
+    double x[PENDULUM_AFTC_NX], r[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NR)], ud[PENDULUM_AFTC_NU], u_prev_cmd[PENDULUM_AFTC_NU], applied[PENDULUM_AFTC_NU];
+    double max_norm = 0, chat = 0;
+    const double h = ts / substeps, tol2 = settle_tol * settle_tol;
+    const long n_rec = record_every > 0 ? n_samples / record_every + 1 : 0;
+    const long tick = 1024;
+    long k, last_above = -1, bad = 0, done = 0;
+    int i, ok = 1, rc;
+    pendulum_aftc_real pm_r[PENDULUM_AFTC_NP], k_r[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NK)];
+
+    for (i = 0; i < PENDULUM_AFTC_NP; ++i) pm_r[i] = (pendulum_aftc_real)pm[i];
+    for (i = 0; i < PENDULUM_AFTC_NK; ++i) k_r[i] = (pendulum_aftc_real)gains[i];
+    rc = pendulum_aftc_controller_init(&ctl, (pendulum_aftc_real)ts, PENDULUM_AFTC_NK > 0 ? k_r : NULL, pm_r);
+    if (rc != PENDULUM_AFTC_CONTROLLER_OK) {
+        *init_rc = rc;
+        return 0;
+    }
+    if (noise_std != NULL) pendulum_aftc_loop_rng_init(&g, seed, j);
+    for (i = 0; i < PENDULUM_AFTC_NX; ++i) x[i] = x0[j * PENDULUM_AFTC_NX + i];
+    for (i = 0; i < PENDULUM_AFTC_NU; ++i) u_prev_cmd[i] = applied[i] = 0;
+    for (k = 0; k <= n_samples; ++k) {
+        const double t = (double)k * ts;
+        pendulum_aftc_real xm[PENDULUM_AFTC_NX], u[PENDULUM_AFTC_NU], s[PENDULUM_AFTC_NS], rm[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NR)], xc_before[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NXC)];
+        double n2 = 0;
+        if (k % tick == 0 && k > 0) {
+            if (cancel != NULL && *cancel) return 1;
+            if (progress != NULL) {
+                PENDULUM_AFTC_LOOP_ATOMIC
+                *progress += k - done;
+                done = k;
+            }
+        }
+        for (i = 0; i < PENDULUM_AFTC_NX; ++i) {
+            n2 += x[i] * x[i];
+            xm[i] = (pendulum_aftc_real)(noise_std != NULL ? x[i] + noise_std[i] * pendulum_aftc_loop_normal(&g) : x[i]);
+        }
+        if (!(n2 == n2) || n2 > 1e300) {                /* the plant state is no longer finite */
+            ok = 0;
+            break;
+        }
+        if (!(n2 < tol2)) last_above = k;
+        if (k >= band_from && sqrt(n2) > max_norm) max_norm = sqrt(n2);
+        pendulum_aftc_reference(t, r);
+        for (i = 0; i < PENDULUM_AFTC_NR; ++i) rm[i] = (pendulum_aftc_real)r[i];
+        (void)rm;
+        for (i = 0; i < PENDULUM_AFTC_NXC; ++i) xc_before[i] = ctl.xc[i];
+        rc = pendulum_aftc_controller_step(&ctl, (pendulum_aftc_real)t, xm, u, s);
+        if (rc != PENDULUM_AFTC_CONTROLLER_OK) ++bad;
+        for (i = 0; i < PENDULUM_AFTC_NU; ++i) {
+            ud[i] = (double)u[i];
+            if (k > 0) chat += fabs(ud[i] - u_prev_cmd[i]);
+        }
+        if (record != NULL && record_every > 0 && k % record_every == 0) {
+            double *row = record + (j * n_rec + k / record_every) * PENDULUM_AFTC_LOOP_RECORD_COLS;
+            row[0] = t;
+            for (i = 0; i < PENDULUM_AFTC_NX; ++i) row[1 + i] = x[i];
+            for (i = 0; i < PENDULUM_AFTC_NU; ++i) row[1 + PENDULUM_AFTC_NX + i] = ud[i];
+            for (i = 0; i < PENDULUM_AFTC_NXC; ++i) row[1 + PENDULUM_AFTC_NX + PENDULUM_AFTC_NU + i] = (double)xc_before[i];
+        }
+        if (k < n_samples) {
+            int m;
+            for (i = 0; i < PENDULUM_AFTC_NU; ++i) applied[i] = delay ? u_prev_cmd[i] : ud[i];
+            for (m = 0; m < substeps; ++m) pendulum_aftc_plant_advance(t + m * h, x, applied, pp, h);
+        }
+        for (i = 0; i < PENDULUM_AFTC_NU; ++i) u_prev_cmd[i] = ud[i];
+    }
+    if (progress != NULL) {
+        PENDULUM_AFTC_LOOP_ATOMIC
+        *progress += n_samples + 1 - done;
+    }
+    if (x_final != NULL)
+        for (i = 0; i < PENDULUM_AFTC_NX; ++i) x_final[j * PENDULUM_AFTC_NX + i] = x[i];
+    if (xc_final != NULL)
+        for (i = 0; i < PENDULUM_AFTC_NXC; ++i) xc_final[j * PENDULUM_AFTC_NXC + i] = (double)ctl.xc[i];
+    if (u_final != NULL)
+        for (i = 0; i < PENDULUM_AFTC_NU; ++i) u_final[j * PENDULUM_AFTC_NU + i] = u_prev_cmd[i];
+    if (settle_time != NULL) {
+        volatile double zero = 0;
+        settle_time[j] = !ok || last_above >= n_samples ? zero / zero : (double)(last_above + 1) * ts;
+    }
+    if (band != NULL) band[j] = max_norm;
+    if (chatter != NULL) chatter[j] = n_samples > 0 ? chat / ((double)n_samples * ts) : 0;
+    if (refused != NULL) refused[j] = bad;
+    if (finite != NULL) finite[j] = ok;
+    pendulum_aftc_controller_release(&ctl);
+    return 0;
+}
+
+int pendulum_aftc_loop_sampled(long n_traj, long n_samples, double ts, int substeps, int delay, const double *x0,
+                      const double *p_plant, long pp_stride, const double *p_model, long pm_stride,
+                      const double *gains, const double *noise_std, unsigned long long seed,
+                      double settle_tol, long band_from, long record_every, double *record,
+                      double *x_final, double *xc_final, double *u_final, double *settle_time, double *band,
+                      double *chatter, long *refused, int *finite, int n_threads, long long *progress,
+                      const volatile int *cancel)
+{
+    static const double p_plant_default[PENDULUM_AFTC_NP] = PENDULUM_AFTC_P_PLANT;
+    static const double p_model_default[PENDULUM_AFTC_NP] = PENDULUM_AFTC_P_MODEL;
+    static const double k_default[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NK)] = PENDULUM_AFTC_K_DEFAULT;
+    long j;
+    int stopped = 0, init_rc = 0;
+    if (n_traj < 0 || n_samples < 0 || !(ts > 0) || substeps < 1 || x0 == NULL || pp_stride < 0 || pm_stride < 0 ||
+        record_every < 0)
+        return 1;
+    if (p_plant == NULL) {
+        p_plant = p_plant_default;
+        pp_stride = 0;
+    }
+    if (p_model == NULL) {
+        p_model = p_model_default;
+        pm_stride = 0;
+    }
+    if (gains == NULL) gains = k_default;
+#ifndef _OPENMP
+    (void)n_threads;
+#else
+    if (n_threads < 1) n_threads = 1;
+#endif
+    PENDULUM_AFTC_LOOP_PARALLEL
+    for (j = 0; j < n_traj; ++j) {
+        int rc_j = 0;
+        if (pendulum_aftc_loop_one(j, n_samples, ts, substeps, delay, x0, p_plant + j * pp_stride, p_model + j * pm_stride,
+                          gains, noise_std, seed, settle_tol, band_from, record_every, record, x_final, xc_final,
+                          u_final, settle_time, band, chatter, refused, finite, progress, cancel, &rc_j)) {
+            PENDULUM_AFTC_LOOP_ATOMIC
+            stopped |= 1;
+        }
+        if (rc_j != 0) {
+            PENDULUM_AFTC_LOOP_CRITICAL
+            init_rc = rc_j;
+        }
+    }
+    if (init_rc != 0) return init_rc;
+    return stopped ? 2 : 0;
 }
