@@ -6,7 +6,7 @@ AFTC   := $(VENV)/bin/aftc
 OUT    ?= out/paper
 STAMP  := $(VENV)/.installed-dev
 
-.PHONY: demo test codegen check-generated verify embedded bench clean help
+.PHONY: demo test codegen check-generated verify embedded memcheck bench clean help
 
 help:
 	@echo "make demo             reproduce the paper's example into $(OUT) and print a summary"
@@ -15,6 +15,7 @@ help:
 	@echo "make check-generated  regenerate into a temporary folder and fail on any difference"
 	@echo "make verify           compiled versus symbolic, as a table"
 	@echo "make embedded         every generated model's firmware on the host and a Cortex-M4F (QEMU), checked"
+	@echo "make memcheck         sanitizers, valgrind, cppcheck and a short fuzz run over every generated model"
 	@echo "make bench            the speed benchmarks of benchmarks/"
 
 $(STAMP): pyproject.toml
@@ -40,6 +41,9 @@ verify: $(STAMP)
 
 embedded: $(STAMP)
 	$(AFTC) embedded --generated generated --report build/embedded/report.json
+
+memcheck: $(STAMP)
+	$(AFTC) memcheck --generated generated --fuzz-seconds 15 --report build/memcheck/report.json
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[dev,bench]'

@@ -17,7 +17,7 @@ from aftc_sym import EXIT_FAILED, EXIT_TOOL
 from ._argtypes import path_with, positive_float, positive_int
 from ._options import add_model_options, spec_from_args
 
-__all__ = ["register", "cmd_embedded"]
+__all__ = ["register", "cmd_embedded", "cmd_memcheck"]
 
 
 def cmd_embedded(args) -> int:
@@ -84,3 +84,64 @@ def register(subparsers) -> None:
     p.add_argument("--t-final", type=positive_float, default=None, metavar="T",
                    help="horizon of the loops in s (default: the model's, hps 10)")
     p.set_defaults(func=cmd_embedded)
+    register_memcheck(subparsers)
+
+
+def cmd_memcheck(args) -> int:
+    import json
+    import sys
+
+    from aftc_sym._files import atomic_write
+
+    from .._generation import model_folders, spec_of_folder
+    from ..embedded._memcheck import memcheck
+
+    root = Path(args.generated)
+    if args.model is None:
+        folders = model_folders(root)
+        if not folders:
+            from aftc_sym import ParameterError
+            raise ParameterError(f"{root} holds no model folders; run `aftc codegen` first or give --generated")
+        models = [(spec_of_folder(f).build(), f) for f in folders]
+    else:
+        cl = spec_from_args(args).build()
+        models = [(cl, root / cl.name)]
+    reports = []
+    for cl, folder in models:
+        with tempfile.TemporaryDirectory(prefix="aftc-memcheck-") as tmp:
+            rep = memcheck(cl, folder, Path(args.build_dir) / cl.name if args.keep_builds else Path(tmp),
+                           fuzz_seconds=args.fuzz_seconds, valgrind=not args.no_valgrind, fuzz=args.fuzz_seconds > 0,
+                           cppcheck=not args.no_cppcheck, sanitizers=not args.no_sanitizers)
+        print(rep.format())
+        print()
+        reports.append(rep)
+    Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(Path(args.report), (json.dumps({r.model: r.summary() for r in reports}, indent=2) + "\n").encode())
+    print(f"wrote {args.report}")
+    skipped = [f"{r.model}: {k}" for r in reports for k, v in r.results.items() if v["status"] == "skipped"]
+    if skipped:
+        print("skipped (tool not installed): " + "; ".join(skipped), file=sys.stderr)
+    return EXIT_FAILED if any(r.failures for r in reports) else 0
+
+
+def register_memcheck(subparsers) -> None:
+    p = subparsers.add_parser(
+        "memcheck", help="sanitizers, valgrind, cppcheck and a fuzzer over the generated C of every model",
+        description="Build each model folder's batch entries, SIMD kernel and firmware loop with AddressSanitizer "
+                    "and UndefinedBehaviorSanitizer and run them over the model's example and edge inputs; run the "
+                    "same programs under valgrind; run cppcheck on the hand-written C and the instantiated "
+                    "templates; fuzz the firmware wrapper and step with libFuzzer (clang). Writes a JSON report.")
+    add_model_options(p, default_model=None)
+    p.add_argument("--generated", default="generated", metavar="DIR",
+                   help="parent of the model folders (default: generated)")
+    p.add_argument("--fuzz-seconds", type=float, default=20.0, metavar="S",
+                   help="libFuzzer time budget per precision, 0 to skip fuzzing (default: %(default)s)")
+    p.add_argument("--no-valgrind", action="store_true", help="skip valgrind (default: run it)")
+    p.add_argument("--no-cppcheck", action="store_true", help="skip cppcheck (default: run it)")
+    p.add_argument("--no-sanitizers", action="store_true", help="skip the sanitizer builds (default: run them)")
+    p.add_argument("--report", default="build/memcheck/report.json", metavar="FILE",
+                   help="where to write the report (default: %(default)s)")
+    p.add_argument("--build-dir", default="build/memcheck", metavar="DIR",
+                   help="with --keep-builds, the builds go to DIR/<model> (default: %(default)s)")
+    p.add_argument("--keep-builds", action="store_true", help="keep the builds (default: a temporary folder)")
+    p.set_defaults(func=cmd_memcheck)

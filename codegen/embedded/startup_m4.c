@@ -46,10 +46,12 @@ void aftc_m4_fault_handler(void)
 
 void aftc_m4_reset_handler(void)
 {
-    uint32_t *p;
+    uintptr_t a;
     SCB_CPACR |= 0xFu << 20;   /* CP10 and CP11 full access: bits 20-23 */
     __asm__ volatile("dsb\n\tisb" : : : "memory");
-    for (p = &__bss_start__; p < &__bss_end__; ++p) *p = 0u;
+    /* .bss runs from __bss_start__ to __bss_end__ (the linker script); as addresses, not as pointers
+     * into one C object, so that the comparison is defined */
+    for (a = (uintptr_t)&__bss_start__; a < (uintptr_t)&__bss_end__; a += sizeof(uint32_t)) *(uint32_t *)a = 0u;
     initialise_monitor_handles();
     exit(main());   /* newlib's exit flushes stdout, then SYS_EXIT ends QEMU */
 }
@@ -58,8 +60,8 @@ void aftc_m4_reset_handler(void)
  * MemManage, BusFault, UsageFault. A union keeps the data pointer and the
  * function pointers apart, as ISO C wants. */
 typedef union {
-    const void *stack;
-    void (*handler)(void);
+    const void *stack;          /* cppcheck-suppress unusedStructMember ; read by the hardware at reset */
+    void (*handler)(void);      /* cppcheck-suppress unusedStructMember ; read by the hardware on an exception */
 } aftc_m4_vector;
 
 __attribute__((section(".vectors"), used)) static const aftc_m4_vector vectors[] = {

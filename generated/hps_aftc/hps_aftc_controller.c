@@ -10,6 +10,7 @@
  */
 #include "hps_aftc_controller.h"
 
+#include <math.h>
 #include <stddef.h>
 #include <string.h>
 
@@ -127,10 +128,9 @@ void hps_aftc_controller_reset(hps_aftc_controller *c)
 static void hps_aftc_refuse(const hps_aftc_controller *c, hps_aftc_real *u, hps_aftc_real *s)
 {
     int i;
-    volatile hps_aftc_real zero = 0;
     for (i = 0; i < HPS_AFTC_NU; ++i) u[i] = c->u_held[i];
     if (s != NULL)
-        for (i = 0; i < HPS_AFTC_NS; ++i) s[i] = zero / zero;   /* NaN: no sliding variable for this sample */
+        for (i = 0; i < HPS_AFTC_NS; ++i) s[i] = (hps_aftc_real)NAN;   /* no sliding variable for this sample */
 }
 
 int hps_aftc_controller_step(hps_aftc_controller *c, hps_aftc_real t, const hps_aftc_real *x,

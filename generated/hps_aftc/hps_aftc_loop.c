@@ -30,6 +30,18 @@
 #endif
 
 const double hps_aftc_loop_x0[HPS_AFTC_NX] = HPS_AFTC_X0;
+const double hps_aftc_loop_p_plant[HPS_AFTC_NP] = HPS_AFTC_P_PLANT;
+const double hps_aftc_loop_p_model[HPS_AFTC_NP] = HPS_AFTC_P_MODEL;
+const double hps_aftc_loop_xc0[HPS_AFTC_ATLEAST1(HPS_AFTC_NXC)] = HPS_AFTC_XC0;
+
+void hps_aftc_loop_dims(long dims[5])
+{
+    dims[0] = HPS_AFTC_NX;
+    dims[1] = HPS_AFTC_NXC;
+    dims[2] = HPS_AFTC_NU;
+    dims[3] = HPS_AFTC_NP;
+    dims[4] = HPS_AFTC_NR;
+}
 
 static void hps_aftc_loop_print_row(FILE *out, double t, const double *x, const hps_aftc_real *s, const hps_aftc_real *u,
                                 const hps_aftc_real *xc, const double *r)
@@ -82,7 +94,10 @@ int hps_aftc_loop_run(FILE *out, const char *source, double t_final, double ts, 
             probe->ticks += (probe->clock() - c0) & probe->mask;
             probe->counted += 1;
         }
-        if (rc != HPS_AFTC_CONTROLLER_OK) {
+        if (rc == HPS_AFTC_CONTROLLER_E_INPUT || rc == HPS_AFTC_CONTROLLER_E_RANGE) {
+            /* refused: the held output is applied, as the firmware would */
+            fprintf(out, "# refused at k = %ld: %s\n", k, hps_aftc_controller_strerror(rc));
+        } else if (rc != HPS_AFTC_CONTROLLER_OK) {
             fprintf(out, "# error: hps_aftc_controller_step at k = %ld: %s\n", k, hps_aftc_controller_strerror(rc));
             return rc;
         }
@@ -129,7 +144,9 @@ int hps_aftc_loop_replay(FILE *out, FILE *in, double ts)
         (void)rm;
         for (i = 0; i < HPS_AFTC_NXC; ++i) xc[i] = ctl.xc[i];
         rc = hps_aftc_controller_step(&ctl, (hps_aftc_real)v[0], xm, u, s);
-        if (rc != HPS_AFTC_CONTROLLER_OK) {
+        if (rc == HPS_AFTC_CONTROLLER_E_INPUT || rc == HPS_AFTC_CONTROLLER_E_RANGE) {
+            fprintf(out, "# refused at row %ld: %s\n", rows, hps_aftc_controller_strerror(rc));
+        } else if (rc != HPS_AFTC_CONTROLLER_OK) {
             fprintf(out, "# error: hps_aftc_controller_step: %s\n", hps_aftc_controller_strerror(rc));
             return rc;
         }
@@ -280,10 +297,7 @@ static int hps_aftc_loop_one(long j, long n_samples, double ts, int substeps, in
         for (i = 0; i < HPS_AFTC_NXC; ++i) xc_final[j * HPS_AFTC_NXC + i] = (double)ctl.xc[i];
     if (u_final != NULL)
         for (i = 0; i < HPS_AFTC_NU; ++i) u_final[j * HPS_AFTC_NU + i] = u_prev_cmd[i];
-    if (settle_time != NULL) {
-        volatile double zero = 0;
-        settle_time[j] = !ok || last_above >= n_samples ? zero / zero : (double)(last_above + 1) * ts;
-    }
+    if (settle_time != NULL) settle_time[j] = !ok || last_above >= n_samples ? NAN : (double)(last_above + 1) * ts;
     if (band != NULL) band[j] = max_norm;
     if (chatter != NULL) chatter[j] = n_samples > 0 ? chat / ((double)n_samples * ts) : 0;
     if (refused != NULL) refused[j] = bad;

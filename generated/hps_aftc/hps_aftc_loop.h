@@ -30,8 +30,13 @@ typedef struct hps_aftc_loop_probe {
     long counted;            /* out: samples counted */
 } hps_aftc_loop_probe;
 
-/* The initial plant state of the example, and the length of x. */
+/* The example's initial plant state, the plant's true and the controller's parameters, the
+ * controller's initial state, and the sizes NX, NXC, NU, NP, NR (for model-independent drivers). */
 extern const double hps_aftc_loop_x0[HPS_AFTC_NX];
+extern const double hps_aftc_loop_p_plant[HPS_AFTC_NP];
+extern const double hps_aftc_loop_p_model[HPS_AFTC_NP];
+extern const double hps_aftc_loop_xc0[HPS_AFTC_ATLEAST1(HPS_AFTC_NXC)];
+void hps_aftc_loop_dims(long dims[5]);
 
 /* At t_k = k ts the controller reads x_k and returns u_k, which is held while
  * the plant advances over one sample (one RK4 step of hps_aftc_plant_step);

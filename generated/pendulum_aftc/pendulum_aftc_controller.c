@@ -10,6 +10,7 @@
  */
 #include "pendulum_aftc_controller.h"
 
+#include <math.h>
 #include <stddef.h>
 #include <string.h>
 
@@ -127,10 +128,9 @@ void pendulum_aftc_controller_reset(pendulum_aftc_controller *c)
 static void pendulum_aftc_refuse(const pendulum_aftc_controller *c, pendulum_aftc_real *u, pendulum_aftc_real *s)
 {
     int i;
-    volatile pendulum_aftc_real zero = 0;
     for (i = 0; i < PENDULUM_AFTC_NU; ++i) u[i] = c->u_held[i];
     if (s != NULL)
-        for (i = 0; i < PENDULUM_AFTC_NS; ++i) s[i] = zero / zero;   /* NaN: no sliding variable for this sample */
+        for (i = 0; i < PENDULUM_AFTC_NS; ++i) s[i] = (pendulum_aftc_real)NAN;   /* no sliding variable for this sample */
 }
 
 int pendulum_aftc_controller_step(pendulum_aftc_controller *c, pendulum_aftc_real t, const pendulum_aftc_real *x,

@@ -30,6 +30,18 @@
 #endif
 
 const double pendulum_aftc_loop_x0[PENDULUM_AFTC_NX] = PENDULUM_AFTC_X0;
+const double pendulum_aftc_loop_p_plant[PENDULUM_AFTC_NP] = PENDULUM_AFTC_P_PLANT;
+const double pendulum_aftc_loop_p_model[PENDULUM_AFTC_NP] = PENDULUM_AFTC_P_MODEL;
+const double pendulum_aftc_loop_xc0[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NXC)] = PENDULUM_AFTC_XC0;
+
+void pendulum_aftc_loop_dims(long dims[5])
+{
+    dims[0] = PENDULUM_AFTC_NX;
+    dims[1] = PENDULUM_AFTC_NXC;
+    dims[2] = PENDULUM_AFTC_NU;
+    dims[3] = PENDULUM_AFTC_NP;
+    dims[4] = PENDULUM_AFTC_NR;
+}
 
 static void pendulum_aftc_loop_print_row(FILE *out, double t, const double *x, const pendulum_aftc_real *s, const pendulum_aftc_real *u,
                                 const pendulum_aftc_real *xc, const double *r)
@@ -82,7 +94,10 @@ int pendulum_aftc_loop_run(FILE *out, const char *source, double t_final, double
             probe->ticks += (probe->clock() - c0) & probe->mask;
             probe->counted += 1;
         }
-        if (rc != PENDULUM_AFTC_CONTROLLER_OK) {
+        if (rc == PENDULUM_AFTC_CONTROLLER_E_INPUT || rc == PENDULUM_AFTC_CONTROLLER_E_RANGE) {
+            /* refused: the held output is applied, as the firmware would */
+            fprintf(out, "# refused at k = %ld: %s\n", k, pendulum_aftc_controller_strerror(rc));
+        } else if (rc != PENDULUM_AFTC_CONTROLLER_OK) {
             fprintf(out, "# error: pendulum_aftc_controller_step at k = %ld: %s\n", k, pendulum_aftc_controller_strerror(rc));
             return rc;
         }
@@ -129,7 +144,9 @@ int pendulum_aftc_loop_replay(FILE *out, FILE *in, double ts)
         (void)rm;
         for (i = 0; i < PENDULUM_AFTC_NXC; ++i) xc[i] = ctl.xc[i];
         rc = pendulum_aftc_controller_step(&ctl, (pendulum_aftc_real)v[0], xm, u, s);
-        if (rc != PENDULUM_AFTC_CONTROLLER_OK) {
+        if (rc == PENDULUM_AFTC_CONTROLLER_E_INPUT || rc == PENDULUM_AFTC_CONTROLLER_E_RANGE) {
+            fprintf(out, "# refused at row %ld: %s\n", rows, pendulum_aftc_controller_strerror(rc));
+        } else if (rc != PENDULUM_AFTC_CONTROLLER_OK) {
             fprintf(out, "# error: pendulum_aftc_controller_step: %s\n", pendulum_aftc_controller_strerror(rc));
             return rc;
         }
@@ -280,10 +297,7 @@ static int pendulum_aftc_loop_one(long j, long n_samples, double ts, int substep
         for (i = 0; i < PENDULUM_AFTC_NXC; ++i) xc_final[j * PENDULUM_AFTC_NXC + i] = (double)ctl.xc[i];
     if (u_final != NULL)
         for (i = 0; i < PENDULUM_AFTC_NU; ++i) u_final[j * PENDULUM_AFTC_NU + i] = u_prev_cmd[i];
-    if (settle_time != NULL) {
-        volatile double zero = 0;
-        settle_time[j] = !ok || last_above >= n_samples ? zero / zero : (double)(last_above + 1) * ts;
-    }
+    if (settle_time != NULL) settle_time[j] = !ok || last_above >= n_samples ? NAN : (double)(last_above + 1) * ts;
     if (band != NULL) band[j] = max_norm;
     if (chatter != NULL) chatter[j] = n_samples > 0 ? chat / ((double)n_samples * ts) : 0;
     if (refused != NULL) refused[j] = bad;

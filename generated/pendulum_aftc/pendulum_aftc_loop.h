@@ -30,8 +30,13 @@ typedef struct pendulum_aftc_loop_probe {
     long counted;            /* out: samples counted */
 } pendulum_aftc_loop_probe;
 
-/* The initial plant state of the example, and the length of x. */
+/* The example's initial plant state, the plant's true and the controller's parameters, the
+ * controller's initial state, and the sizes NX, NXC, NU, NP, NR (for model-independent drivers). */
 extern const double pendulum_aftc_loop_x0[PENDULUM_AFTC_NX];
+extern const double pendulum_aftc_loop_p_plant[PENDULUM_AFTC_NP];
+extern const double pendulum_aftc_loop_p_model[PENDULUM_AFTC_NP];
+extern const double pendulum_aftc_loop_xc0[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NXC)];
+void pendulum_aftc_loop_dims(long dims[5]);
 
 /* At t_k = k ts the controller reads x_k and returns u_k, which is held while
  * the plant advances over one sample (one RK4 step of pendulum_aftc_plant_step);
