@@ -16,7 +16,7 @@ from pathlib import Path
 import aftc_sym
 from aftc_sym import ClosedLoop
 
-from .._generation import MANIFEST_NAME, StaleGenerated, model_hash
+from .._generation import MANIFEST_NAME, StaleGenerated, model_hash, read_manifest
 from ..casadi_c._wrapper import CompiledModel
 from ._common import VerifyContext, VerifyReport
 
@@ -68,12 +68,13 @@ def run_verify(cl: ClosedLoop | None = None, *, points: int = 100, seed: int = 0
     cl = aftc_sym.paper_closed_loop() if cl is None else cl
     folder = Path(generated) / cl.name if generated is not None else None
     if folder is not None and (folder / MANIFEST_NAME).is_file():
-        model = CompiledModel(folder)
         want = model_hash(cl)
-        if model.hash != want:
+        have = read_manifest(folder).get("hash", "")
+        if have != want:
             raise StaleGenerated(f"{folder} was generated from a different model or generator (hash "
-                                 f"{model.hash[:16]}, expected {want[:16]}); run `aftc codegen --out {generated}` "
+                                 f"{have[:16]}, expected {want[:16]}); run `aftc codegen --out {generated}` "
                                  "with the same model options")
+        model = CompiledModel(folder)
         source = str(folder)
     else:
         model = CompiledModel.for_closed_loop(cl)
