@@ -4,12 +4,17 @@ Adaptive finite-time sliding-mode control of "A Novel Adaptive Finite-Time
 Control Method for a Class of Uncertain Nonlinear Systems": the signed power
 (Eq. 6), the nonsingular terminal sliding surface with integral term (Eq. 16),
 the control law (Eq. 29) with adaptive bound estimates (Eqs. 30-31), the
-boundary layer of Remark 2 and the n-dimensional form of Remark 4; plants,
+boundary layer of Remark 2 and the n-dimensional form of Remark 4; the
+controllers the paper argues against (linear SMC, TSM, FTSM, NTSM, fixed-bound
+AFTC, LQR) in the same framework; trajectory metrics; plants,
 closed loops, reference simulations (RK4, CVODES, the sampled-data loop of a
-microcontroller) and the paper's example. A library: no command line here
+microcontroller), python-control systems of plant and controller, and the
+paper's example. A library: no command line here
 (the ``aftc`` commands live in ``codegen.cli``).
 """
 
+from ._baselines import (CONTROLLERS, FastTerminalSMC, FixedBoundAFTC, LinearSMC, LQRFeedback, NonsingularTSM,
+                         SlidingModeBaseline, TerminalSMC, lqr_gains, make_controller)
 from ._closed_loop import ClosedLoop
 from ._controller import ControlInputs, Controller, SWITCHES
 from ._controller_step import controller_step_function
@@ -19,7 +24,9 @@ from ._files import atomic_write
 from ._law import AFTCLaw, REGRESSORS
 from ._layout import Block, StateLayout
 from ._lyapunov import LyapunovEstimate, largest_lyapunov_exponent, lyapunov_spectrum, open_loop_trajectory
-from ._models import MODELS, ModelSpec, build_model, load_model, paper_closed_loop, parse_model, register_model
+from ._metrics import METRICS, REACH_TOL, SETTLE_TOL, SINGULAR_U, trajectory_metrics
+from ._models import MODELS, ModelSpec, build_model, load_model, paper_closed_loop, paper_law, parse_model, register_model
+from ._pycontrol import closed_loop_system, controller_system, plant_system
 from ._plants import PLANTS, Plant, hps, pendulum
 from ._power import safe_norm, signed_power
 from ._reproduce import reproduce
@@ -31,49 +38,68 @@ from ._trajectory import Trajectory, first_time_below
 __version__ = "0.2.0"
 
 __all__ = [
-    "AFTCLaw",
     "AftcError",
+    "AFTCLaw",
+    "atomic_write",
     "Block",
+    "build_model",
+    "closed_loop_system",
+    "ClosedLoop",
+    "ControlInputs",
+    "Controller",
+    "controller_step_function",
+    "controller_system",
+    "CONTROLLERS",
+    "discrete_closed_loop",
     "EXIT_DIVERGED",
     "EXIT_FAILED",
     "EXIT_TOOL",
     "EXIT_USAGE",
-    "ClosedLoop",
-    "ControlInputs",
-    "Controller",
+    "FastTerminalSMC",
+    "first_time_below",
+    "FixedBoundAFTC",
+    "hps",
     "IntegrationError",
+    "largest_lyapunov_exponent",
+    "LinearSMC",
+    "load_model",
+    "lqr_gains",
+    "LQRFeedback",
+    "lyapunov_spectrum",
     "LyapunovEstimate",
+    "make_controller",
     "METHODS",
-    "MODELS",
+    "METRICS",
     "ModelError",
+    "MODELS",
     "ModelSpec",
     "ModelTypeError",
+    "NonsingularTSM",
     "NTSMSurface",
-    "PLANTS",
-    "ParameterError",
-    "Plant",
-    "REGRESSORS",
-    "SWITCHES",
-    "SignLawNotSupported",
-    "StateLayout",
-    "Trajectory",
-    "atomic_write",
-    "build_model",
-    "controller_step_function",
-    "discrete_closed_loop",
-    "first_time_below",
-    "hps",
-    "largest_lyapunov_exponent",
-    "load_model",
-    "lyapunov_spectrum",
     "open_loop_trajectory",
     "paper_closed_loop",
+    "paper_law",
+    "ParameterError",
     "parse_model",
     "pendulum",
+    "Plant",
+    "plant_system",
+    "PLANTS",
     "plot_trajectory",
+    "REACH_TOL",
     "register_model",
+    "REGRESSORS",
     "reproduce",
     "safe_norm",
+    "SETTLE_TOL",
     "signed_power",
+    "SignLawNotSupported",
     "simulate",
+    "SINGULAR_U",
+    "SlidingModeBaseline",
+    "StateLayout",
+    "SWITCHES",
+    "TerminalSMC",
+    "Trajectory",
+    "trajectory_metrics",
 ]

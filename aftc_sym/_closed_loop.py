@@ -201,6 +201,26 @@ class ClosedLoop:
             return self
         return self._derive({"options": options}, controller=self.controller.replace(**options))
 
+    def with_controller(self, controller) -> "ClosedLoop":
+        """The same plant under another controller: a name of :data:`~aftc_sym.CONTROLLERS` or a
+        :class:`~aftc_sym.Controller`.
+
+        A name builds that controller for this plant with the current
+        controller's reaching gain, switch and limits (see
+        :func:`~aftc_sym.make_controller`); the spec records the name. A
+        controller object has no spec (it cannot be rebuilt from plain data).
+        """
+        from ._baselines import make_controller
+
+        if isinstance(controller, str):
+            ctrl = make_controller(controller, self.controller, self.plant)
+            # the options the new controller shares with the old (eta, switch, limits) came along
+            kept = {k: v for k, v in (self.spec.options if self.spec is not None else {}).items()
+                    if k in ctrl.option_names}
+            return self._derive({"controller": controller, "options": kept}, controller=ctrl)
+        out = replace(self, controller=controller, spec=None, **({"name": None} if self._default_name else {}))
+        return out
+
     def with_params(self, *, plant=None, model=None) -> "ClosedLoop":
         """The same loop with other default ``p_plant`` / ``p_model`` overrides (merged)."""
         pp = {**self.plant_params, **_overrides(self.plant, "plant", plant)}
@@ -257,6 +277,36 @@ class ClosedLoop:
         _, u, s = self._loop(t, xa, pp, pm)
         return ca.Function(f"{self.name}_out", [t, xa, pp, pm], [u, s], ["t", "xa", "p_plant", "p_model"],
                            ["u", "s"])
+
+    def controller_function(self) -> ca.Function:
+        """``(u, s, xc_dot) = ctrl(t, x, xc, p_model)``: the controller alone, in continuous time.
+
+        What the controller computes from a measured plant state ``x`` and its
+        own state ``xc`` (the closed loop's Functions compose it with the
+        plant); named ``<model>_ctrl``. The python-control export
+        (:func:`aftc_sym.controller_system`) evaluates it.
+        """
+        t = ca.SX.sym("t")
+        x = ca.SX.sym("x", self.nx)
+        xc = ca.SX.sym("xc", self.nxc)
+        pm = ca.SX.sym("p_model", self.n_params)
+        ctrl = self.controller
+        parts = ctrl.state_layout.split(xc)
+        ci = self.control_inputs(t, self.layout.get(x, "x1"), self.layout.get(x, "x2"), parts, pm,
+                                 ctrl.numeric_gains())
+        u, s = ctrl.control(ci)
+        rates = ctrl.state_rate(ci, s)
+        xc_dot = ca.vertcat(*[rates[b.name] for b in ctrl.state_blocks()]) if ctrl.state_blocks() else ca.SX(0, 1)
+        return ca.Function(f"{self.name}_ctrl", [t, x, xc, pm], [u, s, xc_dot], ["t", "x", "xc", "p_model"],
+                           ["u", "s", "xc_dot"])
+
+    def plant_function(self) -> ca.Function:
+        """``x_dot = plant(t, x, u, p_plant)``: Eq. (14) / (43) with the disturbance; ``<model>_plant``."""
+        t = ca.SX.sym("t")
+        x, u = ca.SX.sym("x", self.nx), ca.SX.sym("u", self.n)
+        p = ca.SX.sym("p_plant", self.n_params)
+        return ca.Function(f"{self.name}_plant", [t, x, u, p], [self.plant.open_loop_rhs(x, t, p, u)],
+                           ["t", "x", "u", "p_plant"], ["x_dot"])
 
     def rk4_step_function(self) -> ca.Function:
         """``xa_next = rk4(t, xa, p_plant, p_model, dt)``: one classical RK4 step of the closed loop.

@@ -120,6 +120,18 @@ class Controller:
             strict += [st] * size
         return np.array(lows, dtype=float), np.array(strict, dtype=bool)
 
+    #: Tolerance of fixed-step RK4 against CVODES that the law admits (``aftc verify``), and why, where
+    #: it is wider than the 1e-4 of a Lipschitz law.
+    rk4_rtol = 1e-4
+    rk4_note = ""
+    #: True where the law amplifies rounding near the origin, so that two correct implementations
+    #: (scalar and vector ``pow``) give trajectories that part there; ``aftc verify`` then compares
+    #: the settled verdicts of the SIMD kernel instead of the exact settle times.
+    rounding_sensitive = False
+    rounding_note = ""
+    #: ``||x||`` below which such a law's runs on two libms are not compared sample by sample.
+    rounding_radius = 0.0
+
     #: ``"sign"``, ``"boundary"`` or None for a law without a switching term.
     switch = None
     rho = 0.0

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
+from ._baselines import CONTROLLERS
 from ._closed_loop import ClosedLoop
 from ._errors import ModelError
 from ._law import AFTCLaw
@@ -43,7 +44,8 @@ class ModelEntry:
     description: str
 
 
-def _paper_law(n: int = 1) -> AFTCLaw:
+def paper_law(n: int = 1) -> AFTCLaw:
+    """The AFTC law with the gains of Section 4, for ``n`` axes (Remark 4: the same gains on each)."""
     # Section 4: k1 = 5, k2 = 10, k3 = 10, k4 = 5, alpha1 = 1/2 (so alpha2 = 2/3), eta = 15,
     # kappa0 = 1, kappa1 = 0.05 (printed "alpha1 = 0.05", a typo), b_hat(0) = 0.
     # The paper gives no rho; 0.01 is ours.
@@ -52,11 +54,11 @@ def _paper_law(n: int = 1) -> AFTCLaw:
 
 
 def _hps_model() -> ClosedLoop:
-    return ClosedLoop(hps(), _paper_law())
+    return ClosedLoop(hps(), paper_law())
 
 
 def _pendulum_model() -> ClosedLoop:
-    return ClosedLoop(pendulum(), _paper_law())
+    return ClosedLoop(pendulum(), paper_law())
 
 
 #: Built-in models by name. :func:`register_model` adds one.
@@ -176,11 +178,14 @@ class ModelSpec:
     name: str | None = None
     plant_params: dict = field(default_factory=dict)
     model_params: dict = field(default_factory=dict)
+    controller: str | None = None
 
     def __post_init__(self):
         parse_model(self.model)          # fail early on an unknown name
         for attr in ("options", "plant_params", "model_params"):
             object.__setattr__(self, attr, dict(getattr(self, attr) or {}))
+        if self.controller is not None and self.controller not in CONTROLLERS:
+            raise ModelError(f"unknown controller {self.controller!r}; known: {', '.join(CONTROLLERS)}")
 
     def build(self) -> ClosedLoop:
         """The closed loop this spec describes."""
@@ -190,6 +195,8 @@ class ModelSpec:
         else:
             builder, where = _load_file(*rest)
             cl = _call(builder, where)
+        if self.controller is not None:
+            cl = cl.with_controller(self.controller)
         if self.options:
             cl = cl.with_options(**self.options)
         if self.plant_params or self.model_params:
@@ -198,21 +205,33 @@ class ModelSpec:
             cl = cl.renamed(self.name)
         return replace(cl, spec=self)
 
-    def with_changes(self, *, options=None, name=..., plant_params=None, model_params=None) -> "ModelSpec":
-        """A copy with options merged in and the other fields replaced where given."""
+    def with_changes(self, *, options=None, name=..., plant_params=None, model_params=None,
+                     controller=...) -> "ModelSpec":
+        """A copy with options merged in and the other fields replaced where given.
+
+        With a new ``controller``, ``options`` are that controller's and replace
+        the old ones (which belonged to the old controller).
+        """
+        if controller is not ... and controller != self.controller:
+            return replace(self, controller=controller, options=dict(options or {}),
+                           name=self.name if name is ... else name)
         return replace(self, options={**self.options, **(options or {})},
                        name=self.name if name is ... else name,
                        plant_params=self.plant_params if plant_params is None else dict(plant_params),
                        model_params=self.model_params if model_params is None else dict(model_params))
 
     def to_json(self) -> dict:
-        return {"model": self.model, "options": _jsonable(self.options), "name": self.name,
-                "plant_params": self.plant_params, "model_params": self.model_params}
+        d = {"model": self.model, "options": _jsonable(self.options), "name": self.name,
+             "plant_params": self.plant_params, "model_params": self.model_params}
+        if self.controller is not None:      # absent, not null: the specs (and hashes) of AFTC models stay
+            d["controller"] = self.controller
+        return d
 
     @classmethod
     def from_json(cls, d: dict) -> "ModelSpec":
         return cls(model=d["model"], options=d.get("options") or {}, name=d.get("name"),
-                   plant_params=d.get("plant_params") or {}, model_params=d.get("model_params") or {})
+                   plant_params=d.get("plant_params") or {}, model_params=d.get("model_params") or {},
+                   controller=d.get("controller"))
 
 
 def _jsonable(v):
@@ -220,8 +239,11 @@ def _jsonable(v):
 
 
 def build_model(model: str = "hps", *, name: str | None = None, plant_params=None, model_params=None,
-                **options) -> ClosedLoop:
+                controller: str | None = None, **options) -> ClosedLoop:
     """Build a model by name or ``PATH.py:FUNCTION``, with controller ``options`` on top.
+
+    ``controller`` replaces the model's own controller by one of
+    :data:`~aftc_sym.CONTROLLERS` (``build_model("hps", controller="smc", c=3)``).
 
     Examples
     --------
@@ -230,7 +252,7 @@ def build_model(model: str = "hps", *, name: str | None = None, plant_params=Non
     ('pendulum_aftc', [20.0])
     """
     return ModelSpec(model, options=options, name=name, plant_params=plant_params or {},
-                     model_params=model_params or {}).build()
+                     model_params=model_params or {}, controller=controller).build()
 
 
 def load_model(text: str) -> ClosedLoop:

@@ -18,6 +18,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ._metrics import REACH_TOL, SETTLE_TOL
 from ._files import atomic_write
 from ._models import paper_closed_loop
 from ._lyapunov import largest_lyapunov_exponent, open_loop_trajectory
@@ -34,8 +35,6 @@ FIGURES = (
     "fig4_sliding_surface.png",
     "fig5_estimates.png",
 )
-SETTLE_TOL = 1e-3   # ||x|| stays below this after settle_time
-REACH_TOL = 1e-2    # |s| stays below this after reach_time
 
 # Open-loop integration for Figs. 1-2: RK4 steps per forcing period 2 pi / w,
 # so that the stroboscopic samples fall exactly on the grid.

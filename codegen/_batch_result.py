@@ -8,15 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from aftc_sym import ParameterError
+# SETTLE_TOL (aftc_sym._metrics): ||x|| stays below it from the settle time to the end of the run
+from aftc_sym import SETTLE_TOL, ParameterError
 from aftc_sym._files import atomic_write
 
 __all__ = ["BatchResult", "SETTLE_TOL"]
-
-#: ``||x||`` threshold of the settle time: the first time after which the state
-#: norm stays below it until the end of the run (the same definition as the
-#: ``settle_time`` of ``aftc reproduce``).
-SETTLE_TOL = 1e-3
 
 
 @dataclass(eq=False)

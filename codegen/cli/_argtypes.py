@@ -8,6 +8,7 @@ import re
 from pathlib import Path
 
 __all__ = ["finite_float", "positive_float", "nonnegative_float", "positive_int", "nonnegative_int", "name_value",
+           "name_values",
            "path_with",
            "allow_negative_numbers", "Parser"]
 
@@ -91,6 +92,18 @@ def name_value(text: str):
         return name.strip(), finite_float(value)
     except argparse.ArgumentTypeError as exc:
         raise argparse.ArgumentTypeError(f"{name.strip()}: {exc}") from None
+
+
+def name_values(text: str):
+    """``NAME=V`` or ``NAME=V1,V2,...`` (one value for every axis, or one per axis), finite numbers."""
+    name, sep, values = text.partition("=")
+    if not sep or not name.strip() or not values.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE or NAME=V1,V2,..., got {text!r}")
+    try:
+        vals = [finite_float(v) for v in values.split(",")]
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"{name.strip()}: {exc}") from None
+    return name.strip(), vals[0] if len(vals) == 1 else vals
 
 
 def path_with(*suffixes):

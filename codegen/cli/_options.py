@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import argparse
 
-from aftc_sym import MODELS, REGRESSORS, SWITCHES, ModelSpec, ParameterError
+from aftc_sym import CONTROLLERS, MODELS, REGRESSORS, SWITCHES, ModelSpec, ParameterError
 
-from ._argtypes import finite_float, name_value, nonnegative_float, positive_float, positive_int
+from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int
 
 __all__ = ["add_model_options", "add_sampled_options", "sampled_from_args", "spec_from_args", "closed_loop_from_args",
            "CONTROLLER_OPTIONS"]
@@ -67,6 +67,16 @@ def add_model_options(p: argparse.ArgumentParser, *, default_model: str = "hps",
     g.add_argument("--name", default=None, metavar="NAME",
                    help="model name and C symbol prefix (default: <plant>_<controller>, _sat added with actuator "
                         "limits, e.g. hps_aftc)")
+    g.add_argument("--controller", default=None, choices=list(CONTROLLERS), metavar="NAME",
+                   help="the controller, in place of the model's own: "
+                        + "; ".join(f"{k} = {v[1]}" for k, v in CONTROLLERS.items())
+                        + " (default: the model's, AFTC for the built-in models); a baseline takes over the model's "
+                          "eta, switch, rho and actuator limits")
+    g.add_argument("--gain", type=name_values, action="append", default=None, metavar="NAME=V[,V...]",
+                   help="any option of the chosen controller by name, one value or one per axis/regressor, "
+                        "repeatable: c, alpha, beta, k_sw (the fixed switching gain K), q_p, p_q of the baselines; "
+                        "bounds of aftc_fixed; q (two weights) and r of lqr; and the AFTC options below "
+                        "(default: the controller's)")
     for key, kw in CONTROLLER_OPTIONS.items():
         kw = dict(kw)
         help_text = kw.pop("help") + " (default: the model's)"
@@ -103,9 +113,14 @@ def spec_from_args(args) -> ModelSpec:
     """The :class:`~aftc_sym.ModelSpec` of the parsed model options."""
     options = {key: _value(key, getattr(args, f"ctl_{key}")) for key in CONTROLLER_OPTIONS
                if getattr(args, f"ctl_{key}", None) is not None}
+    for key, v in getattr(args, "gain", None) or []:
+        if key in options:
+            raise ParameterError(f"--gain {key} given twice, or also as --{key.replace('_', '-')}")
+        options[key] = v
     return ModelSpec(args.model, options=options, name=args.name,
                      plant_params=_pairs(getattr(args, "param", None), "param"),
-                     model_params=_pairs(getattr(args, "model_param", None), "model-param"))
+                     model_params=_pairs(getattr(args, "model_param", None), "model-param"),
+                     controller=getattr(args, "controller", None))
 
 
 def closed_loop_from_args(args):

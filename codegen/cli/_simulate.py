@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from aftc_sym import EXIT_DIVERGED, METHODS, ParameterError, discrete_closed_loop, simulate
+from aftc_sym import EXIT_DIVERGED, METHODS, REACH_TOL, SETTLE_TOL, ParameterError, discrete_closed_loop, simulate
 from aftc_sym._files import atomic_write, check_writable_dir
 
 from ._argtypes import finite_float, path_with, positive_float
@@ -20,8 +20,6 @@ from ._options import add_model_options, add_sampled_options, closed_loop_from_a
 
 __all__ = ["register", "cmd_simulate", "SETTLE_TOL", "REACH_TOL"]
 
-SETTLE_TOL = 1e-3
-REACH_TOL = 1e-2
 
 
 def _summary(tr) -> list:

@@ -238,13 +238,29 @@ def check_embedded(cl: ClosedLoop, gen_dir, build_dir, *, m4: bool = True, print
     report.notes.append(f"reference: CasADi sampled-data loop, {ref.t.size} samples, Ts = {ts:g} s "
                         f"({time.perf_counter() - t0:.2f} s)")
 
+    # A law that amplifies rounding near the origin (TSM's |x1|^(q/p-1)) runs apart in float and on another
+    # libm (newlib's pow against glibc's) once the state is near 0: those closed-loop runs are compared up to
+    # the first sample where ||x|| < the law's radius; the host double run and the float replay (the same
+    # measurements in, sample by sample) cover every sample.
+    part = None
+    ctrl = cl.controller
+    if ctrl.rounding_sensitive:
+        near = np.nonzero(np.linalg.norm(ref.x, axis=1) < ctrl.rounding_radius)[0]
+        if near.size:
+            part = float(ref.t[near[0]])
+            report.notes.append(f"{ctrl.rounding_note}: float and Cortex-M4F runs compared up to t = {part:g} s, where "
+                                f"||x|| first falls below {ctrl.rounding_radius:g}")
     host = {p: build_host(gen_dir, build_dir, model=cl.name, precision=p) for p in ("double", "float")}
     for b in host.values():
         _check_heap(report, b, "nm")
     args = [repr(t_final), repr(ts)]
     run = {p: parse_output(run_host(b, args)) for p, b in host.items()}
     _check_scaled(report, "host double vs Python", run["double"], ref, DOUBLE_RTOL)
-    _f32_row(report, "host float vs Python (double)", run["float"], ref, cl)
+    if part is None:
+        _f32_row(report, "host float vs Python (double)", run["float"], ref, cl)
+    else:
+        early = np.nonzero(ref.t < part)[0]
+        _f32_row(report, "host float vs Python (double)", _pick(run["float"], early), _pick(ref, early), cl)
     meas = np.column_stack([ref.t, ref.x] + ([ref.ref] if ref.ref is not None else []))
     measured = "".join(",".join(repr(float(v)) for v in row) + "\n" for row in meas)
     replay = parse_output(run_host(host["float"], ["--replay", repr(ts)], stdin=measured))
@@ -279,6 +295,11 @@ def check_embedded(cl: ClosedLoop, gen_dir, build_dir, *, m4: bool = True, print
         if not np.array_equal(ref.t[idx], tr.t):
             report.failures.append(f"cortex-m4f {prec}: printed times are not the reference's samples")
             continue
+        if part is not None:
+            keep = tr.t < part
+            if not np.all(np.isfinite(tr.x)):
+                report.failures.append(f"cortex-m4f {prec}: the run has non-finite states")
+            tr, idx = _pick(tr, np.nonzero(keep)[0]), idx[keep]
         if prec == "double":
             _check_scaled(report, "cortex-m4f double vs host double", tr, _pick(run["double"], idx), M4_DOUBLE_RTOL)
         else:

@@ -217,10 +217,15 @@ def verify_cvodes(cl_boundary: ClosedLoop, *, t_final: float = 10.0, dt: float =
     model = CompiledModel.for_closed_loop(cl_boundary, cache_dir=cache_dir)
     ref = aftc_sym.simulate(cl_boundary, t_final=t_final, dt=dt, method="cvodes")
     got = model.simulate(t_final=t_final, dt=dt)
-    note = f"{cl_boundary.controller.describe()}: compiled RK4 dt={dt:g} vs {ref.info['integrator']}"
+    ctrl = cl_boundary.controller
+    # a law with fractional powers of exponent < 1 in U (TSM, NTSM) is not Lipschitz at 0, and RK4 loses its
+    # order there: such a controller declares a wider tolerance (and the reason, in the note)
+    rtol = max(RTOL_CVODES, ctrl.rk4_rtol)
+    note = f"{ctrl.describe()}: compiled RK4 dt={dt:g} vs {ref.info['integrator']}" \
+        + (f"; {ctrl.rk4_note}" if rtol > RTOL_CVODES else "")
     rows = [compare_signals("rk4 vs cvodes", f"{model.name}_sim: {k}", getattr(got, k), getattr(ref, k),
-                            rtol=RTOL_CVODES, note=note) for k in ("x", "s", "u")]
-    rows += [compare_signals("rk4 vs cvodes", f"{model.name}_sim: {k}", got.xc[k], ref.xc[k], rtol=RTOL_CVODES,
+                            rtol=rtol, note=note) for k in ("x", "s", "u")]
+    rows += [compare_signals("rk4 vs cvodes", f"{model.name}_sim: {k}", got.xc[k], ref.xc[k], rtol=rtol,
                              note=note) for k in ref.xc]
     return rows
 

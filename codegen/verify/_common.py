@@ -100,13 +100,17 @@ def compare_arrays(section: str, name: str, a, b, *, rtol: float = RTOL, atol: f
     True
     >>> compare_arrays("f", "y", [1.0], [1.001]).passed
     False
+    >>> compare_arrays("f", "y", [np.inf, np.nan], [np.inf, np.nan]).passed, compare_arrays("f", "y", [np.inf], [-np.inf]).passed
+    (True, False)
     """
     a = np.asarray(a, dtype=float).ravel()
     b = np.asarray(b, dtype=float).ravel()
     if a.shape != b.shape:
         raise ParameterError(f"{section}/{name}: compared arrays differ in size, {a.size} != {b.size}")
-    both_nan = np.isnan(a) & np.isnan(b)
-    diff = np.where(both_nan, 0.0, np.abs(a - b))
+    # NaN must meet NaN and an infinity the same infinity (a singular control is reproduced, not hidden)
+    same = (np.isnan(a) & np.isnan(b)) | (np.isinf(a) & (a == b))
+    with np.errstate(invalid="ignore"):
+        diff = np.where(same, 0.0, np.abs(a - b))
     diff = np.where(np.isnan(diff), np.inf, diff)
     nz = (b != 0) & np.isfinite(b)
     max_abs = float(diff.max()) if diff.size else 0.0
