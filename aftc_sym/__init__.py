@@ -22,6 +22,7 @@ from ._lyapunov import LyapunovEstimate, largest_lyapunov_exponent, lyapunov_spe
 from ._models import MODELS, ModelSpec, build_model, load_model, paper_closed_loop, parse_model, register_model
 from ._plants import PLANTS, Plant, hps, pendulum
 from ._power import safe_norm, signed_power
+from ._reference import REFERENCES, Quintic, Reference, SetPoint, Sinusoid, make_reference
 from ._reproduce import reproduce
 from ._sampled import discrete_closed_loop
 from ._simulate import METHODS, IntegrationError, SignLawNotSupported, simulate
@@ -50,6 +51,11 @@ __all__ = [
     "NTSMSurface",
     "PLANTS",
     "ParameterError",
+    "Quintic",
+    "REFERENCES",
+    "Reference",
+    "SetPoint",
+    "Sinusoid",
     "Plant",
     "REGRESSORS",
     "SWITCHES",
@@ -63,6 +69,7 @@ __all__ = [
     "first_time_below",
     "hps",
     "largest_lyapunov_exponent",
+    "make_reference",
     "load_model",
     "lyapunov_spectrum",
     "open_loop_trajectory",

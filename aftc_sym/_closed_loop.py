@@ -56,10 +56,15 @@ class ClosedLoop:
     name : str, optional
         Prefix of everything generated from the model; default
         ``<plant>_<controller kind>``, with ``_sat`` when actuator limits are
-        compiled in (``hps_aftc``, ``hps_aftc_sat``).
+        compiled in and ``_track`` with a reference (``hps_aftc``,
+        ``hps_aftc_sat``, ``arm2_aftc_track``).
     plant_params, model_params : mapping of str to float, optional
         Defaults of ``p_plant`` (the simulated truth) and ``p_model`` (what the
         controller believes), as overrides of the plant's nominal values.
+    reference : Reference, optional
+        The reference ``R(t)`` to track (:mod:`aftc_sym._reference`); None
+        (default) is regulation to 0, the paper's case. A tracking model's
+        default name ends in ``_track`` (its controller step also takes ``r``).
     spec : ModelSpec, optional
         How to rebuild this closed loop from plain data (set by
         :func:`~aftc_sym.build_model`); needed to ship the model to other
@@ -95,16 +100,21 @@ class ClosedLoop:
         if self.controller.n != self.plant.n:
             raise ParameterError(f"controller dimension must equal plant.n = {self.plant.n}, got "
                                  f"{self.controller.n}")
-        # A default name follows the controller (a limited law is another model: "_sat").
+        # A default name follows the controller (a limited law is another model: "_sat") and the
+        # reference (a tracking step takes r as well: "_track").
         object.__setattr__(self, "_default_name", self.name is None)
         if self.name is None:
             object.__setattr__(self, "name", f"{self.plant.name}_{self.controller.kind}"
-                               + ("_sat" if self.controller.limited else ""))
+                               + ("_sat" if self.controller.limited else "")
+                               + ("_track" if self.reference is not None else ""))
         if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
             raise ParameterError(f"name must match {_NAME_RE.pattern} (a C identifier prefix), got {self.name!r}")
         object.__setattr__(self, "plant_params", _overrides(self.plant, "plant", self.plant_params))
         object.__setattr__(self, "model_params", _overrides(self.plant, "model", self.model_params))
         if self.reference is not None:
+            if not callable(getattr(self.reference, "terms", None)):
+                raise ModelTypeError(f"reference must be an aftc_sym reference (SetPoint, Sinusoid, Quintic) or "
+                                     f"have terms(t) -> (R, R', R''), got {type(self.reference).__name__}")
             if getattr(self.reference, "n", None) != self.plant.n:
                 raise ParameterError(f"reference dimension must equal plant.n = {self.plant.n}, got "
                                      f"{getattr(self.reference, 'n', None)!r}")
@@ -205,6 +215,22 @@ class ClosedLoop:
         pp = {**self.plant_params, **_overrides(self.plant, "plant", plant)}
         pm = {**self.model_params, **_overrides(self.plant, "model", model)}
         return self._derive({"plant_params": pp, "model_params": pm}, plant_params=pp, model_params=pm)
+
+    def with_reference(self, reference) -> "ClosedLoop":
+        """The same loop tracking ``reference`` (None: regulation to 0).
+
+        Examples
+        --------
+        >>> from aftc_sym import Sinusoid, paper_closed_loop
+        >>> cl = paper_closed_loop().with_reference(Sinusoid(amplitude=0.5, frequency=0.2))
+        >>> cl.name, cl.tracking, cl.with_reference(None).name
+        ('hps_aftc_track', True, 'hps_aftc')
+        """
+        if reference is not None and not hasattr(reference, "to_json"):
+            # a reference of the user's own kind has no record a spec could rebuild it from
+            return replace(self, reference=reference, spec=None, **({"name": None} if self._default_name else {}))
+        record = {"kind": "none"} if reference is None else reference.to_json()
+        return self._derive({"reference": record}, reference=reference)
 
     def renamed(self, name: str | None) -> "ClosedLoop":
         """The same loop under another name (and symbol prefix); None restores the default."""

@@ -29,6 +29,7 @@ from ._closed_loop import ClosedLoop
 from ._errors import ModelError
 from ._law import AFTCLaw
 from ._plants import hps, pendulum
+from ._reference import reference_from_json
 from ._surface import NTSMSurface
 
 __all__ = ["MODELS", "ModelEntry", "ModelSpec", "build_model", "load_model", "paper_closed_loop",
@@ -161,6 +162,10 @@ class ModelSpec:
         Name and symbol prefix; default the model's.
     plant_params, model_params : dict
         Default ``p_plant`` / ``p_model`` overrides.
+    reference : dict, optional
+        ``{"kind": "sine", "params": {...}}`` (:func:`~aftc_sym.make_reference`):
+        the reference to track in place of the model's own; ``{"kind": "none"}``
+        is regulation. None (default) keeps what the model defines.
 
     Examples
     --------
@@ -176,11 +181,15 @@ class ModelSpec:
     name: str | None = None
     plant_params: dict = field(default_factory=dict)
     model_params: dict = field(default_factory=dict)
+    reference: dict | None = None
 
     def __post_init__(self):
         parse_model(self.model)          # fail early on an unknown name
         for attr in ("options", "plant_params", "model_params"):
             object.__setattr__(self, attr, dict(getattr(self, attr) or {}))
+        if self.reference is not None:
+            reference_from_json(self.reference)      # fail early on an unknown kind or parameter
+            object.__setattr__(self, "reference", _jsonable(self.reference))
 
     def build(self) -> ClosedLoop:
         """The closed loop this spec describes."""
@@ -194,25 +203,33 @@ class ModelSpec:
             cl = cl.with_options(**self.options)
         if self.plant_params or self.model_params:
             cl = cl.with_params(plant=self.plant_params, model=self.model_params)
+        if self.reference is not None:
+            cl = cl.with_reference(reference_from_json(self.reference, n=cl.n))
         if self.name is not None:
             cl = cl.renamed(self.name)
         return replace(cl, spec=self)
 
-    def with_changes(self, *, options=None, name=..., plant_params=None, model_params=None) -> "ModelSpec":
+    def with_changes(self, *, options=None, name=..., plant_params=None, model_params=None,
+                     reference=None) -> "ModelSpec":
         """A copy with options merged in and the other fields replaced where given."""
         return replace(self, options={**self.options, **(options or {})},
                        name=self.name if name is ... else name,
                        plant_params=self.plant_params if plant_params is None else dict(plant_params),
-                       model_params=self.model_params if model_params is None else dict(model_params))
+                       model_params=self.model_params if model_params is None else dict(model_params),
+                       reference=self.reference if reference is None else reference)
 
     def to_json(self) -> dict:
-        return {"model": self.model, "options": _jsonable(self.options), "name": self.name,
-                "plant_params": self.plant_params, "model_params": self.model_params}
+        d = {"model": self.model, "options": _jsonable(self.options), "name": self.name,
+             "plant_params": self.plant_params, "model_params": self.model_params}
+        if self.reference is not None:      # absent, not null: specs of regulation models stay as they were
+            d["reference"] = self.reference
+        return d
 
     @classmethod
     def from_json(cls, d: dict) -> "ModelSpec":
         return cls(model=d["model"], options=d.get("options") or {}, name=d.get("name"),
-                   plant_params=d.get("plant_params") or {}, model_params=d.get("model_params") or {})
+                   plant_params=d.get("plant_params") or {}, model_params=d.get("model_params") or {},
+                   reference=d.get("reference"))
 
 
 def _jsonable(v):
@@ -220,8 +237,11 @@ def _jsonable(v):
 
 
 def build_model(model: str = "hps", *, name: str | None = None, plant_params=None, model_params=None,
-                **options) -> ClosedLoop:
+                reference=None, **options) -> ClosedLoop:
     """Build a model by name or ``PATH.py:FUNCTION``, with controller ``options`` on top.
+
+    ``reference`` is a reference record ``{"kind": ..., "params": {...}}``
+    (or a reference object) to track in place of the model's own.
 
     Examples
     --------
@@ -229,8 +249,10 @@ def build_model(model: str = "hps", *, name: str | None = None, plant_params=Non
     >>> cl.name, cl.controller.eta.tolist()
     ('pendulum_aftc', [20.0])
     """
+    if reference is not None and hasattr(reference, "to_json"):
+        reference = reference.to_json()
     return ModelSpec(model, options=options, name=name, plant_params=plant_params or {},
-                     model_params=model_params or {}).build()
+                     model_params=model_params or {}, reference=reference).build()
 
 
 def load_model(text: str) -> ClosedLoop:

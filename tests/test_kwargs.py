@@ -47,6 +47,7 @@ KWARGS_CALLS = {
     "reproduce": [(_reproduce, None)],
     "lyapunov_spectrum": [(_lyap_spectrum, {"params": {"h": 0.0}})],
     "largest_lyapunov_exponent": [(_lyap_largest, {"params": {"h": 0.0}})],
+    "make_reference": [(lambda **kw: aftc_sym.make_reference("sine", n=2, **kw), {"amplitude": 0.5})],
 }
 
 
