@@ -3,7 +3,8 @@
 Every command of the toolkit takes a model the same way:
 
 * a built-in name (:data:`MODELS`: ``hps`` is the paper's example, ``pendulum``
-  a plant with an input gain other than 1);
+  a plant with an input gain other than 1, ``arm2`` the two-link manipulator
+  of Remark 4);
 * ``PATH.py:FUNCTION`` -- a Python file whose function (no arguments) returns
   an :class:`~aftc_sym.ClosedLoop` built with the public API (``PATH.py``
   alone means the function ``model``).
@@ -25,6 +26,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
+from ._arm2 import arm2_model
 from ._closed_loop import ClosedLoop
 from ._errors import ModelError
 from ._law import AFTCLaw
@@ -66,6 +68,8 @@ MODELS = {
                                   "the gains of Section 4"),
     "pendulum": ModelEntry(_pendulum_model, "a damped pendulum with input gain 1/(m l^2) under the AFTC law "
                                             "with the paper's gains"),
+    "arm2": ModelEntry(arm2_model, "a two-link planar manipulator (Remark 4, n = 2) under the AFTC law, "
+                                   "regulation to q = 0 unless given a reference"),
 }
 
 
@@ -207,7 +211,9 @@ class ModelSpec:
             cl = cl.with_reference(reference_from_json(self.reference, n=cl.n))
         if self.name is not None:
             cl = cl.renamed(self.name)
-        return replace(cl, spec=self)
+        # name=None again where the name is the default, so that later variants (with_options(u_max=...),
+        # with_reference(...)) still follow it
+        return replace(cl, spec=self, **({"name": None} if cl._default_name else {}))
 
     def with_changes(self, *, options=None, name=..., plant_params=None, model_params=None,
                      reference=None) -> "ModelSpec":
