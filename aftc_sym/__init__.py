@@ -10,6 +10,7 @@ microcontroller) and the paper's example. A library: no command line here
 (the ``aftc`` commands live in ``codegen.cli``).
 """
 
+from ._arm2 import arm2
 from ._closed_loop import ClosedLoop
 from ._controller import ControlInputs, Controller, SWITCHES
 from ._controller_step import controller_step_function
@@ -62,6 +63,7 @@ __all__ = [
     "SignLawNotSupported",
     "StateLayout",
     "Trajectory",
+    "arm2",
     "atomic_write",
     "build_model",
     "controller_step_function",

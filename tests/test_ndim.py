@@ -1,4 +1,5 @@
-"""The n-dimensional form of Remark 4 (Eqs. 43-49) on a two-channel plant built here.
+"""The n-dimensional form of Remark 4 (Eqs. 43-49) on a two-channel plant built here
+(not the built-in manipulator ``arm2``, see test_arm2.py).
 
 The plant is a two-link-like system ``M(q) q'' = -c q' - g0 sin(q) + U`` with the
 configuration-dependent, non-diagonal mass matrix of a planar two-link arm, so
@@ -20,7 +21,7 @@ def _mass_ca(x1, p):
     return ca.vertcat(ca.horzcat(p["m1"] + 2 * p["mc"] * c2, m12), ca.horzcat(m12, p["m2"]))
 
 
-def _arm2():
+def _twolink():
     def f(x1, x2, t, p):
         return ca.solve(_mass_ca(x1, p), -p["c"] * x2 - p["g0"] * ca.sin(x1))
 
@@ -31,7 +32,7 @@ def _arm2():
         return ca.vertcat(p["d_0"] * ca.sin(2 * t) + p["d_2"] * x2[0] * ca.cos(3 * t),
                           p["d_0"] * ca.cos(t) + p["d_1"] * ca.sin(x1[1]))
 
-    return Plant(name="arm2", n=2, params=P, f=f, g=g, d=d, x0=(0.8, -0.6, 0.0, 0.5),
+    return Plant(name="twolink", n=2, params=P, f=f, g=g, d=d, x0=(0.8, -0.6, 0.0, 0.5),
                  d_bound=(np.sqrt(2) * P["d_0"], P["d_1"], P["d_2"]),
                  description="two-link-like plant with a full mass matrix")
 
@@ -79,14 +80,14 @@ def _closed_loop(switch="sign"):
     surf = NTSMSurface(**GAINS, n=2)
     law = AFTCLaw(surf, eta=ETA, kappa=KAPPA, b_hat0=(0.0, 0.0, 0.0), switch=switch, rho=0.01,
                   regressors="split_norm")
-    return ClosedLoop(_arm2(), law)
+    return ClosedLoop(_twolink(), law)
 
 
 def test_plant_and_closed_loop_sizes():
     cl = _closed_loop()
     assert (cl.n, cl.layout.size_of("b_hat"), cl.nxa) == (2, 3, 9)
     assert cl.state_names == ("x1_0", "x1_1", "x2_0", "x2_1", "z_0", "z_1", "b0_hat", "b1_hat", "b2_hat")
-    assert cl.name == "arm2_aftc"
+    assert cl.name == "twolink_aftc"
 
 
 @pytest.mark.parametrize("switch", ["sign", "boundary"])
