@@ -4,7 +4,8 @@
 file whose function returns an ``aftc_sym.ClosedLoop``), then controller
 options on top of the model's own (gains, switching law, regressors, actuator
 limits: left out, each keeps the model's value), the plant's truth
-(``--param``) and the controller's belief (``--model-param``), and the name.
+(``--param``) and the controller's belief (``--model-param``), the name, and
+the reference to track (``--reference KIND --ref-param NAME=V[,V...]``).
 :func:`spec_from_args` turns them into an :class:`aftc_sym.ModelSpec`, so the
 same model can be rebuilt anywhere (a batch worker, a manifest).
 """
@@ -13,11 +14,12 @@ from __future__ import annotations
 
 import argparse
 
-from aftc_sym import MODELS, REGRESSORS, SWITCHES, ModelSpec, ParameterError
+from aftc_sym import MODELS, REFERENCES, REGRESSORS, SWITCHES, ModelSpec, ParameterError
 
 from ._argtypes import finite_float, name_value, positive_float
 
-__all__ = ["add_model_options", "spec_from_args", "closed_loop_from_args", "CONTROLLER_OPTIONS"]
+__all__ = ["add_model_options", "add_reference_options", "spec_from_args", "closed_loop_from_args",
+           "CONTROLLER_OPTIONS", "name_values"]
 
 #: option name -> (argparse kwargs, help); nargs="+" options take one value or one per axis/regressor
 CONTROLLER_OPTIONS = {
@@ -54,8 +56,40 @@ def _model_help(default) -> str:
             + ("%(default)s)" if default is not None else "every model folder under --generated)"))
 
 
+def name_values(text: str):
+    """``NAME=V`` or ``NAME=V1,V2,...`` (one value for every axis, or one per axis), finite numbers."""
+    name, sep, values = text.partition("=")
+    if not sep or not name.strip() or not values.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE or NAME=V1,V2,..., got {text!r}")
+    try:
+        vals = [finite_float(v) for v in values.split(",")]
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"{name.strip()}: {exc}") from None
+    return name.strip(), vals[0] if len(vals) == 1 else vals
+
+
+def _reference_help() -> str:
+    params = "; ".join(f"{k}: {', '.join(c.param_names)}" for k, c in REFERENCES.items())
+    return params
+
+
+def add_reference_options(p: argparse.ArgumentParser) -> None:
+    """The reference group: what the closed loop tracks (Remark 4, error coordinates E = X - R)."""
+    g = p.add_argument_group("reference", "trajectory tracking: the law of Eq. (46) in E1 = X1 - R, E2 = X2 - R' "
+                                          "with the feed-forward R''")
+    g.add_argument("--reference", choices=["none", *REFERENCES], default=None,
+                   help="what X1 tracks: none = regulation to 0 (the paper's case), setpoint = a constant, sine = "
+                        "offset + amplitude sin(2 pi frequency t + phase) per axis (frequency in Hz, phase in rad), "
+                        "quintic = a rest-to-rest move from start to end over [t0, t0 + duration] (default: the "
+                        "model's own, regulation for the built-in models)")
+    g.add_argument("--ref-param", type=name_values, action="append", metavar="NAME=V[,V...]", default=None,
+                   help="a parameter of --reference, one value for every axis or one per axis, repeatable, e.g. "
+                        "--ref-param amplitude=0.5,0.4; " + _reference_help() + " (default: 0 for amplitude, "
+                        "frequency, offset, phase, value, start, end and t0; 1 s for duration)")
+
+
 def add_model_options(p: argparse.ArgumentParser, *, default_model: str = "hps", params: bool = True) -> None:
-    """Add the model option group to a command's parser."""
+    """Add the model option group (and, with ``params``, the reference group) to a command's parser."""
     g = p.add_argument_group("model", "which closed loop; controller options left out keep the model's own values")
     g.add_argument("--model", default=default_model, metavar="NAME|PATH.py:FUNCTION", help=_model_help(default_model))
     g.add_argument("--name", default=None, metavar="NAME",
@@ -72,6 +106,7 @@ def add_model_options(p: argparse.ArgumentParser, *, default_model: str = "hps",
         g.add_argument("--model-param", type=name_value, action="append", metavar="NAME=VALUE", default=None,
                        help="a parameter the controller believes (p_model, from which it computes F and G), "
                             "repeatable (default: nominal)")
+        add_reference_options(p)
 
 
 #: options with one value per regressor: a single value is not broadcast (kappa0 and kappa1 differ 20-fold)
@@ -93,13 +128,28 @@ def _pairs(items, what: str) -> dict:
     return out
 
 
+def _reference(args):
+    kind, items = getattr(args, "reference", None), getattr(args, "ref_param", None)
+    if kind is None:
+        if items:
+            raise ParameterError("--ref-param needs --reference (setpoint, sine or quintic)")
+        return None
+    params = {}
+    for k, v in items or []:
+        if k in params:
+            raise ParameterError(f"--ref-param {k} given twice ({params[k]} and {v})")
+        params[k] = v
+    return {"kind": kind, "params": params}
+
+
 def spec_from_args(args) -> ModelSpec:
     """The :class:`~aftc_sym.ModelSpec` of the parsed model options."""
     options = {key: _value(key, getattr(args, f"ctl_{key}")) for key in CONTROLLER_OPTIONS
                if getattr(args, f"ctl_{key}", None) is not None}
     return ModelSpec(args.model, options=options, name=args.name,
                      plant_params=_pairs(getattr(args, "param", None), "param"),
-                     model_params=_pairs(getattr(args, "model_param", None), "model-param"))
+                     model_params=_pairs(getattr(args, "model_param", None), "model-param"),
+                     reference=_reference(args))
 
 
 def closed_loop_from_args(args):

@@ -1,19 +1,79 @@
-"""``aftc simulate``: one closed-loop run of any model written to CSV or .npz, optionally plotted."""
+"""``aftc simulate``: one closed-loop run of any model written to CSV or .npz, optionally plotted.
+
+``--open-loop`` integrates the plant alone with ``U = 0`` and
+``--no-disturbance`` takes the disturbance ``D`` out of the plant, with or
+without the controller: a physics check of a new plant (an undisturbed,
+frictionless mechanism conserves its energy) and a look at what the
+controller is up against.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
-from aftc_sym import METHODS, simulate
+import casadi as ca
+import numpy as np
+
+from aftc_sym import METHODS, IntegrationError, Trajectory, simulate
 from aftc_sym._files import check_writable_dir
+from aftc_sym._simulate import time_grid
 
 from ._argtypes import finite_float, path_with, positive_float
 from ._options import add_model_options, closed_loop_from_args
 
-__all__ = ["register", "cmd_simulate", "SETTLE_TOL", "REACH_TOL"]
+__all__ = ["register", "cmd_simulate", "open_loop_run", "without_disturbance", "SETTLE_TOL", "REACH_TOL"]
 
 SETTLE_TOL = 1e-3
 REACH_TOL = 1e-2
+
+
+def without_disturbance(cl):
+    """The closed loop with the plant's disturbance ``D`` replaced by 0 (no spec: it is not a model by name)."""
+    n = cl.n
+    plant = dataclasses.replace(cl.plant, d=lambda x1, x2, t, p: ca.SX.zeros(n, 1), d_bound=())
+    return dataclasses.replace(cl, plant=plant, spec=None)
+
+
+def open_loop_run(cl, *, x0=None, t_final: float, dt: float, method: str = "rk4", disturbance: bool = True,
+                  params=None) -> Trajectory:
+    """The plant of ``cl`` alone with ``U = 0`` (``cl.open_loop_function``), by RK4 or CVODES.
+
+    The trajectory has ``u = 0``, no controller state, and ``s`` NaN (there
+    is no sliding variable without a controller).
+    """
+    t = time_grid(t_final, dt)
+    x0 = np.asarray(cl.initial_state(x0)[cl.layout.slice("x")], dtype=float)
+    pp = cl.plant_vector(params)
+    f = cl.open_loop_function(disturbance=disturbance)
+    nx = cl.nx
+    if method == "rk4":
+        ts, xs, ps, h = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("p", pp.size), ca.SX.sym("dt")
+        k1 = f(ts, xs, ps)
+        k2 = f(ts + h / 2, xs + h / 2 * k1, ps)
+        k3 = f(ts + h / 2, xs + h / 2 * k2, ps)
+        k4 = f(ts + h, xs + h * k3, ps)
+        step = ca.Function("ol_rk4", [xs, ts, ps, h], [xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        traj = step.mapaccum(t.size - 1)(ca.DM(x0), ca.DM(t[:-1]).T, ca.DM(pp), float(dt))
+        x = np.vstack([x0, np.asarray(traj).T])
+        integrator = "casadi rk4 (mapaccum)"
+    else:
+        ts, xs, ps = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("p", pp.size)
+        opts = {"reltol": 1e-10, "abstol": 1e-12, "max_num_steps": 100000}
+        integ = ca.integrator(f"{cl.plant.name}_open_loop_cvodes", "cvodes",
+                              {"t": ts, "x": xs, "p": ps, "ode": f(ts, xs, ps)}, 0.0, t[1:], opts)
+        try:
+            res = integ(x0=x0, p=pp)
+        except RuntimeError as exc:
+            raise IntegrationError(f"CVODES failed on the open loop of {cl.plant.name}: "
+                                   f"{str(exc).splitlines()[-1][:300]}") from None
+        x = np.vstack([x0, np.asarray(res["xf"]).T])
+        integrator = f"cvodes reltol={opts['reltol']:g} abstol={opts['abstol']:g}"
+    n = cl.n
+    info = dict(model=cl.name, plant=cl.plant.name, method=method, integrator=integrator, open_loop=True,
+                disturbance=bool(disturbance), dt=float(dt), t_final=float(t_final), x0=x0.tolist(),
+                params=dict(zip(cl.param_names, pp.tolist())), units=list(cl.plant.units))
+    return Trajectory(t=t, x=x, u=np.zeros((t.size, n)), s=np.full((t.size, n), np.nan), xc={}, info=info)
 
 
 def cmd_simulate(args) -> int:
@@ -22,16 +82,30 @@ def cmd_simulate(args) -> int:
     if args.plot is not None:
         check_writable_dir(args.plot, what="--plot")
     cl = closed_loop_from_args(args)
-    tr = simulate(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method)
+    if args.no_disturbance:
+        cl = without_disturbance(cl)
+    if args.open_loop:
+        tr = open_loop_run(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method,
+                           disturbance=not args.no_disturbance)
+    else:
+        tr = simulate(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method)
     path = tr.save(args.out)
+    what = (f"{cl.plant.name}: {cl.plant.description}; open loop, U = 0" if args.open_loop else cl.describe()) \
+        + ("; no disturbance" if args.no_disturbance else "")
     if args.plot is not None:
         from aftc_sym import plot_trajectory
 
-        plot_trajectory(tr, args.plot, title=f"{cl.describe()}; {args.method} dt = {args.dt:g} s")
-    parts = [f"wrote {path} ({tr.t.size} samples, {tr.info['integrator']})"]
-    if not tr.finite:
-        import numpy as np
-
+        plot_trajectory(tr, args.plot, title=f"{what}; {args.method} dt = {args.dt:g} s")
+    parts = [f"wrote {path} ({tr.t.size} samples, {tr.info['integrator']}"
+             + (", open loop U = 0" if args.open_loop else "") + (", no disturbance" if args.no_disturbance else "")
+             + ")"]
+    if args.open_loop:
+        finite = np.isfinite(tr.x).all(axis=1)
+        if not finite.all():
+            parts.append(f"the run diverged: non-finite values from t = {tr.t[np.argmin(finite)]:.4g} s")
+        else:
+            parts.append(f"||x|| from {tr.x_norm[0]:.4g} to {tr.x_norm[-1]:.4g}, largest {tr.x_norm.max():.4g}")
+    elif not tr.finite:
         bad = np.nonzero(~np.isfinite(tr.as_table()).all(axis=1))[0]
         parts.append(f"the run diverged: non-finite values from t = {tr.t[bad[0]]:.4g} s")
     else:
@@ -70,4 +144,10 @@ def register(sub) -> None:
                    help="trajectory file, .csv (header row, options as a JSON comment) or .npz (required)")
     p.add_argument("--plot", type=path_with(".png", ".pdf", ".svg"), default=None, metavar="FILE",
                    help="also plot states, u, |s| and the controller state to FILE.png/.pdf/.svg (default: no plot)")
+    p.add_argument("--open-loop", action="store_true",
+                   help="integrate the plant alone with U = 0 (no controller; s is written as NaN) (default: the "
+                        "closed loop)")
+    p.add_argument("--no-disturbance", action="store_true",
+                   help="take the disturbance D out of the plant, open or closed loop (default: the plant's "
+                        "disturbance)")
     p.set_defaults(func=cmd_simulate)
