@@ -1,4 +1,4 @@
-"""``aftc reproduce``: a worked example end to end (the paper's: Figs. 1-5 and summary.json)."""
+"""``aftc reproduce``: a worked example end to end (the paper's: Figs. 1-5 and summary.json; arm2: Remark 4)."""
 
 from __future__ import annotations
 
@@ -12,41 +12,62 @@ from ._options import add_model_options, spec_from_args
 
 __all__ = ["register", "cmd_reproduce", "EXAMPLES"]
 
-#: worked examples: model name -> what ``reproduce`` writes
-EXAMPLES = {"hps": "the paper's Section 4: the chaotic HPS of Eq. (50), Figs. 1-5 and summary.json"}
+def _run_hps(args, cl) -> str:
+    from aftc_sym import reproduce
+
+    reproduce(args.out, cl=cl, method=args.method, dt=args.dt,
+              t_final=10.0 if args.t_final is None else args.t_final,
+              lyapunov=not args.no_lyapunov, lyapunov_t_final=args.lyapunov_t_final, lyapunov_dt=args.lyapunov_dt,
+              open_loop_t_final=args.open_loop_t_final, open_loop_periods=args.open_loop_periods,
+              verbose=not args.quiet)
+    return f"{args.out}/fig1..fig5 (*.png) and {args.out}/summary.json"
+
+
+def _run_arm2(args, cl) -> str:
+    from aftc_sym._reproduce_arm2 import reproduce_arm2
+
+    s = reproduce_arm2(args.out, cl=cl, method=args.method, dt=args.dt, t_final=args.t_final,
+                       verbose=not args.quiet)
+    return ", ".join(f"{args.out}/{f}" for f in s["figures"]) + f" and {args.out}/summary.json"
+
+
+#: worked examples: model name -> (what ``reproduce`` writes, the function that runs it)
+EXAMPLES = {
+    "hps": ("the paper's Section 4: the chaotic HPS of Eq. (50), Figs. 1-5 and summary.json", _run_hps),
+    "arm2": ("Remark 4: the two-link manipulator, a regulation and a tracking scenario with the plant's links "
+             "heavier than the controller's model, one figure each and summary.json", _run_arm2),
+}
 
 
 def cmd_reproduce(args) -> int:
     """Run the example with the command-line options; return 0."""
-    from aftc_sym import ParameterError, reproduce
+    from aftc_sym import ParameterError
 
     if args.model not in EXAMPLES:
         raise ParameterError(f"--example must be one of {sorted(EXAMPLES)} (the worked examples), got "
                              f"{args.model!r}; for other models use `aftc simulate`")
     check_writable_dir(args.out, what="--out")
     cl = spec_from_args(args).build()
-    reproduce(args.out, cl=cl, method=args.method, dt=args.dt, t_final=args.t_final,
-              lyapunov=not args.no_lyapunov, lyapunov_t_final=args.lyapunov_t_final, lyapunov_dt=args.lyapunov_dt,
-              open_loop_t_final=args.open_loop_t_final, open_loop_periods=args.open_loop_periods,
-              verbose=not args.quiet)
+    wrote = EXAMPLES[args.model][1](args, cl)
     if not args.quiet:
-        print(f"wrote {args.out}/fig1..fig5 (*.png) and {args.out}/summary.json")
+        print(f"wrote {wrote}")
     return 0
 
 
 def register(sub) -> None:
-    examples = "; ".join(f"{k}: {v}" for k, v in EXAMPLES.items())
+    examples = "; ".join(f"{k}: {v[0]}" for k, v in EXAMPLES.items())
     p = sub.add_parser(
         "reproduce",
         help="reproduce a worked example (default: the paper's, Figs. 1-5 and summary.json)",
         description="Reproduce a worked example and print a summary table. Examples: " + examples + ". The "
                     "paper's: the chaotic horizontal platform system (Eq. 50) under the AFTC law with the "
                     "paper's gains from x(0) = (-2, 1); writes fig1_open_loop_phase.png ... fig5_estimates.png "
-                    "and summary.json into --out. Controller options (--switch, --eta, ...) change the example.",
+                    "and summary.json into --out. Controller options (--switch, --eta, ...) change the example. "
+                    "The Lyapunov and open-loop options are the paper's example's alone.",
     )
     add_model_options(p, params=False)
     p.add_argument("--example", dest="model", metavar="NAME", default=argparse.SUPPRESS,
-                   help="the same as --model: which worked example (default: hps)")
+                   help=f"the same as --model: which worked example, {' or '.join(EXAMPLES)} (default: hps)")
     p.add_argument("--out", default="out/paper", metavar="DIR",
                    help="output folder, created if missing (default: %(default)s)")
     p.add_argument("--method", choices=METHODS, default="rk4",
@@ -54,8 +75,9 @@ def register(sub) -> None:
                         "'cvodes' = SUNDIALS CVODES, only with --switch boundary (default: %(default)s)")
     p.add_argument("--dt", type=positive_float, default=1e-4, metavar="SEC",
                    help="RK4 step, or CVODES output spacing, in s (default: %(default)s)")
-    p.add_argument("--t-final", type=positive_float, default=10.0, metavar="SEC",
-                   help="horizon in s, a whole multiple of --dt (default: %(default)s)")
+    p.add_argument("--t-final", type=positive_float, default=None, metavar="SEC",
+                   help="horizon in s, a whole multiple of --dt (default: 10 for hps; 6 and 10 for the two "
+                        "scenarios of arm2)")
     p.add_argument("--no-lyapunov", action="store_true",
                    help="skip the open-loop Lyapunov exponent (summary value null; saves about 2 s) "
                         "(default: computed)")
