@@ -226,6 +226,8 @@ class ClosedLoop:
         >>> cl.name, cl.tracking, cl.with_reference(None).name
         ('hps_aftc_track', True, 'hps_aftc')
         """
+        if reference is None and self.reference is None:
+            return self
         if reference is not None and not hasattr(reference, "to_json"):
             # a reference of the user's own kind has no record a spec could rebuild it from
             return replace(self, reference=reference, spec=None, **({"name": None} if self._default_name else {}))

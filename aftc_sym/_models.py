@@ -207,13 +207,20 @@ class ModelSpec:
             cl = cl.with_options(**self.options)
         if self.plant_params or self.model_params:
             cl = cl.with_params(plant=self.plant_params, model=self.model_params)
+        spec = self
         if self.reference is not None:
+            own = cl.reference
             cl = cl.with_reference(reference_from_json(self.reference, n=cl.n))
+            # recorded with every parameter per axis, so that one reference written two ways is one model
+            # (and "none" on a model that tracks nothing anyway is no change at all)
+            record = None if cl.reference is None and own is None else \
+                {"kind": "none"} if cl.reference is None else cl.reference.to_json()
+            spec = replace(self, reference=record)
         if self.name is not None:
             cl = cl.renamed(self.name)
         # name=None again where the name is the default, so that later variants (with_options(u_max=...),
         # with_reference(...)) still follow it
-        return replace(cl, spec=self, **({"name": None} if cl._default_name else {}))
+        return replace(cl, spec=spec, **({"name": None} if cl._default_name else {}))
 
     def with_changes(self, *, options=None, name=..., plant_params=None, model_params=None,
                      reference=None) -> "ModelSpec":
