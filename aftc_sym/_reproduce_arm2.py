@@ -28,7 +28,6 @@ import sys
 import time
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from ._closed_loop import ClosedLoop
@@ -246,7 +245,12 @@ def reproduce_arm2(out_dir="out/arm2", *, dt: float = 1e-4, method: str = "rk4",
         if verbose:
             print(f"[{name}] {cl_s.describe()}, {method} dt = {dt:g} s over {horizon:g} s ...", end="",
                   file=sys.stderr, flush=True)
-        tr = simulate(cl_s, x0=x0, t_final=horizon, dt=dt, method=method)
+        try:
+            tr = simulate(cl_s, x0=x0, t_final=horizon, dt=dt, method=method)
+        except BaseException:
+            if verbose:
+                print(" failed", file=sys.stderr, flush=True)
+            raise
         if verbose:
             print(f" {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
         s = scenario_summary(cl_s, tr, reference=ARM2_SCENARIOS[name]["reference"])
