@@ -13,6 +13,7 @@ paper's example. A library: no command line here
 (the ``aftc`` commands live in ``codegen.cli``).
 """
 
+from ._arm2 import arm2
 from ._baselines import (CONTROLLERS, FastTerminalSMC, FixedBoundAFTC, LinearSMC, LQRFeedback, NonsingularTSM,
                          SlidingModeBaseline, TerminalSMC, lqr_gains, make_controller)
 from ._closed_loop import ClosedLoop
@@ -29,6 +30,7 @@ from ._models import MODELS, ModelSpec, build_model, load_model, paper_closed_lo
 from ._pycontrol import closed_loop_system, controller_system, plant_system
 from ._plants import PLANTS, Plant, hps, pendulum
 from ._power import safe_norm, signed_power
+from ._reference import REFERENCES, Quintic, Reference, SetPoint, Sinusoid, make_reference
 from ._reproduce import reproduce
 from ._sampled import discrete_closed_loop
 from ._simulate import METHODS, IntegrationError, SignLawNotSupported, simulate
@@ -40,6 +42,7 @@ __version__ = "0.2.0"
 __all__ = [
     "AftcError",
     "AFTCLaw",
+    "arm2",
     "atomic_write",
     "Block",
     "build_model",
@@ -68,6 +71,7 @@ __all__ = [
     "lyapunov_spectrum",
     "LyapunovEstimate",
     "make_controller",
+    "make_reference",
     "METHODS",
     "METRICS",
     "ModelError",
@@ -86,16 +90,21 @@ __all__ = [
     "plant_system",
     "PLANTS",
     "plot_trajectory",
+    "Quintic",
     "REACH_TOL",
+    "Reference",
+    "REFERENCES",
     "register_model",
     "REGRESSORS",
     "reproduce",
     "safe_norm",
+    "SetPoint",
     "SETTLE_TOL",
     "signed_power",
     "SignLawNotSupported",
     "simulate",
     "SINGULAR_U",
+    "Sinusoid",
     "SlidingModeBaseline",
     "StateLayout",
     "SWITCHES",

@@ -3,7 +3,8 @@
 Every command of the toolkit takes a model the same way:
 
 * a built-in name (:data:`MODELS`: ``hps`` is the paper's example, ``pendulum``
-  a plant with an input gain other than 1);
+  a plant with an input gain other than 1, ``arm2`` the two-link manipulator
+  of Remark 4);
 * ``PATH.py:FUNCTION`` -- a Python file whose function (no arguments) returns
   an :class:`~aftc_sym.ClosedLoop` built with the public API (``PATH.py``
   alone means the function ``model``).
@@ -26,10 +27,12 @@ from pathlib import Path
 from typing import Callable
 
 from ._baselines import CONTROLLERS
+from ._arm2 import arm2_model
 from ._closed_loop import ClosedLoop
 from ._errors import ModelError
 from ._law import AFTCLaw
 from ._plants import hps, pendulum
+from ._reference import reference_from_json
 from ._surface import NTSMSurface
 
 __all__ = ["MODELS", "ModelEntry", "ModelSpec", "build_model", "load_model", "paper_closed_loop",
@@ -67,6 +70,8 @@ MODELS = {
                                   "the gains of Section 4"),
     "pendulum": ModelEntry(_pendulum_model, "a damped pendulum with input gain 1/(m l^2) under the AFTC law "
                                             "with the paper's gains"),
+    "arm2": ModelEntry(arm2_model, "a two-link planar manipulator (Remark 4, n = 2) under the AFTC law, "
+                                   "regulation to q = 0 unless given a reference"),
 }
 
 
@@ -163,6 +168,10 @@ class ModelSpec:
         Name and symbol prefix; default the model's.
     plant_params, model_params : dict
         Default ``p_plant`` / ``p_model`` overrides.
+    reference : dict, optional
+        ``{"kind": "sine", "params": {...}}`` (:func:`~aftc_sym.make_reference`):
+        the reference to track in place of the model's own; ``{"kind": "none"}``
+        is regulation. None (default) keeps what the model defines.
 
     Examples
     --------
@@ -179,6 +188,7 @@ class ModelSpec:
     plant_params: dict = field(default_factory=dict)
     model_params: dict = field(default_factory=dict)
     controller: str | None = None
+    reference: dict | None = None
 
     def __post_init__(self):
         parse_model(self.model)          # fail early on an unknown name
@@ -186,6 +196,9 @@ class ModelSpec:
             object.__setattr__(self, attr, dict(getattr(self, attr) or {}))
         if self.controller is not None and self.controller not in CONTROLLERS:
             raise ModelError(f"unknown controller {self.controller!r}; known: {', '.join(CONTROLLERS)}")
+        if self.reference is not None:
+            reference_from_json(self.reference)      # fail early on an unknown kind or parameter
+            object.__setattr__(self, "reference", _jsonable(self.reference))
 
     def build(self) -> ClosedLoop:
         """The closed loop this spec describes."""
@@ -201,12 +214,23 @@ class ModelSpec:
             cl = cl.with_options(**self.options)
         if self.plant_params or self.model_params:
             cl = cl.with_params(plant=self.plant_params, model=self.model_params)
+        spec = self
+        if self.reference is not None:
+            own = cl.reference
+            cl = cl.with_reference(reference_from_json(self.reference, n=cl.n))
+            # recorded with every parameter per axis, so that one reference written two ways is one model
+            # (and "none" on a model that tracks nothing anyway is no change at all)
+            record = None if cl.reference is None and own is None else \
+                {"kind": "none"} if cl.reference is None else cl.reference.to_json()
+            spec = replace(self, reference=record)
         if self.name is not None:
             cl = cl.renamed(self.name)
-        return replace(cl, spec=self)
+        # name=None again where the name is the default, so that later variants (with_options(u_max=...),
+        # with_reference(...)) still follow it
+        return replace(cl, spec=spec, **({"name": None} if cl._default_name else {}))
 
     def with_changes(self, *, options=None, name=..., plant_params=None, model_params=None,
-                     controller=...) -> "ModelSpec":
+                     controller=..., reference=None) -> "ModelSpec":
         """A copy with options merged in and the other fields replaced where given.
 
         With a new ``controller``, ``options`` are that controller's and replace
@@ -214,24 +238,28 @@ class ModelSpec:
         """
         if controller is not ... and controller != self.controller:
             return replace(self, controller=controller, options=dict(options or {}),
-                           name=self.name if name is ... else name)
+                           name=self.name if name is ... else name,
+                           reference=self.reference if reference is None else reference)
         return replace(self, options={**self.options, **(options or {})},
                        name=self.name if name is ... else name,
                        plant_params=self.plant_params if plant_params is None else dict(plant_params),
-                       model_params=self.model_params if model_params is None else dict(model_params))
+                       model_params=self.model_params if model_params is None else dict(model_params),
+                       reference=self.reference if reference is None else reference)
 
     def to_json(self) -> dict:
         d = {"model": self.model, "options": _jsonable(self.options), "name": self.name,
              "plant_params": self.plant_params, "model_params": self.model_params}
         if self.controller is not None:      # absent, not null: the specs (and hashes) of AFTC models stay
             d["controller"] = self.controller
+        if self.reference is not None:      # absent, not null: specs of regulation models stay as they were
+            d["reference"] = self.reference
         return d
 
     @classmethod
     def from_json(cls, d: dict) -> "ModelSpec":
         return cls(model=d["model"], options=d.get("options") or {}, name=d.get("name"),
                    plant_params=d.get("plant_params") or {}, model_params=d.get("model_params") or {},
-                   controller=d.get("controller"))
+                   controller=d.get("controller"), reference=d.get("reference"))
 
 
 def _jsonable(v):
@@ -239,11 +267,13 @@ def _jsonable(v):
 
 
 def build_model(model: str = "hps", *, name: str | None = None, plant_params=None, model_params=None,
-                controller: str | None = None, **options) -> ClosedLoop:
+                controller: str | None = None, reference=None, **options) -> ClosedLoop:
     """Build a model by name or ``PATH.py:FUNCTION``, with controller ``options`` on top.
 
     ``controller`` replaces the model's own controller by one of
-    :data:`~aftc_sym.CONTROLLERS` (``build_model("hps", controller="smc", c=3)``).
+    :data:`~aftc_sym.CONTROLLERS` (``build_model("hps", controller="smc", c=3)``);
+    ``reference`` is a reference record ``{"kind": ..., "params": {...}}``
+    (or a reference object) to track in place of the model's own.
 
     Examples
     --------
@@ -251,8 +281,10 @@ def build_model(model: str = "hps", *, name: str | None = None, plant_params=Non
     >>> cl.name, cl.controller.eta.tolist()
     ('pendulum_aftc', [20.0])
     """
+    if reference is not None and hasattr(reference, "to_json"):
+        reference = reference.to_json()
     return ModelSpec(model, options=options, name=name, plant_params=plant_params or {},
-                     model_params=model_params or {}, controller=controller).build()
+                     model_params=model_params or {}, controller=controller, reference=reference).build()
 
 
 def load_model(text: str) -> ClosedLoop:
