@@ -4,8 +4,8 @@
  * (and -D<M>_F32 for single precision) with the model folder's <m>_controller.c and <m>_step.c.
  *
  * The input bytes are read as doubles: the first gives the sample period, the next NK (when a flag
- * byte says so) new gains, then samples of (t, x) follow; any bit pattern is allowed (NaN, inf,
- * subnormals, 1e308). Every call is checked against the wrapper's contract, and a violation aborts
+ * byte says so) new gains, then samples of (t, x) -- and r, the reference of the sample, for a
+ * tracking model (-DAFTC_NR=<3n>) -- follow; any bit pattern is allowed (NaN, inf, subnormals, 1e308). Every call is checked against the wrapper's contract, and a violation aborts
  * (__builtin_trap), which libFuzzer reports with the input that caused it:
  *   - init and set_gains return OK or E_ARG;
  *   - step returns OK, E_INPUT or E_RANGE (never another code);
@@ -27,6 +27,10 @@
 #define AFTC_HEADER(suffix) AFTC_STR(AFTC_CAT(AFTC_MODEL, suffix))
 
 #include AFTC_HEADER(_controller.h)
+
+#ifndef AFTC_NR
+#define AFTC_NR 0
+#endif
 
 typedef AFTC_FN(_real) real;
 typedef AFTC_FN(_controller) controller;
@@ -95,9 +99,17 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         real t = (real)take(&data, &size);
         size_t i;
         for (i = 0; i < nx; ++i) x[i] = (real)take(&data, &size);
+#if AFTC_NR > 0
+        real r[AFTC_NR];
+        for (i = 0; i < AFTC_NR; ++i) r[i] = (real)take(&data, &size);
+#endif
         memcpy(held, c.u_held, sizeof held);
         memcpy(xc, c.xc, sizeof xc);
+#if AFTC_NR > 0
+        rc = AFTC_FN(_controller_step)(&c, t, x, r, u, s);
+#else
         rc = AFTC_FN(_controller_step)(&c, t, x, u, s);
+#endif
         CHECK(rc == OK || rc == E_INPUT || rc == E_RANGE);
         if (rc == OK) {
             for (i = 0; i < nu; ++i) CHECK(finite(u[i]) && u[i] == c.u_held[i]);
