@@ -17,6 +17,7 @@ from ._arm2 import arm2
 from ._baselines import (CONTROLLERS, FastTerminalSMC, FixedBoundAFTC, LinearSMC, LQRFeedback, NonsingularTSM,
                          SlidingModeBaseline, TerminalSMC, lqr_gains, make_controller)
 from ._closed_loop import ClosedLoop
+from ._compare import compare
 from ._controller import ControlInputs, Controller, SWITCHES
 from ._controller_step import controller_step_function
 from ._errors import EXIT_DIVERGED, EXIT_FAILED, EXIT_TOOL, EXIT_USAGE, AftcError, ModelError, ModelTypeError, ParameterError
@@ -48,6 +49,7 @@ __all__ = [
     "build_model",
     "closed_loop_system",
     "ClosedLoop",
+    "compare",
     "ControlInputs",
     "Controller",
     "controller_step_function",

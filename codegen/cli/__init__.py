@@ -36,6 +36,7 @@ COMMAND_MODULES = (
     "codegen.cli._verify",
     "codegen.cli._embedded",
     "codegen.cli._studies",
+    "codegen.cli._compare",
 )
 EXIT_INTERRUPTED = 130
 

@@ -81,7 +81,13 @@ def add_reference_options(p: argparse.ArgumentParser) -> None:
                         "frequency, offset, phase, value, start, end and t0; 1 s for duration)")
 
 
-def add_model_options(p: argparse.ArgumentParser, *, default_model: str = "hps", params: bool = True) -> None:
+_GAIN_HELP = ("any option of the chosen controller by name, one value or one per axis/regressor, repeatable: c, alpha, "
+              "beta, k_sw (the fixed switching gain K), q_p, p_q of the baselines; bounds of aftc_fixed; q (two "
+              "weights) and r of lqr; and the AFTC options below (default: the controller's)")
+
+
+def add_model_options(p: argparse.ArgumentParser, *, default_model: str = "hps", params: bool = True,
+                      gain_help: str = _GAIN_HELP) -> None:
     """Add the model option group (and, with ``params``, the reference group) to a command's parser."""
     g = p.add_argument_group("model", "which closed loop; controller options left out keep the model's own values")
     g.add_argument("--model", default=default_model, metavar="NAME|PATH.py:FUNCTION", help=_model_help(default_model))
@@ -94,10 +100,7 @@ def add_model_options(p: argparse.ArgumentParser, *, default_model: str = "hps",
                         + " (default: the model's, AFTC for the built-in models); a baseline takes over the model's "
                           "eta, switch, rho and actuator limits")
     g.add_argument("--gain", type=name_values, action="append", default=None, metavar="NAME=V[,V...]",
-                   help="any option of the chosen controller by name, one value or one per axis/regressor, "
-                        "repeatable: c, alpha, beta, k_sw (the fixed switching gain K), q_p, p_q of the baselines; "
-                        "bounds of aftc_fixed; q (two weights) and r of lqr; and the AFTC options below "
-                        "(default: the controller's)")
+                   help=gain_help)
     for key, kw in CONTROLLER_OPTIONS.items():
         kw = dict(kw)
         help_text = kw.pop("help") + " (default: the model's)"

@@ -35,6 +35,11 @@ __all__ = ["register", "cmd_simulate", "open_loop_run", "without_disturbance", "
 def _summary(tr) -> list:
     if not tr.finite:
         bad = np.nonzero(~np.isfinite(tr.as_table()).all(axis=1))[0]
+        u_bad = np.nonzero(~np.isfinite(tr.u).all(axis=1))[0]
+        if u_bad.size and u_bad[0] == bad[0] and np.isfinite(tr.x[bad[0]]).all():
+            # the law itself gave a non-finite control at a finite state: a singular law (TSM on x1 = 0)
+            return [f"the control is non-finite (singular) from t = {tr.t[u_bad[0]]:.4g} s at x = "
+                    f"{', '.join(f'{v:g}' for v in tr.x[u_bad[0]])}; the run diverged from there"]
         return [f"the run diverged: non-finite values from t = {tr.t[bad[0]]:.4g} s"]
     parts = []
     settle = tr.first_time_below(tr.e1_norm if tr.ref is not None else tr.x_norm, SETTLE_TOL)

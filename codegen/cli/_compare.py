@@ -1,0 +1,101 @@
+"""``aftc compare``: every controller (AFTC and the baselines) on one scenario, measured side by side."""
+
+from __future__ import annotations
+
+from aftc_sym import CONTROLLERS, METHODS, ParameterError
+
+from ._argtypes import finite_float, positive_float
+from ._options import add_model_options, spec_from_args
+
+__all__ = ["register", "cmd_compare", "split_gains"]
+
+
+def split_gains(items, names) -> dict:
+    """``--gain [CONTROLLER.]NAME=V`` -> ``{controller: {NAME: V}}``.
+
+    A name with a controller prefix goes to that controller; without one, to
+    every controller of ``names`` that has the option (an error when none has).
+    """
+    from aftc_sym import load_model
+
+    out = {n: {} for n in names}
+    probe = None
+    for key, value in items or []:
+        ctrl, dot, opt = key.rpartition(".")
+        if dot:
+            if ctrl not in names:
+                raise ParameterError(f"--gain {key}: {ctrl!r} is not among the compared controllers "
+                                     f"({', '.join(names)})")
+            targets = [ctrl]
+        else:
+            if probe is None:           # option names of every controller, built once for a plant of n = 1
+                cl = load_model("hps")
+                probe = {n: set(cl.with_controller(n).controller.option_names) for n in names}
+            targets = [n for n in names if opt in probe[n]]
+            if not targets:
+                raise ParameterError(f"--gain {key}: no compared controller has an option {opt!r}; prefix it with "
+                                     f"a controller (e.g. --gain smc.c=3)")
+        for t in targets:
+            if opt in out[t]:
+                raise ParameterError(f"--gain {key} given twice for {t}")
+            out[t][opt] = value
+    return {k: v for k, v in out.items() if v}
+
+
+def cmd_compare(args) -> int:
+    from aftc_sym import compare
+
+    names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
+    for n in names:
+        if n not in CONTROLLERS:
+            raise ParameterError(f"--controllers: unknown controller {n!r}; known: {', '.join(CONTROLLERS)}")
+    if args.controller is not None:
+        raise ParameterError("--controller picks one controller; aftc compare runs several: use --controllers")
+    gains = split_gains(args.gain, names)
+    args.gain = None                     # the model's own options only: --gain went to the controllers
+    base = spec_from_args(args).build()
+    data = compare(base, controllers=names, gains=gains, x0=args.x0, t_final=args.t_final, dt=args.dt,
+                   method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)
+    if not args.quiet:
+        from aftc_sym._compare import format_comparison
+
+        print(format_comparison(data))
+        print(f"\nwrote {args.out}/comparison.json, comparison.md, comparison_states.png, comparison_control.png "
+              "and comparison_sliding.png")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="every controller (AFTC and the baselines) on one scenario: metrics table and overlay figures",
+        description="Run the AFTC law and the controllers the paper argues against -- "
+                    + "; ".join(f"{k}: {v[1]}" for k, v in CONTROLLERS.items())
+                    + " -- on the same model, initial state and integrator, and write DIR/comparison.json, "
+                      "DIR/comparison.md (the same as tables) and overlay figures of the states, the control and "
+                      "the sliding variables. Every baseline knows the plant's F and G (from --model-param), has "
+                      "the model's reaching gain eta, switch and actuator limits, and a fixed switching gain K. "
+                      "A singularity entry starts every controller on x1 = 0 (--singular-x0) and records the "
+                      "control at t = 0: TSM and FTSM are infinite there (Remark 1).",
+    )
+    add_model_options(p, gain_help="an option of the compared controllers, repeatable: CONTROLLER.NAME=V[,V...] for "
+                                   "one (--gain smc.c=3, --gain aftc_fixed.bounds=0,0), NAME=V for every controller "
+                                   "that has it (--gain k_sw=2) (default: each controller's)")
+    p.add_argument("--controllers", default=None, metavar="NAME,...",
+                   help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLERS)})")
+    p.add_argument("--x0", type=finite_float, nargs="+", default=None, metavar="X",
+                   help="initial plant state X1(0) X2(0), 2n numbers (default: the model's, hps -2 1)")
+    p.add_argument("--method", choices=METHODS, default="rk4",
+                   help="integrator: 'rk4' (fixed step, the exact sign law) or 'cvodes' (with --switch boundary) "
+                        "(default: %(default)s)")
+    p.add_argument("--dt", type=positive_float, default=1e-4, metavar="SEC",
+                   help="RK4 step, or CVODES output spacing, in s (default: %(default)s)")
+    p.add_argument("--t-final", type=positive_float, default=10.0, metavar="SEC",
+                   help="horizon in s (default: %(default)s)")
+    p.add_argument("--singular-x0", type=finite_float, nargs=2, default=(0.0, 1.0), metavar=("X1", "X2"),
+                   help="start of the singularity entry, on the line x1 = 0, x2 != 0 (per axis for n > 1) "
+                        "(default: 0 1)")
+    p.add_argument("--out", default="out/compare", metavar="DIR",
+                   help="output folder, created if missing (default: %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines and no table on the terminal")
+    p.set_defaults(func=cmd_compare)
