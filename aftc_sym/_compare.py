@@ -218,6 +218,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         "gains": gains,
         "p_plant": dict(zip(base.param_names, base.p_plant.tolist())),
         "p_model": dict(zip(base.param_names, base.p_model.tolist())),
+        "fixed_bounds": results["aftc_fixed"]["options"]["bounds"] if "aftc_fixed" in results else None,
         "settle_tol": SETTLE_TOL, "reach_tol": REACH_TOL, "singular_u": singular_u,
         "aftc_version": __version__,
     }
@@ -291,6 +292,12 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
     lab = base.plant.state_labels()
     title = (f"{base.plant.name}: every controller from x0 = {settings['x0']}, {settings['method']} "
              f"dt = {settings['dt']:g} s, {settings['switch']}")
+    nominal = dict(zip(base.param_names, base.plant.p_nominal.tolist()))
+    for what, key in (("plant", "p_plant"), ("controllers' model", "p_model")):
+        changed = {k: v for k, v in settings[key].items() if v != nominal[k]}
+        if changed:
+            title += f"\n{what}: " + ", ".join(f"{k} = {v:g}" for k, v in changed.items()) + " (nominal: " + \
+                ", ".join(f"{nominal[k]:g}" for k in changed) + ")"
 
     def each(ax, fn, envelope=False):
         for name, tr in runs.items():
@@ -344,17 +351,38 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
     fig.tight_layout()
     _save(fig, out_dir / "comparison_control.png")
 
-    # sliding variables: each controller's own s (their definitions differ), |s| on a log scale
-    fig = Figure(figsize=(9, 5))
-    ax = fig.subplots(1, 1)
+    # sliding variables (each controller's own s: their definitions differ), and the adaptive estimates beside
+    # the fixed bounds of aftc_fixed
+    adaptive = {n: tr for n, tr in runs.items() if tr.b_hat.shape[1]}
+    fig = Figure(figsize=(9, 8 if adaptive else 5))
+    axes = fig.subplots(2 if adaptive else 1, 1, sharex=True, squeeze=False)[:, 0]
+    ax = axes[0]
     each(ax, lambda tr: np.maximum(np.linalg.norm(tr.s, axis=1), 1e-300)[:, None], envelope=True)
     ax.set_yscale("log")
     ax.set_ylim(1e-8, None)
     ax.axhline(REACH_TOL, color="k", lw=0.6, ls=":")
-    ax.set_ylabel(f"||s||, max over {_ENVELOPE_S * 1e3:g} ms (each controller's own s, log)")
-    ax.set_xlabel("t (s)")
+    ax.set_ylabel(f"||s||, max over {_ENVELOPE_S * 1e3:g} ms\n(each controller's own s, log)")
     ax.legend(ncol=4, fontsize=8, loc="upper right")
     ax.set_title(title, fontsize=9)
-    ax.grid(alpha=0.3)
+    if adaptive:
+        ax = axes[1]
+        styles = ("-", "--", ":", "-.")
+        for name, tr in adaptive.items():
+            for i in range(tr.b_hat.shape[1]):
+                ax.plot(tr.t, tr.b_hat[:, i], lw=1.3, color=_COLORS.get(name), ls=styles[i % 4],
+                        label=f"{name}: b{i}_hat")
+        fixed = runs.get("aftc_fixed")
+        if fixed is not None:
+            for i, b in enumerate(settings["fixed_bounds"] or []):
+                ax.axhline(b, color=_COLORS["aftc_fixed"], lw=1.0, ls=styles[i % 4], label=f"aftc_fixed: bound {i}")
+        true = base.plant.d_bound
+        ax.set_ylabel("estimates (adaptive) and fixed bounds")
+        ax.legend(fontsize=8, loc="upper left")
+        if true:
+            ax.set_title(f"the plant's declared bound: {', '.join(f'{b:g}' for b in true)} (nominal parameters)",
+                         fontsize=8)
+    axes[-1].set_xlabel("t (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
     fig.tight_layout()
     _save(fig, out_dir / "comparison_sliding.png")

@@ -132,3 +132,19 @@ def test_aftc_compare_bad_input(argv, message, tmp_path, capsys):
     assert rc == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "o" / "comparison.json").exists()
+
+
+def test_controller_option_on_other_commands(tmp_path, capsys):
+    out = tmp_path / "tsm.csv"
+    assert main(["simulate", "--controller", "tsm", "--x0", "0", "1", "--t-final", "0.01", "--dt", "1e-3",
+                 "--out", str(out)]) == 4                       # diverged: the file is written, exit 4
+    assert "non-finite (singular) from t = 0 s" in capsys.readouterr().out
+    assert main(["simulate", "--controller", "smc", "--gain", "c=3", "--gain", "c=4", "--t-final", "0.01",
+                 "--out", str(tmp_path / "x.csv")]) == 2
+    assert "--gain c given twice" in capsys.readouterr().err
+    assert main(["simulate", "--controller", "lqr", "--eta", "3", "--t-final", "0.01",
+                 "--out", str(tmp_path / "y.csv")]) == 2
+    assert "unknown keyword(s) ['eta']" in capsys.readouterr().err
+    assert main(["batch", "--controller", "ntsm", "--gain", "beta=3", "--n", "50", "--t-final", "1",
+                 "--out", str(tmp_path / "b.npz")]) == 0
+    assert "hps_ntsm" in capsys.readouterr().out
