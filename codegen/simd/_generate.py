@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -54,8 +55,8 @@ import casadi as ca
 
 from aftc_sym import ModelTypeError, ParameterError
 
-__all__ = ["SIMD_GENERATOR_VERSION", "SimdSource", "UnsupportedOperation", "generate_simd", "simd_generator",
-           "write_simd"]
+__all__ = ["PRECISIONS", "SIMD_GENERATOR_VERSION", "SimdPlan", "SimdSource", "UnsupportedOperation",
+           "check_precision", "generate_simd", "plan_simd", "simd_generator"]
 
 #: Bumped whenever the emitted C changes for the same model and options.
 SIMD_GENERATOR_VERSION = "2"
@@ -99,6 +100,27 @@ _BINARY = {
     ca.OP_IF_ELSE_ZERO: "({0} ? {1} : 0.)",
 }
 _SELECT = -1      # pseudo-operation (c, x, y) -> (c ? x : y) + 0.
+
+# Single precision: the same forms with float functions (sqrtf, ...), float casts and float
+# literals (2.f), so that nothing in the trajectory loop is promoted to double.
+_MATH_FUNCTIONS = ("sqrt", "exp", "log", "sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh",
+                   "asinh", "acosh", "atanh", "erf", "floor", "ceil", "fabs", "log1p", "expm1", "pow", "atan2",
+                   "fmod", "remainder", "copysign", "hypot", "fmin", "fmax", "cbrt")
+_FUNCTION_RE = re.compile(r"\b(" + "|".join(_MATH_FUNCTIONS) + r")\(")
+_LITERAL_RE = re.compile(r"(?<![\w.])(\d+\.)(?![\w.])")
+
+
+def _single(form: str) -> str:
+    """The single-precision spelling of a C form of this module (functions, casts, literals)."""
+    form = _FUNCTION_RE.sub(lambda m: m.group(1) + "f(", form)
+    return _LITERAL_RE.sub(lambda m: m.group(1) + "f", form.replace("(double)", "(float)"))
+
+
+_UNARY_F = {op: _single(form) for op, form in _UNARY.items()}
+_BINARY_F = {op: _single(form) for op, form in _BINARY.items()}
+
+#: ``precision`` -> (C type of the state, the C type of the settle marks, symbol suffix)
+PRECISIONS = {"double": ("double", "double", ""), "single": ("float", "int", "_f32")}
 _CMP = {ca.OP_LT: "<", ca.OP_LE: "<=", ca.OP_EQ: "==", ca.OP_NE: "!="}
 _LOGIC = {ca.OP_NOT, ca.OP_AND, ca.OP_OR}
 # Exactly commutative in IEEE arithmetic, so operand order can be normalised for merging.
@@ -296,7 +318,7 @@ def _rational(v: float) -> Fraction | None:
     return frac if float(frac) == v and frac.denominator in (1, 2, 3, 4) and abs(frac) <= 16 else None
 
 
-def _pow_form(x: str, e: Fraction) -> str:
+def _pow_form(x: str, e: Fraction, single: bool = False) -> str:
     """A cheaper form of ``pow(x, e)`` for ``e = m/q``, ``q`` in 1..4, exact to about an ulp.
 
     Halves and quarters use ``sqrt`` (correctly rounded); thirds use ``cbrt``,
@@ -309,7 +331,14 @@ def _pow_form(x: str, e: Fraction) -> str:
     ``x > 1.3e154``, where the form loses accuracy; ``cbrt(x)*cbrt(x)`` would
     not, but GCC's fast-math folds it back into a scalar ``pow`` (ten times
     slower here).
+
+    ``single``: the same form in float (``cbrtf``, ``1.f``).
     """
+    form = _pow_form_double(x, e)
+    return _single(form) if single else form
+
+
+def _pow_form_double(x: str, e: Fraction) -> str:
     m, q = abs(e.numerator), e.denominator
     whole, rem = divmod(m, q)
     parts = [_int_power(x, whole)] if whole else []
@@ -325,8 +354,65 @@ def _pow_form(x: str, e: Fraction) -> str:
     return f"(1./{body})" if e < 0 else body
 
 
+class _KernelFacts:
+    """Names and sizes derived from a kernel's fields (shared by :class:`SimdPlan` and :class:`SimdSource`)."""
+
+    @property
+    def shared(self) -> tuple:
+        return tuple(p for p in self.param_names if p not in self.varying)
+
+    @property
+    def shared_model(self) -> tuple:
+        return () if self.tied else tuple(p for p in self.param_names if p not in self.varying_model)
+
+    @property
+    def dims(self) -> tuple:
+        return (self.nxa, self.n_norm, len(self.varying), len(self.shared), len(self.varying_model),
+                len(self.shared_model))
+
+    @property
+    def stem(self) -> str:
+        """Prefix of the kernel's symbols and files: ``<name>_simd`` or ``<name>_simd_f32``."""
+        return f"{self.name}_simd{PRECISIONS[self.precision][2]}"
+
+    @property
+    def c_name(self) -> str:
+        return f"{self.stem}.c"
+
+    @property
+    def h_name(self) -> str:
+        return f"{self.stem}.h"
+
+
 @dataclass(frozen=True)
-class SimdSource:
+class SimdPlan(_KernelFacts):
+    """A kernel's names, sizes and hash (:func:`plan_simd`); :meth:`source` generates its C."""
+
+    name: str
+    nxa: int
+    n_norm: int
+    state_names: tuple
+    param_names: tuple
+    varying: tuple
+    varying_model: tuple
+    digest: str
+    tied: bool
+    precision: str
+    _parts: tuple = field(repr=False, compare=False)
+    _memo: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def source(self) -> "SimdSource":
+        """Walk the SX graph and write the kernel's C (once; later calls return the same object)."""
+        if "src" not in self._memo:
+            cl, f, roles, traj, cheap_powers = self._parts
+            g = _Graph(f, roles, traj, cheap_powers=cheap_powers)
+            self._memo["src"] = _emit(cl, f, g, self.varying, self.varying_model, self.digest, self.name,
+                                      tied=self.tied, precision=self.precision)
+        return self._memo["src"]
+
+
+@dataclass(frozen=True)
+class SimdSource(_KernelFacts):
     """The generated kernel: C text, header text and what the wrapper needs to call it.
 
     Attributes
@@ -349,6 +435,10 @@ class SimdSource:
     counts : dict
         Live statements per level: ``once``, ``step``, ``traj``; plus ``merged``
         (instructions removed by value numbering) and ``pow_rewritten``.
+    precision : str
+        ``"double"``, or ``"single"``: state, estimates and per-trajectory
+        parameters in float (symbols ``<name>_simd_f32_...``, files
+        ``<name>_simd_f32.c/.h``).
     """
 
     name: str
@@ -363,27 +453,8 @@ class SimdSource:
     digest: str
     counts: dict = field(default_factory=dict)
     tied: bool = False
+    precision: str = "double"
 
-    @property
-    def shared(self) -> tuple:
-        return tuple(p for p in self.param_names if p not in self.varying)
-
-    @property
-    def shared_model(self) -> tuple:
-        return () if self.tied else tuple(p for p in self.param_names if p not in self.varying_model)
-
-    @property
-    def dims(self) -> tuple:
-        return (self.nxa, self.n_norm, len(self.varying), len(self.shared), len(self.varying_model),
-                len(self.shared_model))
-
-    @property
-    def c_name(self) -> str:
-        return f"{self.name}_simd.c"
-
-    @property
-    def h_name(self) -> str:
-        return f"{self.name}_simd.h"
 
 
 def _digest(f: ca.Function, options: dict) -> str:
@@ -406,8 +477,16 @@ def _varying(names, varying, what: str, plant: str) -> tuple:
     return tuple(p for p in names if p in set(varying))      # plant order, no repeats
 
 
+def check_precision(precision) -> str:
+    """``precision`` if it is one the kernel has (``"double"``, ``"single"``); else a ParameterError."""
+    if not isinstance(precision, str) or precision not in PRECISIONS:
+        raise ParameterError(f"precision must be one of {', '.join(repr(p) for p in PRECISIONS)}, "
+                             f"got {precision!r}")
+    return precision
+
+
 def generate_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap_powers: bool = True,
-                  name: str | None = None) -> SimdSource:
+                  name: str | None = None, precision: str = "double") -> SimdSource:
     """Generate the SIMD batch kernel of a closed loop from its RK4 step's SX graph.
 
     Parameters
@@ -433,6 +512,13 @@ def generate_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap
         fast-math reproduces CasADi's own evaluation bit for bit.
     name : str, optional
         Prefix of every C symbol (default ``cl.name``, e.g. ``hps_aftc``).
+    precision : {"double", "single"}
+        ``"single"``: the state, the controller's estimates and the
+        per-trajectory parameters are float and the trajectory loop computes
+        in float (twice the lanes per vector); the time ``t = k dt`` is
+        computed from the step index, and the values that depend on time,
+        ``dt`` and shared parameters only (once per step for the whole block)
+        in double, then rounded to float. Symbols and files get ``_f32``.
 
     Returns
     -------
@@ -447,7 +533,20 @@ def generate_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap
     >>> "int hps_aftc_simd_batch(" in src.h
     True
     """
+    return plan_simd(cl, varying=varying, varying_model=varying_model, tied=tied, cheap_powers=cheap_powers,
+                     name=name, precision=precision).source()
+
+
+def plan_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap_powers: bool = True,
+              name: str | None = None, precision: str = "double") -> "SimdPlan":
+    """What :func:`generate_simd` would generate -- names, sizes and the hash -- without writing the C.
+
+    The hash needs only the SX graph of the step; walking it and writing the C
+    (:meth:`SimdPlan.source`) is left until a kernel must be built, so a kernel
+    already built for the same hash loads without it.
+    """
     name = cl.name if name is None else name
+    precision = check_precision(precision)
     if not isinstance(name, str) or not name.isidentifier() or not name.islower():
         raise ParameterError(f"name must be a lower-case C identifier, got {name!r}")
     names = cl.param_names
@@ -470,15 +569,23 @@ def generate_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap
     n_norm = cl.layout.size_of("x")
     options = {"name": name, "varying": list(varying), "varying_model": list(varying_model), "norm_states": n_norm,
                "cheap_powers": bool(cheap_powers), "tied": bool(tied)}
+    if precision != "double":          # (the double kernel's hash is the one before precisions existed)
+        options["precision"] = precision
     digest = _digest(f, options)
-    g = _Graph(f, roles, traj, cheap_powers=bool(cheap_powers))
-    return _emit(cl, f, g, varying, () if tied else varying_model, digest, name, tied=bool(tied))
+    return SimdPlan(name=name, nxa=cl.nxa, n_norm=n_norm, state_names=tuple(cl.state_names),
+                    param_names=tuple(names), varying=tuple(varying),
+                    varying_model=() if tied else tuple(varying_model), digest=digest, tied=bool(tied),
+                    precision=precision, _parts=(cl, f, roles, traj, bool(cheap_powers)))
 
 
 # -- emission ---------------------------------------------------------------------
 
-def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = False) -> SimdSource:
-    PU = P.upper()
+def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = False,
+          precision: str = "double") -> SimdSource:
+    real, _, suffix = PRECISIONS[precision]
+    single = precision == "single"
+    S = f"{P}_simd{suffix}"                 # symbol stem
+    SU = S.upper()
     nxa, n_norm = cl.nxa, cl.layout.size_of("x")
     names = cl.param_names
     shared = tuple(p for p in names if p not in varying)
@@ -489,12 +596,19 @@ def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = F
                            {names.index(p): k for k, p in enumerate(shared_m)}, "m", "pm_shared")}
     prefix = {ONCE: "c", STEP: "h", TRAJ: "w"}
     lines = {ONCE: [], STEP: [], TRAJ: []}
+    unary, binary = (_UNARY_F, _BINARY_F) if single else (_UNARY, _BINARY)
+    lit = "f" if single else ""
     var = {}
+    # In single precision the trajectory loop reads float copies of the once- and per-step values
+    # (computed in double): ``fc<i>``, ``fh<i>``.
+    var_traj = {}
     order = sorted(g.live)
     for i in order:
         n = g.nodes[i]
         v = f"{prefix[n.level]}{i}"
         var[i] = v
+        var_traj[i] = f"f{v}" if single and n.level != TRAJ else v
+        vv = var_traj if n.level == TRAJ else var
         if n.op == ca.OP_CONST:
             expr = _c_double(n.const)
         elif n.op == ca.OP_INPUT:
@@ -509,60 +623,83 @@ def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = F
                 traj_pos, shared_pos, arr, sh = pos[role]
                 expr = f"{arr}_{traj_pos[k]}[j]" if k in traj_pos else f"{sh}[{shared_pos[k]}]"
         else:
+            in_traj = n.level == TRAJ
             if n.power is not None:
-                expr = _pow_form(var[n.args[0]], n.power)
+                expr = _pow_form(vv[n.args[0]], n.power, single and in_traj)
             elif n.op == _SELECT:
-                expr = f"({g.condition(n.args[0], var)} ? {var[n.args[1]]} : {var[n.args[2]]}) + 0."
+                zero = f"0.{lit}" if in_traj else "0."
+                expr = f"({g.condition(n.args[0], vv)} ? {vv[n.args[1]]} : {vv[n.args[2]]}) + {zero}"
             elif n.op == ca.OP_IF_ELSE_ZERO:
-                expr = f"({g.condition(n.args[0], var)} ? {var[n.args[1]]} : 0.)"
-            elif n.op == ca.OP_COS and n.level == TRAJ:
-                expr = f"cos({PU}_SIMD_COSARG({var[n.args[0]]}))"
+                zero = f"0.{lit}" if in_traj else "0."
+                expr = f"({g.condition(n.args[0], vv)} ? {vv[n.args[1]]} : {zero})"
+            elif n.op == ca.OP_COS and in_traj:
+                expr = f"{'cosf' if single else 'cos'}({SU}_COSARG({vv[n.args[0]]}))"
             else:
-                expr = (_UNARY.get(n.op) or _BINARY[n.op]).format(*(var[x] for x in n.args))
-        lines[n.level].append(f"const double {v} = {expr};")
+                u, b = (unary, binary) if in_traj else (_UNARY, _BINARY)
+                expr = (u.get(n.op) or b[n.op]).format(*(vv[x] for x in n.args))
+        lines[n.level].append(f"const {real if n.level == TRAJ else 'double'} {v} = {expr};")
     out = [var[g.outputs[(0, k)]] for k in range(nxa)]
     counts = {_LEVEL_NAMES[lv]: len(lines[lv]) for lv in (ONCE, STEP, TRAJ)}
     counts["merged"] = sum(1 for k in range(f.n_instructions())
                            if f.instruction_id(k) not in (ca.OP_OUTPUT,)) - len(g.nodes)
     counts["pow_rewritten"] = g.n_pow
+    if single:
+        used = set(re.findall(r"\bf([ch]\d+)\b", "\n".join(lines[TRAJ])))
+        for lv, pfx in ((ONCE, "c"), (STEP, "h")):
+            lines[lv] += [f"const float f{v} = (float){v};" for v in sorted(
+                (u for u in used if u[0] == pfx), key=lambda u: int(u[1:]))]
+        counts["rounded_to_float"] = len(used)
 
-    head = _header_comment(cl, P, digest, varying, shared, varying_model, shared_m, tied)
-    h = _emit_h(P, PU, cl, head, nxa, n_norm, varying, shared, varying_model, shared_m)
-    c = _emit_c(P, PU, head, nxa, n_norm, len(varying), len(varying_model), lines, out, digest)
+    head = _header_comment(cl, P, S, digest, varying, shared, varying_model, shared_m, tied, precision)
+    h = _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_model, shared_m, precision)
+    c = _emit_c(S, SU, head, nxa, n_norm, len(varying), len(varying_model), lines, out, digest, precision)
     return SimdSource(name=P, c=c, h=h, nxa=nxa, n_norm=n_norm, state_names=tuple(cl.state_names),
                       param_names=tuple(names), varying=tuple(varying), varying_model=tuple(varying_model),
-                      digest=digest, counts=counts, tied=tied)
+                      digest=digest, counts=counts, tied=tied, precision=precision)
 
 
-def _header_comment(cl, P, digest, varying, shared, varying_m, shared_m, tied) -> str:
+def _header_comment(cl, P, S, digest, varying, shared, varying_m, shared_m, tied, precision) -> str:
     law = cl.controller.describe()
     model = (" * Controller parameters (p_model): the plant's (a kernel for p_model = p_plant)." if tied else
              f" * Controller parameters (p_model), shared: {', '.join(shared_m) or '(none)'};"
              f" per trajectory: {', '.join(varying_m) or '(none)'}.")
+    single = ([" * Single precision: state, estimates and per-trajectory parameters in float; t = k dt and the",
+               " * values of time, dt and shared parameters alone computed in double, then rounded to float."]
+              if precision == "single" else [])
     return "\n".join([
-        f"/* {P}_simd: SIMD batch kernel of the closed loop {cl.name} (RK4 step; {law}).",
+        f"/* {S}: SIMD batch kernel of the closed loop {cl.name} (RK4 step; {law}).",
         f" * Generated by the codegen SIMD generator version {SIMD_GENERATOR_VERSION} from the SX graph of",
         f" * {cl.name}_rk4; model+options hash {digest}. Do not edit: regenerate.",
         f" * State arrays (structure of arrays): {', '.join(cl.state_names)}.",
         f" * Plant parameters (p_plant), shared: {', '.join(shared) or '(none)'};"
         f" per trajectory: {', '.join(varying) or '(none)'}.",
         model,
+        *single,
         " * Meant for -O3 -march=native -ffast-math -fopenmp (vector math from glibc's libmvec);",
         " * also valid strict C99 without them. Non-finite results are detected on the bit pattern. */",
     ])
 
 
-def _emit_h(P, PU, cl, head, nxa, n_norm, varying, shared, varying_m, shared_m) -> str:
+def _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_m, shared_m, precision) -> str:
+    R, M, _ = PRECISIONS[precision]
+    if precision == "single":
+        settle_doc = """ *   settle    n_traj out: 1 + the last step index k with ||x(t_k)|| >= settle_tol (0 if none),
+ *             so the settle time is settle*dt, and settle = n_steps + 1 means never settled;
+ *             a non-finite ||x|| counts as not settled; n_steps at most INT_MAX - 2"""
+    else:
+        settle_doc = """ *   settle    n_traj out: 1 + the last step index k with ||x(t_k)|| >= settle_tol (0 if none),
+ *             so the settle time is settle*dt, and settle = n_steps + 1 means never settled;
+ *             a non-finite ||x|| counts as not settled"""
     return f"""{head}
-#ifndef {PU}_SIMD_H
-#define {PU}_SIMD_H
+#ifndef {SU}_H
+#define {SU}_H
 
-#define {PU}_SIMD_NXA {nxa}
-#define {PU}_SIMD_NNORM {n_norm}
-#define {PU}_SIMD_NP_TRAJ {len(varying)}
-#define {PU}_SIMD_NP_SHARED {len(shared)}
-#define {PU}_SIMD_NPM_TRAJ {len(varying_m)}
-#define {PU}_SIMD_NPM_SHARED {len(shared_m)}
+#define {SU}_NXA {nxa}
+#define {SU}_NNORM {n_norm}
+#define {SU}_NP_TRAJ {len(varying)}
+#define {SU}_NP_SHARED {len(shared)}
+#define {SU}_NPM_TRAJ {len(varying_m)}
+#define {SU}_NPM_SHARED {len(shared_m)}
 
 #ifdef __cplusplus
 extern "C" {{
@@ -570,19 +707,17 @@ extern "C" {{
 
 /* Dimensions: nxa, n_norm (leading states in ||x||), per-trajectory and shared counts of the
  * plant's parameters, then of the controller's. */
-void {P}_simd_dims(long long dims[6]);
+void {S}_dims(long long dims[6]);
 
 /* Model+options hash of this kernel (16 hex digits). */
-const char *{P}_simd_digest(void);
+const char *{S}_digest(void);
 
 /* Integrate n_traj trajectories over n_steps RK4 steps of size dt from t = 0.
  *   xa        {nxa} x n_traj, component-major (xa[c*n_traj + j]); initial state in, final out
  *   p_traj    {len(varying)} x n_traj per-trajectory plant parameters, same layout (NULL if none)
  *   p_shared  {len(shared)} shared plant parameters
  *   pm_traj, pm_shared  the same for the controller's parameters ({len(varying_m)} and {len(shared_m)})
- *   settle    n_traj out: 1 + the last step index k with ||x(t_k)|| >= settle_tol (0 if none),
- *             so the settle time is settle*dt, and settle = n_steps + 1 means never settled;
- *             a non-finite ||x|| counts as not settled
+{settle_doc}
  *   hist_every, n_hist, hist_idx, hist: every hist_every-th state (step 0 included) of the
  *             trajectories hist_idx[0..n_hist-1] (ascending) into
  *             hist[(h*(n_steps/hist_every + 1) + r)*{nxa} + c]; n_hist = 0 for none
@@ -590,14 +725,14 @@ const char *{P}_simd_digest(void);
  *   progress  if not NULL, trajectory-steps done are added to *progress while running
  *   cancel    if not NULL and *cancel becomes non-zero, every block stops at its next step
  * Returns 0; 1 for invalid sizes; 2 when cancelled (the states are then partial). */
-int {P}_simd_batch(long long n_traj, long long n_steps, double dt, double *xa, const double *p_traj,
-    const double *p_shared, const double *pm_traj, const double *pm_shared, double settle_tol, double *settle,
-    long long hist_every, long long n_hist, const long long *hist_idx, double *hist, int n_threads,
+int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R} *p_traj,
+    const double *p_shared, const {R} *pm_traj, const double *pm_shared, double settle_tol, {M} *settle,
+    long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist, int n_threads,
     long long block, long long *progress, const volatile int *cancel);
 
 /* bad[j] = 1 where some component of trajectory j is Inf or NaN (tested on the bits), else 0.
  * Returns the number of such trajectories. */
-long long {P}_simd_nonfinite(long long n_traj, long long n_comp, const double *xa, unsigned char *bad);
+long long {S}_nonfinite(long long n_traj, long long n_comp, const {R} *xa, unsigned char *bad);
 
 #ifdef __cplusplus
 }}
@@ -606,11 +741,13 @@ long long {P}_simd_nonfinite(long long n_traj, long long n_comp, const double *x
 """
 
 
-def _emit_c(P, PU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, digest) -> str:
+def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, digest, precision) -> str:
+    R, M, _ = PRECISIONS[precision]
+    single = precision == "single"
     ind3, ind4 = " " * 6, " " * 8
-    x_ptrs = "\n".join(f"  double *const x_{c} = xa + {c}*n_traj;" for c in range(nxa))
-    q_ptrs = "\n".join(f"  const double *const q_{k} = p_traj + {k}*n_traj;" for k in range(n_traj_params))
-    m_ptrs = "\n".join(f"  const double *const m_{k} = pm_traj + {k}*n_traj;" for k in range(n_traj_model))
+    x_ptrs = "\n".join(f"  {R} *const x_{c} = xa + {c}*n_traj;" for c in range(nxa))
+    q_ptrs = "\n".join(f"  const {R} *const q_{k} = p_traj + {k}*n_traj;" for k in range(n_traj_params))
+    m_ptrs = "\n".join(f"  const {R} *const m_{k} = pm_traj + {k}*n_traj;" for k in range(n_traj_model))
     once = "\n".join("  " + s for s in lines[ONCE])
     step = "\n".join(ind3 + s for s in lines[STEP])
     traj = "\n".join(ind4 + s for s in lines[TRAJ])
@@ -632,52 +769,66 @@ def _emit_c(P, PU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, d
         unused.append("  (void)dt;")
     unused = "\n".join(unused)
     ptrs = "\n".join(x for x in (x_ptrs, q_ptrs, m_ptrs) if x)
+    if single:
+        includes = "#include <limits.h>\n#include <math.h>\n#include <stdint.h>\n#include <string.h>\n"
+        cosarg = ("#include <float.h>\n"
+                  f"#define {SU}_COSARG(x) fmaxf((x), -FLT_MAX)")
+        cosarg_doc = "fmaxf(x, -FLT_MAX)"
+        tol_type, tol2_init = "float", "(float)(settle_tol*settle_tol)"
+        settle0, mark = "0 : 1", "const int mark = (int)(k + 2);"
+        size_check = "\n  if (n_steps > INT_MAX - 2) return 1;"
+        bits = ("uint32_t", "(uint32_t)0xff << 23")
+    else:
+        includes = "#include <math.h>\n#include <stdint.h>\n#include <string.h>\n"
+        cosarg = ("#include <float.h>\n"
+                  f"#define {SU}_COSARG(x) fmax((x), -DBL_MAX)")
+        cosarg_doc = "fmax(x, -DBL_MAX)"
+        tol_type, tol2_init = "double", "settle_tol*settle_tol"
+        settle0, mark = "0. : 1.", "const double mark = (double)(k + 2);"
+        size_check = ""
+        bits = ("uint64_t", "(uint64_t)0x7ff << 52")
     return f"""{head}
-#include <math.h>
-#include <stdint.h>
-#include <string.h>
-
-#include "{P}_simd.h"
+{includes}
+#include "{S}.h"
 
 #ifdef __FAST_MATH__
 /* GCC fuses sin(x) and cos(x) of one argument into sincos, which it does not vectorise;
-   fmax(x, -DBL_MAX) is x for every finite x (all that fast-math assumes) and keeps them apart. */
-#include <float.h>
-#define {PU}_SIMD_COSARG(x) fmax((x), -DBL_MAX)
+   {cosarg_doc} is x for every finite x (all that fast-math assumes) and keeps them apart. */
+{cosarg}
 #else
-#define {PU}_SIMD_COSARG(x) (x)
+#define {SU}_COSARG(x) (x)
 #endif
 
 #ifdef _OPENMP
 #include <omp.h>
-#define {PU}_SIMD_LOOP _Pragma("omp simd")
-#define {PU}_SIMD_ATOMIC _Pragma("omp atomic")
-#define {PU}_SIMD_PARALLEL _Pragma("omp parallel for schedule(dynamic, 1) num_threads(n_threads)")
+#define {SU}_LOOP _Pragma("omp simd")
+#define {SU}_ATOMIC _Pragma("omp atomic")
+#define {SU}_PARALLEL _Pragma("omp parallel for schedule(dynamic, 1) num_threads(n_threads)")
 #else
-#define {PU}_SIMD_LOOP
-#define {PU}_SIMD_ATOMIC
-#define {PU}_SIMD_PARALLEL
+#define {SU}_LOOP
+#define {SU}_ATOMIC
+#define {SU}_PARALLEL
 #endif
 
-void {P}_simd_dims(long long dims[6])
+void {S}_dims(long long dims[6])
 {{
   dims[0] = {nxa};
   dims[1] = {n_norm};
-  dims[2] = {PU}_SIMD_NP_TRAJ;
-  dims[3] = {PU}_SIMD_NP_SHARED;
-  dims[4] = {PU}_SIMD_NPM_TRAJ;
-  dims[5] = {PU}_SIMD_NPM_SHARED;
+  dims[2] = {SU}_NP_TRAJ;
+  dims[3] = {SU}_NP_SHARED;
+  dims[4] = {SU}_NPM_TRAJ;
+  dims[5] = {SU}_NPM_SHARED;
 }}
 
-const char *{P}_simd_digest(void)
+const char *{S}_digest(void)
 {{
   return "{digest}";
 }}
 
 /* One block of trajectories [lo, hi) through the whole time loop; returns 1 if cancelled. */
-static int {P}_simd_block(long long lo, long long hi, long long n_traj, long long n_steps, double dt,
-    double *xa, const double *p_traj, const double *p_shared, const double *pm_traj, const double *pm_shared,
-    double tol2, double *settle, long long hist_every, long long n_hist, const long long *hist_idx, double *hist,
+static int {S}_block(long long lo, long long hi, long long n_traj, long long n_steps, double dt,
+    {R} *xa, const {R} *p_traj, const double *p_shared, const {R} *pm_traj, const double *pm_shared,
+    {tol_type} tol2, {M} *settle, long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist,
     long long *progress, const volatile int *cancel)
 {{
 {ptrs}
@@ -690,16 +841,16 @@ static int {P}_simd_block(long long lo, long long hi, long long n_traj, long lon
   while (h_lo < n_hist && hist_idx[h_lo] < lo) ++h_lo;
   h_hi = h_lo;
   while (h_hi < n_hist && hist_idx[h_hi] < hi) ++h_hi;
-  {PU}_SIMD_LOOP
+  {SU}_LOOP
   for (j = lo; j < hi; ++j) {{
-    const double n2 = {norm0};
-    settle[j] = n2 < tol2 ? 0. : 1.;
+    const {R} n2 = {norm0};
+    settle[j] = n2 < tol2 ? {settle0};
   }}
   for (k = 0; ; ++k) {{
     if (h_hi > h_lo && k % hist_every == 0) {{
       for (h = h_lo; h < h_hi; ++h) {{
         const long long jj = hist_idx[h];
-        double *const row = hist + (h*n_rec + r)*{nxa};
+        {R} *const row = hist + (h*n_rec + r)*{nxa};
 {hist_copy}
       }}
       ++r;
@@ -708,44 +859,44 @@ static int {P}_simd_block(long long lo, long long hi, long long n_traj, long lon
     if (k > 0 && k % tick == 0) {{
       if (cancel && *cancel) return 1;
       if (progress) {{
-        {PU}_SIMD_ATOMIC
+        {SU}_ATOMIC
         *progress += tick*(hi - lo);
       }}
     }}
     {{
       const double t = (double)k*dt;
-      const double mark = (double)(k + 2);
+      {mark}
       /* values that depend on time but on no trajectory */
 {step}
-      {PU}_SIMD_LOOP
+      {SU}_LOOP
       for (j = lo; j < hi; ++j) {{
 {traj}
 {stores}
         {{
-          const double n2 = {norm1};
+          const {R} n2 = {norm1};
           settle[j] = n2 < tol2 ? settle[j] : mark;
         }}
       }}
     }}
   }}
   if (progress) {{
-    {PU}_SIMD_ATOMIC
+    {SU}_ATOMIC
     *progress += (n_steps - (n_steps > 0 ? (n_steps - 1)/tick*tick : 0))*(hi - lo);
   }}
   return 0;
 }}
 
-int {P}_simd_batch(long long n_traj, long long n_steps, double dt, double *xa, const double *p_traj,
-    const double *p_shared, const double *pm_traj, const double *pm_shared, double settle_tol, double *settle,
-    long long hist_every, long long n_hist, const long long *hist_idx, double *hist, int n_threads,
+int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R} *p_traj,
+    const double *p_shared, const {R} *pm_traj, const double *pm_shared, double settle_tol, {M} *settle,
+    long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist, int n_threads,
     long long block, long long *progress, const volatile int *cancel)
 {{
   long long b, n_blocks;
   int stopped = 0;
-  const double tol2 = settle_tol*settle_tol;
-  if (n_traj < 0 || n_steps < 0 || block < 1 || n_hist < 0 || (n_hist > 0 && hist_every < 1)) return 1;
-  if (!xa || !settle || ({n_traj_params} > 0 && !p_traj) || ({PU}_SIMD_NP_SHARED > 0 && !p_shared)) return 1;
-  if (({n_traj_model} > 0 && !pm_traj) || ({PU}_SIMD_NPM_SHARED > 0 && !pm_shared)) return 1;
+  const {tol_type} tol2 = {tol2_init};
+  if (n_traj < 0 || n_steps < 0 || block < 1 || n_hist < 0 || (n_hist > 0 && hist_every < 1)) return 1;{size_check}
+  if (!xa || !settle || ({n_traj_params} > 0 && !p_traj) || ({SU}_NP_SHARED > 0 && !p_shared)) return 1;
+  if (({n_traj_model} > 0 && !pm_traj) || ({SU}_NPM_SHARED > 0 && !pm_shared)) return 1;
   if (n_hist > 0 && (!hist_idx || !hist)) return 1;
   n_blocks = (n_traj + block - 1)/block;
 #ifndef _OPENMP
@@ -753,28 +904,28 @@ int {P}_simd_batch(long long n_traj, long long n_steps, double dt, double *xa, c
 #else
   if (n_threads < 1) n_threads = omp_get_max_threads();
 #endif
-  {PU}_SIMD_PARALLEL
+  {SU}_PARALLEL
   for (b = 0; b < n_blocks; ++b) {{
     const long long lo = b*block;
     const long long hi = lo + block < n_traj ? lo + block : n_traj;
-    if ({P}_simd_block(lo, hi, n_traj, n_steps, dt, xa, p_traj, p_shared, pm_traj, pm_shared, tol2, settle,
+    if ({S}_block(lo, hi, n_traj, n_steps, dt, xa, p_traj, p_shared, pm_traj, pm_shared, tol2, settle,
         hist_every, n_hist, hist_idx, hist, progress, cancel)) {{
-      {PU}_SIMD_ATOMIC
+      {SU}_ATOMIC
       stopped |= 1;
     }}
   }}
   return stopped ? 2 : 0;
 }}
 
-long long {P}_simd_nonfinite(long long n_traj, long long n_comp, const double *xa, unsigned char *bad)
+long long {S}_nonfinite(long long n_traj, long long n_comp, const {R} *xa, unsigned char *bad)
 {{
   /* Integer operations on the bits: -ffinite-math-only may fold isfinite() to 1, but not this. */
-  const uint64_t exp_mask = (uint64_t)0x7ff << 52;
+  const {bits[0]} exp_mask = {bits[1]};
   long long j, c, count = 0;
   for (j = 0; j < n_traj; ++j) {{
     unsigned char b = 0;
     for (c = 0; c < n_comp; ++c) {{
-      uint64_t bits;
+      {bits[0]} bits;
       memcpy(&bits, xa + c*n_traj + j, sizeof bits);
       b |= (unsigned char)((bits & exp_mask) == exp_mask);
     }}
