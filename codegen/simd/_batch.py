@@ -35,8 +35,13 @@ from aftc_sym import ParameterError, paper_closed_loop
 
 from .._batch_result import SETTLE_TOL, BatchResult
 from .._progress import progress_bar
-from ._generate import SIMD_GENERATOR_VERSION, generate_simd
-from ._kernel import LANES, MAX_BLOCK, Kernel, StaleKernel, aligned
+from ._generate import SIMD_GENERATOR_VERSION, check_precision, plan_simd
+from ._kernel import LANES, MAX_BLOCK, Kernel, StaleKernel, aligned, check_vector_width
+
+#: numpy types of the kernel's state and of its settle marks, per precision
+_DTYPES = {"double": (np.float64, np.float64), "single": (np.float32, np.int32)}
+#: Longest run a single-precision kernel takes (its settle marks are C ints).
+MAX_STEPS_SINGLE = 2**31 - 3
 
 __all__ = ["SimdBatch", "available_cpus"]
 
@@ -90,6 +95,18 @@ class SimdBatch:
     portable : bool
         Build with :data:`PORTABLE_FLAGS` (no ``-march=native``, no fast-math)
         instead of :data:`NATIVE_FLAGS`.
+    precision : {"double", "single"}
+        ``"single"``: state, estimates and per-trajectory parameters in float
+        (twice the lanes per vector); the time ``t = k dt`` from the step index,
+        the terms of time and shared parameters alone in double, rounded to
+        float (see :func:`codegen.generate_simd`). Initial states and
+        parameters are rounded to float; results are returned as float64
+        arrays of the float values. Default ``"double"``.
+    vector_width : None, 128, 256 or 512
+        Vector width (bits) the native build asks the compiler to prefer; None
+        (default): 512 where ``-march=native`` has AVX-512F, else the
+        compiler's own choice. The choice and its reason are in ``describe()``
+        and ``BatchResult.info["vector_width"]``, ``["vector_source"]``.
     cheap_powers : bool
         See :func:`codegen.generate_simd`; False with ``portable=True``
         reproduces CasADi's evaluation bit for bit.
@@ -111,10 +128,23 @@ class SimdBatch:
     >>> res = sb.batch(np.array([[-2.0, 1.0], [0.5, 0.0]]), t_final=0.01, dt=1e-3, progress=False)
     >>> res.x_final.shape, res.info["backend"], bool(res.finite.all())
     ((2, 2), 'simd', True)
+    >>> f32 = SimdBatch(portable=True, precision="single")
+    >>> f32.batch(np.array([[-2.0, 1.0]]), t_final=0.01, dt=1e-3, progress=False).info["precision"]
+    'single'
     """
 
     def __init__(self, cl=None, *, varying=(), varying_model=(), tie=None, portable: bool = False,
-                 cheap_powers: bool = True, name=None, source=None, flags=None, cc=None, cache_dir=None):
+                 precision: str = "double", vector_width=None, cheap_powers: bool = True, name=None, source=None,
+                 flags=None, cc=None, cache_dir=None):
+        self.precision = check_precision(precision)
+        vector_width = check_vector_width(vector_width)
+        if vector_width is not None and (portable or flags is not None):
+            raise ParameterError(f"vector_width applies to the native build only, got vector_width={vector_width} "
+                                 "with " + ("portable=True" if portable else
+                                            "explicit flags (put -mprefer-vector-width=N in the flags)"))
+        if source is not None and self.precision != "double":
+            raise ParameterError(f"source: committed kernels are double precision; precision={self.precision!r} "
+                                 "generates its own kernel (leave source out)")
         cl = paper_closed_loop() if cl is None else cl
         if name is not None and name != cl.name:
             cl = cl.renamed(name)
@@ -122,7 +152,7 @@ class SimdBatch:
         self.name = cl.name
         self.portable = bool(portable)
         self._opts = dict(portable=self.portable, cc=cc, cache_dir=None if cache_dir is None else Path(cache_dir),
-                          flags=None if flags is None else tuple(flags))
+                          flags=None if flags is None else tuple(flags), vector_width=vector_width)
         self.cheap_powers = bool(cheap_powers)
         if tie not in (None, True, False):
             raise ParameterError(f"tie must be None (automatic), True or False, got {tie!r}")
@@ -131,8 +161,8 @@ class SimdBatch:
         # model's defaults ask for.
         tied = False if source is not None else (tie if tie is not None else
                                                   bool(np.array_equal(cl.p_plant, cl.p_model)) and not varying_model)
-        src = generate_simd(cl, varying=varying, varying_model=() if tied else varying_model, tied=tied,
-                            cheap_powers=self.cheap_powers)
+        src = plan_simd(cl, varying=varying, varying_model=() if tied else varying_model, tied=tied,
+                        cheap_powers=self.cheap_powers, precision=self.precision)
         source_file = None
         if source is not None:
             source_file = Path(source)
@@ -164,16 +194,29 @@ class SimdBatch:
     def library(self):
         return self.kernel.library
 
+    @property
+    def vector(self):
+        """The kernel's :class:`codegen.simd._kernel.VectorChoice`: width, instruction set, and why."""
+        return self.kernel.vector
+
     def describe(self) -> str:
+        """The kernel's build in one line: precision, compiler, flags, vector width, vector math, notes.
+
+        Examples
+        --------
+        >>> SimdBatch(portable=True).describe()    # doctest: +ELLIPSIS
+        'hps_aftc SIMD kernel (portable, double precision): ...; flags -std=c99 -O3 -fopenmp; ...'
+        """
         k = self.kernel
         vm = ", ".join(k.vector_math) or "none"
-        return (f"{self.cl.name} SIMD kernel ({k.build}): {k.library.compiler}; flags {' '.join(k.flags)}; "
-                f"vector math {vm}" + "".join(f"; {n}" for n in k.notes))
+        return (f"{self.cl.name} SIMD kernel ({k.build}, {self.precision} precision): {k.library.compiler}; "
+                f"flags {' '.join(k.flags)}; {k.vector.describe()}; vector math {vm}"
+                + "".join(f"; {n}" for n in k.notes))
 
     def _kernel_for(self, key: tuple) -> Kernel:
         if key not in self._kernels:
-            src = generate_simd(self.cl, varying=key[0], varying_model=key[1], tied=key[2],
-                                cheap_powers=self.cheap_powers)
+            src = plan_simd(self.cl, varying=key[0], varying_model=key[1], tied=key[2],
+                            cheap_powers=self.cheap_powers, precision=self.precision)
             self._kernels[key] = Kernel(src, source_file=None, **self._opts)
         return self._kernels[key]
 
@@ -256,12 +299,23 @@ class SimdBatch:
                                  f"{', '.join(cl.layout.labels('x'))}), got shape {x0.shape}")
         n_traj = x0.shape[0]
         n_steps = self._steps(t_final, dt)
+        real, mark = _DTYPES[self.precision]
+        if self.precision == "single" and n_steps > MAX_STEPS_SINGLE:
+            raise ParameterError(f"t_final/dt must be at most {MAX_STEPS_SINGLE} steps in single precision, got "
+                                 f"{n_steps}")
         pp = self._params("plant", cl.p_plant, params, n_traj)
         pm = self._params("model", cl.p_model, model_params, n_traj)
         for name, arr in (("x0", x0), ("params", pp), ("model_params", pm)):
             if not np.all(np.isfinite(arr)):
                 rows = np.nonzero(~np.all(np.isfinite(arr.reshape(n_traj, -1)), axis=1))[0]
                 raise ParameterError(f"{name} must be finite; rows {rows[:10].tolist()} hold Inf or NaN")
+            if real is np.float32:
+                big = np.abs(arr.reshape(n_traj, -1)) > np.finfo(np.float32).max
+                if big.any():
+                    rows = np.nonzero(big.any(axis=1))[0]
+                    raise ParameterError(f"{name} must be within the float range (|value| <= "
+                                         f"{np.finfo(np.float32).max:.4g}) in single precision; rows "
+                                         f"{rows[:10].tolist()} are not")
         if threads is None:
             threads = available_cpus()
         if isinstance(threads, bool) or int(threads) != threads or threads < 1:
@@ -292,7 +346,7 @@ class SimdBatch:
         n_pad = -(-n_traj // LANES) * LANES
         lay = cl.layout
         nxa, xs = cl.nxa, lay.slice("x")
-        xa = aligned((nxa, n_pad))
+        xa = aligned((nxa, n_pad), dtype=real)
         xa[:, :] = cl.initial_state(np.zeros(cl.nx))[:, None]
         xa[xs, :n_traj] = x0.T
         xa[xs, n_traj:] = x0[0][:, None]     # padding lanes repeat trajectory 0
@@ -301,7 +355,7 @@ class SimdBatch:
             P_pad = np.vstack([P, np.repeat(P[:1], n_pad - n_traj, axis=0)])
             vi = [names.index(nm) for nm in traj_names]
             si = [names.index(nm) for nm in shared_names]
-            traj = aligned((max(len(vi), 1), n_pad))
+            traj = aligned((max(len(vi), 1), n_pad), dtype=real)
             if vi:
                 traj[:, :] = P_pad[:, vi].T
             shared = np.ascontiguousarray(P[0, si]) if si else np.zeros(1)
@@ -309,11 +363,11 @@ class SimdBatch:
 
         p_traj, p_shared = arrays(pp, src.varying, src.shared)
         pm_traj, pm_shared = arrays(pm, src.varying_model, src.shared_model)
-        settle = aligned((n_pad,))
+        settle = aligned((n_pad,), dtype=mark)
 
         hist_idx, h_every, h_order = self._history(history, n_traj, n_steps)
         n_rec = n_steps // h_every + 1 if hist_idx.size else 0
-        hist = np.zeros((hist_idx.size, n_rec, nxa)) if hist_idx.size else np.zeros(1)
+        hist = np.zeros((hist_idx.size, n_rec, nxa) if hist_idx.size else 1, dtype=real)
 
         if block is None:
             per_thread = -(-n_pad // threads)
@@ -358,10 +412,10 @@ class SimdBatch:
         bad = np.zeros(n_pad, dtype=np.uint8)
         kern.nonfinite(n_pad, nxa, xa.ctypes.data, bad.ctypes.data)
         finite = bad[:n_traj] == 0
-        idx = settle[:n_traj]
+        idx = settle[:n_traj].astype(np.float64)
         settle_time = np.where(idx <= n_steps, idx * float(dt), np.nan)
         settle_time[~finite] = np.nan
-        final = xa[:, :n_traj].T
+        final = xa[:, :n_traj].T.astype(np.float64)
         n_bad = int(n_traj - finite.sum())
         if n_bad:
             warnings.warn(f"{n_bad} of {n_traj} trajectories ended with a non-finite state (rows "
@@ -372,6 +426,8 @@ class SimdBatch:
             backend="simd", model=cl.name, controller=ctrl.kind, switch=ctrl.switch, rho=ctrl.rho, integrator="rk4",
             t_final=float(t_final), dt=float(dt), n_steps=n_steps, n_traj=n_traj, threads=threads,
             block=block, build=kern.build, flags=list(kern.flags), openmp=kern.openmp, compiler=kern.library.compiler,
+            precision=self.precision, vector_width=kern.vector.width, vector_isa=kern.vector.isa,
+            vector_source=kern.vector.source,
             library=str(kern.library.path), vector_math=kern.vector_math, notes=list(kern.notes),
             varying=list(src.varying), shared=list(src.shared), varying_model=list(src.varying_model), tied=src.tied,
             generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest, settle_tol=SETTLE_TOL,
@@ -411,7 +467,7 @@ class SimdBatch:
         cl = self.cl
         inv = np.empty_like(order)
         inv[order] = np.arange(order.size)
-        xa = hist[inv]                                   # back to the caller's order
+        xa = hist[inv].astype(np.float64)                # back to the caller's order
         t = np.arange(n_rec) * every * dt
         m = xa.shape[0]
         out = cl.output_function().map(m * n_rec)
