@@ -108,18 +108,31 @@ def param_table(cl, path, n_traj: int, what: str):
     return {h: rows[:, j] for j, h in enumerate(names)}
 
 
+def _median(values: np.ndarray) -> float:
+    # np.median imports numpy.ma (about 10 ms of the command's start-up) to look for masked arrays
+    v = np.sort(values)
+    n = v.size
+    return float(v[n // 2]) if n % 2 else float(0.5 * (v[n // 2 - 1] + v[n // 2]))
+
+
 def cmd_batch(args) -> int:
     check_writable_dir(args.out, what="--out")
     cl = closed_loop_from_args(args)
     if args.portable and args.backend != "simd":
         raise ParameterError(f"--portable applies to --backend simd only, got --backend {args.backend}")
+    if args.precision != "double" and args.backend != "simd":
+        raise ParameterError(f"--precision {args.precision} applies to --backend simd only (the casadi back end "
+                             f"is double precision), got --backend {args.backend}")
     if (args.x0 is None) == (args.n is None):
         raise ParameterError("give the initial states either as a file (--x0 FILE) or as a count (--n N)")
     x0, source = initial_states(cl, x0_file=args.x0, n=args.n, seed=args.seed, box=args.box)
     params = param_table(cl, args.params, x0.shape[0], "plant")
     model_params = param_table(cl, args.model_params, x0.shape[0], "model")
     t_final = cl.plant.horizon if args.t_final is None else args.t_final
-    model = make_backend(args.backend, cl, **({"portable": True} if args.portable else {}))
+    options = {"portable": True} if args.portable else {}
+    if args.backend == "simd":
+        options["precision"] = args.precision
+    model = make_backend(args.backend, cl, **options)
     res = model.batch(x0, t_final=t_final, dt=args.dt, params=params, model_params=model_params,
                       threads=args.threads, progress=not args.no_progress)
     res.info.update(source, t_final=t_final, dt=args.dt, spec=cl.spec.to_json() if cl.spec else None,
@@ -132,9 +145,15 @@ def cmd_batch(args) -> int:
           f"({cl.controller.describe()}) in {wall:.3f} s on {res.info.get('threads', '?')} thread(s): "
           f"{res.ns_per_step():.1f} ns per trajectory-step, {n / wall:.1f} trajectories per second")
     print(f"  flags {' '.join(res.info.get('flags', []))}")
+    if "precision" in res.info:
+        width = res.info.get("vector_width")
+        print(f"  {res.info['precision']} precision; {f'{width}-bit' if width else 'vector width unknown:'} "
+              f"vectors ({res.info.get('vector_isa')}; {res.info.get('vector_source')})")
+    for note in res.info.get("notes", []):
+        print(f"  note: {note}")
     msg = f"  settled (||x|| < {res.info['settle_tol']:g} to the end): {int(settled.sum())} of {n}"
     if settled.any():
-        msg += f", median settle time {float(np.median(res.settle_time[settled])):.3f} s"
+        msg += f", median settle time {_median(res.settle_time[settled]):.3f} s"
     print(msg)
     if not res.finite.all():
         print(f"  diverged (non-finite state): {int((~res.finite).sum())} trajectories")
@@ -177,4 +196,8 @@ def register(subparsers) -> None:
                    help="simd back end: build for any CPU of this architecture without fast-math "
                         "(default: -march=native -ffast-math, falling back to portable where the "
                         "compiler has no vector math)")
+    p.add_argument("--precision", choices=("double", "single"), default="double",
+                   help="simd back end: state and estimates in double (default) or single precision (float: "
+                        "twice the trajectories per vector; settled or not unchanged on the paper's box, settle "
+                        "times and estimates to about 1e-4; see the README)")
     p.set_defaults(func=cmd_batch)
