@@ -13,44 +13,33 @@ Builds on :mod:`aftc_sym` (never the other way round). Layout, one floor per fol
 * ``cli/``: the ``aftc`` command line.
 """
 
-from ._batch_result import SETTLE_TOL, BatchResult
-from ._build import BuildError, CompilerNotFound, Library, compile_shared, find_compiler, openmp_flags
-from ._generation import (GENERATORS, Difference, GeneratedFile, GenerationContext, StaleGenerated, check_generated,
-                          generate, model_folders, model_hash, read_manifest, spec_of_folder)
-from .casadi_c import CompiledModel, ShapeError, model_functions
-from .simd import (NATIVE_FLAGS, PORTABLE_FLAGS, SIMD_GENERATOR_VERSION, SimdBatch, SimdSource, StaleKernel,
-                   UnsupportedOperation, generate_simd, simd_generator)
+import importlib
 
-__all__ = [
-    "BatchResult",
-    "BuildError",
-    "CompiledModel",
-    "CompilerNotFound",
-    "Difference",
-    "GENERATORS",
-    "GeneratedFile",
-    "GenerationContext",
-    "Library",
-    "NATIVE_FLAGS",
-    "PORTABLE_FLAGS",
-    "SETTLE_TOL",
-    "SIMD_GENERATOR_VERSION",
-    "ShapeError",
-    "SimdBatch",
-    "SimdSource",
-    "StaleGenerated",
-    "StaleKernel",
-    "UnsupportedOperation",
-    "check_generated",
-    "compile_shared",
-    "find_compiler",
-    "generate",
-    "generate_simd",
-    "model_folders",
-    "model_functions",
-    "model_hash",
-    "openmp_flags",
-    "read_manifest",
-    "simd_generator",
-    "spec_of_folder",
-]
+# What each floor exports. Imported on first use (PEP 562), so that a command loads only the
+# floors it runs: ``aftc batch`` needs neither CasADi's generator nor the firmware.
+_EXPORTS = {
+    "._batch_result": ("SETTLE_TOL", "BatchResult"),
+    "._build": ("BuildError", "CompilerNotFound", "Library", "compile_shared", "find_compiler", "openmp_flags"),
+    "._generation": ("GENERATORS", "Difference", "GeneratedFile", "GenerationContext", "StaleGenerated",
+                     "check_generated", "generate", "model_folders", "model_hash", "read_manifest",
+                     "spec_of_folder"),
+    ".casadi_c": ("CompiledModel", "ShapeError", "model_functions"),
+    ".simd": ("NATIVE_FLAGS", "PORTABLE_FLAGS", "SIMD_GENERATOR_VERSION", "SimdBatch", "SimdSource", "StaleKernel",
+              "UnsupportedOperation", "generate_simd", "simd_generator"),
+}
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
+
+__all__ = sorted(_MODULE_OF)
+
+
+def __getattr__(name):
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
