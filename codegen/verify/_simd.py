@@ -7,6 +7,13 @@ toolkit's compiled batch -- and measures the differences; :func:`simd_sections`
 turns them into rows of ``aftc verify``. The kernel verified is the committed
 one when the model folder holds it, so ``aftc verify`` checks what
 ``generated/`` ships.
+
+The single-precision kernel is checked against the same double-precision
+reference (:func:`single_precision_rows`): over one step and over 100 steps
+its error must stay within one float epsilon of the trajectory's scale per
+step (rounding that accumulates, nothing more), and over the whole horizon
+every trajectory must keep its settled / not-settled verdict unless it is
+still converging at the horizon (see :data:`MARGINAL`).
 """
 
 from __future__ import annotations
@@ -27,9 +34,21 @@ from .._build import DEFAULT_CFLAGS, cache_root, compile_shared
 from ..simd._batch import SimdBatch, available_cpus
 from ._common import Comparison, VerifyContext
 
-__all__ = ["reference_batch", "verify_simd", "SimdVerifyReport", "simd_sections", "SECTION"]
+__all__ = ["reference_batch", "verify_simd", "SimdVerifyReport", "simd_sections", "single_precision_rows", "SECTION",
+           "SECTION_F32", "F32_STEPS"]
 
 SECTION = "simd kernel vs casadi"
+#: The single-precision rows are in the same section, named ``<m>_simd_f32: ...``.
+SECTION_F32 = SECTION
+#: Horizons (RK4 steps) of the single-precision error checks; each allows one float epsilon per step.
+F32_STEPS = (1, 100)
+EPS_F32 = float(np.finfo(np.float32).eps)
+#: A trajectory whose final ``||x||`` (reference) lies within these factors of the settle tolerance is
+#: still converging at the horizon: under the sign law its state then sits in the sliding band, where
+#: float and double chatter differently and ``||x||`` differs by up to a factor of about 2 (measured on
+#: the test suite's Duffing model, 10,000 trajectories of 5 s: 0.26 to 1.9). Its verdict may change with
+#: the precision; it is counted, not failed.
+MARGINAL = (0.5, 2.0)
 _P = ctypes.c_void_p
 
 def _reference_function(cl, n_steps: int, settle_tol: float) -> ca.Function:
@@ -302,4 +321,95 @@ def simd_sections(ctx: VerifyContext) -> list:
         rows.append(Comparison(SECTION, f"{ctx.model.name}_simd{sfx}: settle_time", n_traj, rep["settle_max_diff"],
                                rep["settle_max_diff"] / max(t_final, 1e-300),
                                rep["settle_equal"] == n_traj and rep["all_finite"], "equal, all finite", note))
+    rows += single_precision_rows(ctx.cl, n_traj, t_final=t_final, dt=dt, seed=ctx.seed, reference_cache=cache,
+                                  name=ctx.model.name)
+    return rows
+
+
+def _scaled_max(got, want, x0) -> tuple:
+    err = np.abs(got - want)
+    scale = np.maximum(np.abs(want), np.linalg.norm(x0, axis=1)[:, None])
+    return float(np.max(err)), float(np.max(err / scale))
+
+
+def single_precision_rows(cl, n_traj: int, *, t_final: float, dt: float = 1e-3, seed: int = 0, box=None,
+                          threads=None, kernel: SimdBatch | None = None, reference_cache: dict | None = None,
+                          name: str | None = None, cache_dir=None) -> list:
+    """Rows for the single-precision kernel against CasADi's double-precision code (the compiled batch).
+
+    * ``1 step``, ``100 steps``: from initial states that are floats (so both
+      start from the same numbers), the largest difference of any final
+      quantity relative to the trajectory's scale ``max(|reference|, ||x0||)``
+      must be at most ``n_steps`` float epsilons (``2**-23`` each): one
+      rounding of the scale per step, accumulated.
+    * ``settled``: over the whole horizon from the same initial states as the
+      double-precision rows, the settled / not-settled verdict of every
+      trajectory must equal the reference's, except where the reference's
+      final ``||x||`` is within :data:`MARGINAL` of the tolerance (those
+      changes are counted in the note); the note also gives how many settle
+      times are equal, the largest difference, and the largest difference of
+      the final controller state.
+    """
+    from ..casadi_c._wrapper import CompiledModel
+
+    name = cl.name if name is None else name
+    sb = kernel or SimdBatch(cl, precision="single", cache_dir=cache_dir)
+    ref_model = CompiledModel.for_closed_loop(cl, cache_dir=cache_dir)
+    rng = np.random.default_rng(seed)
+    bx = np.asarray(cl.plant.box if box is None else (box if np.ndim(box) == 2 else [box] * cl.nx), dtype=float)
+    x0 = rng.uniform(bx[:, 0], bx[:, 1], size=(n_traj, cl.nx))      # as verify_simd draws them
+    x0f = x0.astype(np.float32).astype(np.float64)
+    flags = f"{sb.kernel.build} ({' '.join(sb.flags)}), {sb.vector.width}-bit vectors"
+    rows = []
+
+    def finals(res):
+        return np.hstack([res.x_final, *res.xc_final.values()])
+
+    for steps in F32_STEPS:
+        got = sb.batch(x0f, t_final=steps * dt, dt=dt, threads=threads, progress=False)
+        ref = ref_model.batch(x0f, t_final=steps * dt, dt=dt, threads=threads, progress=False)
+        worst_abs, worst = _scaled_max(finals(got), finals(ref), x0f)
+        rows.append(Comparison(SECTION_F32, f"{name}_simd_f32: {steps} step{'s' if steps > 1 else ''}", n_traj,
+                               worst_abs, worst, bool(got.finite.all() and worst <= steps * EPS_F32),
+                               f"{steps} eps32 of scale",
+                               f"{n_traj} trajectories from float initial states, {steps} RK4 step(s) of dt={dt:g}, "
+                               f"kernel {flags}; every final quantity relative to max(|reference|, ||x0||); "
+                               f"largest {worst / EPS_F32:.2f} float epsilons ({EPS_F32:.3g} each)"))
+    key = (cl.name, n_traj, float(t_final), float(dt), seed, bx.tobytes(), "compiled-model")
+    if reference_cache is not None and key in reference_cache:
+        want, ref_settle, _ = reference_cache[key]
+    else:
+        ref = ref_model.batch(x0, t_final=t_final, dt=dt, threads=threads, progress=False)
+        want, ref_settle = finals(ref), ref.settle_time
+        if reference_cache is not None:
+            reference_cache[key] = (want, ref_settle, 0.0)
+    got = sb.batch(x0, t_final=t_final, dt=dt, threads=threads, progress=False)
+    settled, settled_ref = ~np.isnan(got.settle_time), ~np.isnan(ref_settle)
+    final_norm = np.linalg.norm(want[:, cl.layout.slice("x")], axis=1)
+    marginal = (final_norm >= MARGINAL[0] * SETTLE_TOL) & (final_norm <= MARGINAL[1] * SETTLE_TOL)
+    flipped = settled != settled_ref
+    differ = int(np.sum(flipped & ~marginal))
+    both = settled & settled_ref
+    equal = int(np.sum(got.settle_time[both] == ref_settle[both]))
+    d_settle = float(np.max(np.abs(got.settle_time[both] - ref_settle[both]))) if both.any() else 0.0
+    rel = []
+    for b in cl.controller.state_blocks():
+        sl = cl.layout.slice(b.name)
+        rel.append(f"{b.name} {_scaled_max(finals(got)[:, sl], want[:, sl], x0)[1]:.2g}")
+    band = f"final ||x|| within {MARGINAL[0]:g}-{MARGINAL[1]:g} x {SETTLE_TOL:g}"
+    if not flipped.any():
+        changed = f"no verdict changed ({int(marginal.sum())} trajectories with a {band})"
+    elif differ == 0:
+        changed = (f"verdicts changed: {int(flipped.sum())}, all of them among the {int(marginal.sum())} still "
+                   f"converging at the horizon ({band})")
+    else:
+        changed = f"verdicts changed: {int(flipped.sum())}, {differ} of them clear (not {band})"
+    rows.append(Comparison(
+        SECTION_F32, f"{name}_simd_f32: settled", n_traj, float(differ), differ / max(n_traj, 1),
+        bool(differ == 0 and got.finite.all()), "same verdict, all finite",
+        f"{n_traj} trajectories, {t_final:g} s, dt={dt:g}, the double rows' initial states; settled "
+        f"{int(settled.sum())} (reference {int(settled_ref.sum())}); {changed}; settle times equal for {equal} of "
+        f"{int(both.sum())}, differ by at most {d_settle:.3g} s; largest difference of the final controller state "
+        f"relative to max(|reference|, ||x0||): {', '.join(rel) or '-'}; the max abs column counts clear verdicts "
+        "that changed"))
     return rows
