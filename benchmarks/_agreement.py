@@ -11,12 +11,16 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["Agreement", "compare", "SIGN_TOL", "BOUNDARY_TOL"]
+__all__ = ["Agreement", "compare", "SIGN_TOL", "BOUNDARY_TOL", "SINGLE_TOL"]
 
 #: Exact sign law, the same fixed-step RK4: x absolute, estimates relative.
 SIGN_TOL = 1e-12
 #: Boundary layer, an adaptive solver against fixed-step RK4: x and estimates absolute.
 BOUNDARY_TOL = 1e-5
+#: Single precision against double, sign law: x absolute, estimates relative. The final states sit in
+#: the sliding band at the origin, where float and double chatter differently (by up to the band's
+#: size, about 1e-4 in x here), so the check is at the settle tolerance: the same answer, not the same bits.
+SINGLE_TOL = 1e-3
 
 
 @dataclass
@@ -36,7 +40,9 @@ class Agreement:
         if self.n_identical == self.n:
             core = f"bit-identical {self.n}/{self.n}"
         else:
-            core = f"max dx {self.max_dx:.0e}, max db{'/b' if self.tol == SIGN_TOL else ''} {self.max_db:.0e}"
+            core = f"max dx {self.max_dx:.0e}, max db{'/b' if self.tol != BOUNDARY_TOL else ''} {self.max_db:.0e}"
+            if self.tol == SINGLE_TOL:
+                core = f"single: {core} (tol {self.tol:g})"
             if self.n_beyond:
                 core += f", {self.n_beyond}/{self.n} beyond {self.tol:g}"
         verdict = "ok" if self.ok else "DIFFERS"
@@ -46,8 +52,11 @@ class Agreement:
         return asdict(self)
 
 
-def compare(xa, xa_ref, *, reference: str, boundary: bool, settle_tol: float) -> Agreement:
-    """Compare final ``(x1, x2, ., b0_hat, b1_hat)`` rows (n x 5; column 2, z, is ignored)."""
+def compare(xa, xa_ref, *, reference: str, boundary: bool, settle_tol: float, single: bool = False) -> Agreement:
+    """Compare final ``(x1, x2, ., b0_hat, b1_hat)`` rows (n x 5; column 2, z, is ignored).
+
+    ``single``: the row ran in single precision (sign law): tolerance :data:`SINGLE_TOL`.
+    """
     xa = np.asarray(xa, dtype=float)
     ref = np.asarray(xa_ref, dtype=float)
     if xa.shape[0] != ref.shape[0]:
@@ -60,7 +69,7 @@ def compare(xa, xa_ref, *, reference: str, boundary: bool, settle_tol: float) ->
         tol = BOUNDARY_TOL
     else:
         db = (np.abs(b - br) / np.maximum(np.abs(br), np.finfo(float).tiny)).max(axis=1)
-        tol = SIGN_TOL
+        tol = SINGLE_TOL if single else SIGN_TOL
     bad = ~((dx <= tol) & (db <= tol))          # NaN counts as beyond
     identical = np.all(x == xr, axis=1) & np.all(b == br, axis=1)
     settled = int(np.sum(np.hypot(x[:, 0], x[:, 1]) < settle_tol))

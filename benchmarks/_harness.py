@@ -59,6 +59,7 @@ def _prepare(peer, problem):
     n = min(problem.n_traj, peer.max_traj or problem.n_traj)
     steps = min(problem.n_steps, peer.max_steps or problem.n_steps)
     row = {"key": peer.key, "label": peer.label, "threads": peer.threads, "switch": peer.switch,
+           "precision": peer.precision,
            "n_traj": n, "n_steps": steps, "subset": (n, steps) != (problem.n_traj, problem.n_steps),
            "runs_s": []}
     try:
@@ -139,14 +140,15 @@ def check(rows, problem, reference, n_check: int) -> None:
             continue
         m = min(r["n_traj"], n_check)
         ref = reference.get(r["switch"], m, r["n_steps"])
+        single = r.get("precision") == "single"
         a = compare(res[:m], ref, reference="CasADi VM" + (" boundary-layer RK4" if r["switch"] == "boundary"
                                                            else ""),
-                    boundary=r["switch"] == "boundary", settle_tol=problem.settle_tol)
+                    boundary=r["switch"] == "boundary", settle_tol=problem.settle_tol, single=single)
         r["agreement"] = a.as_dict()
         r["check"] = a.text()
         if compiled_ok and r["key"] != "compiled-1" and not r["subset"] and r["switch"] == "sign":
             b = compare(res, compiled["_result"].xa_final, reference="compiled batch", boundary=False,
-                        settle_tol=problem.settle_tol)
+                        settle_tol=problem.settle_tol, single=single)
             r["agreement_compiled"] = b.as_dict()
             r["check"] += (f"; vs compiled batch: {b.n_identical}/{b.n} identical, {b.n_beyond} beyond "
                            f"{b.tol:g}" + (f" (max dx {b.max_dx:.0e}, max db/b {b.max_db:.0e})" if b.n_beyond

@@ -6,7 +6,9 @@ its disturbance under the AFTC law of Eqs. (16), (29)-(31), exact sign law,
 classical RK4 at dt = 1e-3 over t in [0, 10] (10,000 steps) -- from the same
 random initial states, and the table gives wall time per trajectory-step,
 measured in this run, best and median of the repeats, and its ratio to the
-project's compiled batch and SIMD kernel. Slow peers run on a subset (fewer
+project's compiled batch and SIMD kernel and to the hand-written SIMD C of the
+same precision and thread count (the limit: the same equations written by hand
+in the kernel's layout, with its flags). Slow peers run on a subset (fewer
 trajectories or fewer steps; the time per trajectory-step does not depend on
 either) and the table says so. Each result is checked against the symbolic
 model evaluated by CasADi on the same initial states and horizon.
@@ -18,6 +20,7 @@ Examples
     python benchmarks/run.py --quick
     python benchmarks/run.py --out results.json
     python benchmarks/run.py --peers compiled,simd,handwritten,numba --repeats 5
+    python benchmarks/run.py --peers simd,simd-single,handwritten-simd --repeats 5
 """
 
 from __future__ import annotations
@@ -38,15 +41,28 @@ from _machine import cores, format_machine, machine_info  # noqa: E402
 from _problem import Problem  # noqa: E402
 from _reference import SymbolicReference  # noqa: E402
 from _table import format_table  # noqa: E402
-from peers import (CasadiVM, CodegenBatch, ControlIOResponse, HandwrittenC, NumbaPrange,  # noqa: E402
-                   NumpyBatch, ScipyIVP)
+from peers import (CasadiVM, CodegenBatch, ControlIOResponse, HandwrittenC, HandwrittenSimd,  # noqa: E402
+                   NumbaPrange, NumpyBatch, ScipyIVP)
 
-GROUPS = ("compiled", "simd", "handwritten", "numba", "numpy", "casadi-vm", "scipy", "control", "casadi-vm-steps")
+GROUPS = ("compiled", "simd", "simd-single", "handwritten-simd", "handwritten", "numba", "numpy", "casadi-vm",
+          "scipy", "control", "casadi-vm-steps")
 #: Groups left out unless named in --peers.
 OPTIONAL = ("casadi-vm-steps",)
 
 #: Used for the hand-written C when the compiled batch does not report its flags.
 FALLBACK_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic")
+
+
+def simd_flags() -> tuple:
+    """The SIMD kernel's native flags on this machine (vector width included), for the hand-written SIMD C."""
+    try:
+        from codegen import SimdBatch
+
+        return tuple(SimdBatch().flags)
+    except Exception:  # noqa: BLE001 -- a benchmark row, not a crash: the plain native flags
+        from codegen.simd import NATIVE_FLAGS
+
+        return tuple(NATIVE_FLAGS)
 
 
 def make_peers(args, n_cores: int) -> list:
@@ -56,10 +72,20 @@ def make_peers(args, n_cores: int) -> list:
     for th in all_threads:
         peers.append(("compiled", CodegenBatch(f"compiled-{th}", "compiled batch (CasADi C)", threads=th,
                                                cls_name="CompiledModel")))
-    for variant, opts in (("native", {}), ("portable", {"portable": True})):
+    for th in all_threads:
+        peers.append(("simd", CodegenBatch(f"simd-native-{th}", "SIMD kernel, native", threads=th,
+                                           cls_name="SimdBatch")))
+    for th in all_threads:
+        peers.append(("simd-single", CodegenBatch(f"simd-single-{th}", "SIMD kernel, native, single precision",
+                                                  threads=th, cls_name="SimdBatch", precision="single")))
+    for precision in ("double", "single"):
         for th in all_threads:
-            peers.append(("simd", CodegenBatch(f"simd-{variant}-{th}", f"SIMD kernel, {variant}", threads=th,
-                                               cls_name="SimdBatch", options=opts)))
+            label = "hand-written SIMD C" + (", single precision" if precision == "single" else "")
+            peers.append(("handwritten-simd", HandwrittenSimd(f"handwritten-simd-{precision}-{th}", label,
+                                                              threads=th, precision=precision)))
+    for th in all_threads:
+        peers.append(("simd", CodegenBatch(f"simd-portable-{th}", "SIMD kernel, portable", threads=th,
+                                           cls_name="SimdBatch", options={"portable": True})))
     peers.append(("handwritten", HandwrittenC("handwritten", "hand-written C, pow(abs(x), 2/3)")))
     peers.append(("handwritten", HandwrittenC("handwritten-cbrt", "hand-written C, cbrt(x*x)",
                                               defines=("HANDWRITTEN_CBRT",))))
@@ -153,10 +179,14 @@ def main(argv=None) -> int:
     reference = SymbolicReference(problem, threads=n_cores)
 
     def same_flags(peer, rows):
-        # The hand-written C gets the compiled batch's flags: the comparison is of the code, not the compiler.
+        # The hand-written C gets the compiled batch's flags, the hand-written SIMD C the SIMD kernel's (vector
+        # width included): the comparison is of the code, not the compiler.
         if isinstance(peer, HandwrittenC):
             comp = next((r for r in rows if r["key"].startswith("compiled") and r["status"] == "ok"), None)
             peer.cflags = tuple(comp["flags"].split()) if comp and comp["flags"] else FALLBACK_CFLAGS
+        elif isinstance(peer, HandwrittenSimd):
+            simd = next((r for r in rows if r["key"].startswith("simd-native") and r["status"] == "ok"), None)
+            peer.cflags = tuple(simd["flags"].split()) if simd and simd["flags"] else simd_flags()
 
     probe = make_probe(problem)
     rows = measure_all(peers, problem, args.repeats, before_setup=same_flags, probe=probe)
@@ -176,6 +206,14 @@ def main(argv=None) -> int:
     if not baselines and by_key.get("handwritten", {}).get("status") == "ok":
         baselines["hand-written C"] = by_key["handwritten"]["ns_best"]
 
+    def limit(row):
+        # the hand-written SIMD row of the row's precision and thread count (one-thread peers: one thread)
+        r = by_key.get(f"handwritten-simd-{row.get('precision', 'double')}-{row['threads']}")
+        return r["ns_best"] if r is not None and r["status"] == "ok" else None
+
+    per_row = ("hand-written SIMD (same precision, threads)", limit) if any(
+        r["key"].startswith("handwritten-simd") and r["status"] == "ok" for r in rows) else None
+
     try:
         machine["load_average_end"] = [round(v, 2) for v in os.getloadavg()]
     except OSError:
@@ -188,12 +226,15 @@ def main(argv=None) -> int:
     out.append("")
     out.append(format_machine(machine) + f"; {machine.get('load_average_end', ['?'])[0]} at end")
     out.append("")
-    out.append(format_table(rows, baselines))
+    out.append(format_table(rows, baselines, per_row))
     out.append("")
-    out.append("Ratios: the row's best time over the named row's best time (> 1: slower).")
+    out.append("Ratios: the row's best time over the named row's best time (> 1: slower); the hand-written SIMD "
+               "column divides by the hand-written SIMD C row of the same precision and thread count.")
     out.append(f"Agreement: final x and b_hat of the first min(N, {args.check_traj}) trajectories against the "
                "symbolic RK4 step evaluated by CasADi's VM on the same initial states and steps (sign law: "
-               "dx absolute, db/b relative, tolerance 1e-12; boundary layer: both absolute, 1e-5); 'settled' "
+               "dx absolute, db/b relative, tolerance 1e-12; single precision: the same at 1e-3, the settle "
+               "tolerance, as float and double chatter differently at the origin; boundary layer: both absolute, "
+               "1e-5); 'settled' "
                f"counts ||x_final|| < {problem.settle_tol:g}. Full-size rows are also compared with the "
                "compiled batch over all trajectories.")
     out.append(f"CasADi VM: the SX RK4 step folded over the time grid (one call, final state only) and mapped "

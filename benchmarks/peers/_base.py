@@ -28,13 +28,16 @@ class Peer:
     ``max_traj``/``max_steps`` cap the work for slow peers (None: the full
     problem); the time per trajectory-step is then measured on the subset and
     the table says so. ``switch`` is the law the peer integrates: the exact
-    ``"sign"`` law, or the ``"boundary"`` layer for adaptive solvers.
+    ``"sign"`` law, or the ``"boundary"`` layer for adaptive solvers;
+    ``precision`` is ``"double"`` or ``"single"`` (the agreement check then
+    allows for float arithmetic).
     """
 
     key: str
     label: str
     threads: int = 1
     switch: str = "sign"
+    precision: str = "double"
     max_traj: int | None = None
     max_steps: int | None = None
     flags: str = ""

@@ -33,12 +33,16 @@ def _describe_flags(model) -> str:
 
 @dataclass
 class CodegenBatch(Peer):
-    """``cls_name`` names the class in :mod:`codegen`; ``options`` go to its constructor."""
+    """``cls_name`` names the class in :mod:`codegen`; ``options`` go to its constructor (``precision`` too, when
+    not double)."""
 
     cls_name: str = "CompiledModel"
     options: dict = field(default_factory=dict)
 
     def setup(self, problem) -> None:
+        options = dict(self.options)
+        if self.precision != "double":
+            options["precision"] = self.precision
         try:
             import codegen
         except ImportError as exc:
@@ -48,13 +52,16 @@ class CodegenBatch(Peer):
             raise Unavailable(f"codegen.{self.cls_name} not available in this checkout")
         try:
             make = getattr(cls, "for_closed_loop", cls)  # CompiledModel generates into its cache
-            self._model = make(problem.cl, **self.options)
+            self._model = make(problem.cl, **options)
             # Build (or load from cache) and touch every code path once, untimed.
             self._model.batch(problem.x0[:4], t_final=10 * problem.dt, dt=problem.dt, threads=self.threads,
                               progress=False)
         except Exception as exc:  # a back end that fails to build is reported, not fatal
             raise Unavailable(f"{self.cls_name} failed: {type(exc).__name__}: {exc}") from None
         self.flags = _describe_flags(self._model)
+        vector = getattr(self._model, "vector", None)
+        if vector is not None:
+            self.note = (self.note + " " if self.note else "") + vector.describe()
 
     def bind(self, problem, x0, n_steps):
         x0 = np.ascontiguousarray(x0, dtype=np.float64)
