@@ -219,3 +219,14 @@ def test_the_record_key_covers_compiler_request_and_kernel(tmp_path):
     assert key != _record.record_key(plan, cc, {**base, "vector_width": 256}, None)
     assert key != _record.record_key(_generate.plan_simd(cl, tied=True, precision="single"), cc, base, None)
     assert key != _record.record_key(_generate.plan_simd(cl, tied=False), cc, base, None)
+
+
+def test_a_record_of_another_format_is_ignored(tmp_path):
+    cache = tmp_path / "cache"
+    SimdBatch(paper_closed_loop(), cache_dir=cache)
+    for record in (cache / "simd-records").glob("*.json"):
+        rec = json.loads(record.read_text())
+        record.write_text(json.dumps({"key": rec["key"], "library": rec["library"]}))     # fields missing
+    again = SimdBatch(paper_closed_loop(), cache_dir=cache)
+    assert again.kernel.from_record is False and again.batch(np.zeros((1, 2)), t_final=0.01, dt=1e-3,
+                                                             progress=False).finite.all()

@@ -228,20 +228,21 @@ class Kernel:
 
     def _adopt(self, rec: dict) -> bool:
         """Load the library a build record names; False (and nothing changed) if it is gone or does not match."""
-        path = Path(rec.get("library", ""))
-        if not path.is_file() or rec.get("digest") != self.src.digest or rec.get("stem") != self.src.stem:
-            return False
         try:
+            path = Path(rec["library"])
+            if not path.is_file() or rec["digest"] != self.src.digest or rec["stem"] != self.src.stem:
+                return False
+            v = rec["vector"]
+            vector = VectorChoice(v["width"], v["isa"], tuple(v["flags"]), v["source"])
+            library = Library(path, tuple(rec["command"]), rec["compiler"], tuple(rec["flags"]), rec["lib_key"],
+                              cached=True)
+            facts = (tuple(rec["flags"]), rec["build"], list(rec["notes"]), list(rec["vector_math"]))
             self._load(path)
-        except (OSError, AttributeError, StaleKernel):
-            return False
-        v = rec["vector"]
-        self.library = Library(path, tuple(rec["command"]), rec["compiler"], tuple(rec["flags"]), rec["lib_key"],
-                               cached=True)
-        self.flags, self.build, self.notes = tuple(rec["flags"]), rec["build"], list(rec["notes"])
+        except (KeyError, TypeError, ValueError, OSError, AttributeError, StaleKernel):
+            return False            # a record of another format, or a library that is not this kernel
+        self.library, self.vector = library, vector
+        self.flags, self.build, self.notes, self.vector_math = facts
         self.openmp = "-fopenmp" in self.flags
-        self.vector = VectorChoice(v["width"], v["isa"], tuple(v["flags"]), v["source"])
-        self.vector_math = list(rec["vector_math"])
         return True
 
     def _build(self, plan, requested, build, source_file, cc_path, cc, cache_dir, root, vector_width):
