@@ -45,9 +45,9 @@ from peers import (CasadiVM, CodegenBatch, ControlIOResponse, HandwrittenC, Hand
                    NumbaPrange, NumpyBatch, ScipyIVP)
 
 GROUPS = ("compiled", "simd", "simd-single", "handwritten-simd", "handwritten", "numba", "numpy", "casadi-vm",
-          "scipy", "control", "casadi-vm-steps")
+          "scipy", "control", "casadi-vm-steps", "simd-256")
 #: Groups left out unless named in --peers.
-OPTIONAL = ("casadi-vm-steps",)
+OPTIONAL = ("casadi-vm-steps", "simd-256")
 
 #: Used for the hand-written C when the compiled batch does not report its flags.
 FALLBACK_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic")
@@ -75,6 +75,10 @@ def make_peers(args, n_cores: int) -> list:
     for th in all_threads:
         peers.append(("simd", CodegenBatch(f"simd-native-{th}", "SIMD kernel, native", threads=th,
                                            cls_name="SimdBatch")))
+    # Not run by default: the native kernel at GCC's own preferred width on AVX-512 (256 bits), for comparison.
+    for th in all_threads:
+        peers.append(("simd-256", CodegenBatch(f"simd-256-{th}", "SIMD kernel, native, 256-bit vectors", threads=th,
+                                               cls_name="SimdBatch", options={"vector_width": 256})))
     for th in all_threads:
         peers.append(("simd-single", CodegenBatch(f"simd-single-{th}", "SIMD kernel, native, single precision",
                                                   threads=th, cls_name="SimdBatch", precision="single")))

@@ -222,30 +222,60 @@ class SimdBatch:
 
     # -- inputs ---------------------------------------------------------------
     def _params(self, what: str, base: np.ndarray, params, n_traj: int) -> np.ndarray:
+        """One row ``(n_params,)`` where every trajectory has the same parameters, else ``(N, n_params)``.
+
+        (A batch of a million trajectories with shared parameters then holds no million-row copies.)
+        """
         names = self.cl.param_names
         if params is None:
-            return np.tile(base, (n_traj, 1))
+            return np.array(base, dtype=float)
         if isinstance(params, dict):
             unknown = sorted(set(params) - set(names))
             if unknown:
                 raise ParameterError(f"unknown {what} parameter(s) {unknown} for plant {self.cl.plant.name!r}; "
                                      f"known: {list(names)}")
-            out = np.tile(base, (n_traj, 1))
+            row = np.array(base, dtype=float)
+            per = {}
             for k, v in params.items():
                 arr = np.asarray(v, dtype=float)
-                if arr.ndim == 0 or arr.shape == (n_traj,):
-                    out[:, names.index(k)] = arr
+                if arr.ndim == 0:
+                    row[names.index(k)] = arr
+                elif arr.shape == (n_traj,):
+                    per[names.index(k)] = arr
                 else:
                     raise ParameterError(f"{what} params[{k!r}] must be a number or have shape ({n_traj},), got "
                                          f"shape {arr.shape}")
+            if not per:
+                return row
+            out = np.tile(row, (n_traj, 1))
+            for i, arr in per.items():
+                out[:, i] = arr
             return out
         arr = np.asarray(params, dtype=float)
         if arr.shape == (len(names),):
-            return np.tile(arr, (n_traj, 1))
+            return arr.copy()
         if arr.shape != (n_traj, len(names)):
             raise ParameterError(f"{what} params must be None, a dict, or have shape ({n_traj}, {len(names)}) "
                                  f"(columns {', '.join(names)}), got shape {arr.shape}")
-        return arr.copy()
+        return arr
+
+    def _check_values(self, name: str, arr: np.ndarray, single: bool) -> None:
+        """Finite (and within the float range in single precision), naming the rows or parameters that are not."""
+        names = self.cl.param_names if name != "x0" else None
+
+        def where(bad):
+            if arr.ndim == 1:
+                return f"{[names[i] for i in np.nonzero(bad)[0]]} (every trajectory)"
+            return f"rows {np.nonzero(bad.reshape(arr.shape[0], -1).any(axis=1))[0][:10].tolist()}"
+
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            raise ParameterError(f"{name} must be finite; {where(bad)} hold Inf or NaN")
+        if single:
+            big = np.abs(arr) > np.finfo(np.float32).max
+            if big.any():
+                raise ParameterError(f"{name} must be within the float range (|value| <= "
+                                     f"{np.finfo(np.float32).max:.4g}) in single precision; {where(big)} are not")
 
     @staticmethod
     def _steps(t_final, dt) -> int:
@@ -306,16 +336,7 @@ class SimdBatch:
         pp = self._params("plant", cl.p_plant, params, n_traj)
         pm = self._params("model", cl.p_model, model_params, n_traj)
         for name, arr in (("x0", x0), ("params", pp), ("model_params", pm)):
-            if not np.all(np.isfinite(arr)):
-                rows = np.nonzero(~np.all(np.isfinite(arr.reshape(n_traj, -1)), axis=1))[0]
-                raise ParameterError(f"{name} must be finite; rows {rows[:10].tolist()} hold Inf or NaN")
-            if real is np.float32:
-                big = np.abs(arr.reshape(n_traj, -1)) > np.finfo(np.float32).max
-                if big.any():
-                    rows = np.nonzero(big.any(axis=1))[0]
-                    raise ParameterError(f"{name} must be within the float range (|value| <= "
-                                         f"{np.finfo(np.float32).max:.4g}) in single precision; rows "
-                                         f"{rows[:10].tolist()} are not")
+            self._check_values(name, arr, real is np.float32)
         if threads is None:
             threads = available_cpus()
         if isinstance(threads, bool) or int(threads) != threads or threads < 1:
@@ -325,10 +346,14 @@ class SimdBatch:
         names = cl.param_names
 
         def varies(P):
-            return tuple(nm for i, nm in enumerate(names) if np.any(P[:, i] != P[0, i]))
+            if P.ndim == 1:
+                return ()
+            differs = np.any(P != P[0], axis=0)
+            return tuple(nm for i, nm in enumerate(names) if differs[i])
 
         vp, vm = varies(pp), varies(pm)
-        same = bool(np.array_equal(pp, pm))
+        same = bool(np.array_equal(pp, pm)) if pp.shape == pm.shape else bool(np.all(pp == pm))
+        row_p, row_m = (pp if pp.ndim == 1 else pp[0]), (pm if pm.ndim == 1 else pm[0])
         if self.tie is True and not same:
             raise ParameterError("tie=True: this batch's p_model differs from its p_plant; use tie=None or False")
         tied = same and self.tie is not False
@@ -351,18 +376,21 @@ class SimdBatch:
         xa[xs, :n_traj] = x0.T
         xa[xs, n_traj:] = x0[0][:, None]     # padding lanes repeat trajectory 0
 
-        def arrays(P, traj_names, shared_names):
-            P_pad = np.vstack([P, np.repeat(P[:1], n_pad - n_traj, axis=0)])
+        def arrays(P, row, traj_names, shared_names):
             vi = [names.index(nm) for nm in traj_names]
             si = [names.index(nm) for nm in shared_names]
             traj = aligned((max(len(vi), 1), n_pad), dtype=real)
             if vi:
-                traj[:, :] = P_pad[:, vi].T
-            shared = np.ascontiguousarray(P[0, si]) if si else np.zeros(1)
+                if P.ndim == 1:
+                    traj[:, :] = P[vi][:, None]
+                else:
+                    traj[:, :n_traj] = P[:, vi].T
+                    traj[:, n_traj:] = row[vi][:, None]      # padding lanes repeat trajectory 0
+            shared = np.ascontiguousarray(row[si]) if si else np.zeros(1)
             return traj, shared
 
-        p_traj, p_shared = arrays(pp, src.varying, src.shared)
-        pm_traj, pm_shared = arrays(pm, src.varying_model, src.shared_model)
+        p_traj, p_shared = arrays(pp, row_p, src.varying, src.shared)
+        pm_traj, pm_shared = arrays(pm, row_m, src.varying_model, src.shared_model)
         settle = aligned((n_pad,), dtype=mark)
 
         hist_idx, h_every, h_order = self._history(history, n_traj, n_steps)
@@ -415,7 +443,7 @@ class SimdBatch:
         idx = settle[:n_traj].astype(np.float64)
         settle_time = np.where(idx <= n_steps, idx * float(dt), np.nan)
         settle_time[~finite] = np.nan
-        final = xa[:, :n_traj].T.astype(np.float64)
+        final = xa[:, :n_traj].T
         n_bad = int(n_traj - finite.sum())
         if n_bad:
             warnings.warn(f"{n_bad} of {n_traj} trajectories ended with a non-finite state (rows "
@@ -432,11 +460,12 @@ class SimdBatch:
             varying=list(src.varying), shared=list(src.shared), varying_model=list(src.varying_model), tied=src.tied,
             generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest, settle_tol=SETTLE_TOL,
             n_nonfinite=n_bad, wall_s=wall,
-            params={nm: (float(pp[0, i]) if nm not in vp else "per trajectory") for i, nm in enumerate(names)},
-            model_params={nm: (float(pm[0, i]) if nm not in vm else "per trajectory") for i, nm in enumerate(names)},
+            params={nm: (float(row_p[i]) if nm not in vp else "per trajectory") for i, nm in enumerate(names)},
+            model_params={nm: (float(row_m[i]) if nm not in vm else "per trajectory") for i, nm in enumerate(names)},
         )
-        xc = {b.name: final[:, lay.slice(b.name)].copy() for b in ctrl.state_blocks()}
-        res = BatchResult(x0=x0.copy(), x_final=final[:, xs].copy(), xc_final=xc, settle_time=settle_time,
+        xc = {b.name: np.array(final[:, lay.slice(b.name)], dtype=np.float64) for b in ctrl.state_blocks()}
+        res = BatchResult(x0=x0.copy(), x_final=np.array(final[:, xs], dtype=np.float64), xc_final=xc,
+                          settle_time=settle_time,
                           finite=finite, info=info)
         if hist_idx.size:
             res.history.update(self._history_out(hist, h_order, hist_idx, h_every, n_rec, float(dt), pp, pm))
@@ -463,6 +492,11 @@ class SimdBatch:
         order = np.argsort(idx, kind="stable")
         return np.ascontiguousarray(idx[order]), int(every), order
 
+    @staticmethod
+    def _rows(P: np.ndarray, rows) -> np.ndarray:
+        """Rows ``rows`` of parameters given as one shared row or one row per trajectory."""
+        return np.tile(P, (len(rows), 1)) if P.ndim == 1 else P[rows]
+
     def _history_out(self, hist, order, idx_sorted, every, n_rec, dt, pp, pm) -> dict:
         cl = self.cl
         inv = np.empty_like(order)
@@ -473,7 +507,8 @@ class SimdBatch:
         out = cl.output_function().map(m * n_rec)
         rows = idx_sorted[inv]
         u, s = out(ca.DM(np.tile(t, m)).T, ca.DM(xa.reshape(-1, cl.nxa).T),
-                   ca.DM(np.repeat(pp[rows], n_rec, axis=0).T), ca.DM(np.repeat(pm[rows], n_rec, axis=0).T))
+                   ca.DM(np.repeat(self._rows(pp, rows), n_rec, axis=0).T),
+                   ca.DM(np.repeat(self._rows(pm, rows), n_rec, axis=0).T))
         lay = cl.layout
         blocks = {b.name: xa[..., lay.slice(b.name)] for b in cl.controller.state_blocks()}
         return dict(t=t, index=rows, x=xa[..., lay.slice("x")], **blocks,
