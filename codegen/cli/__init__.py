@@ -19,16 +19,10 @@ Any other exception is a bug and keeps its traceback.
 from __future__ import annotations
 
 import importlib
-import os
 import signal
 import sys
 
-# No command uses BLAS in parallel; numpy's OpenBLAS would otherwise start a thread per core when numpy
-# is imported and join them at exit, tens of milliseconds of every command (benchmarks/README.md,
-# start-up). A value the user set is kept.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-from aftc_sym import AftcError, __version__  # noqa: E402
+from aftc_sym import AftcError, __version__
 
 from ._argtypes import Parser
 
