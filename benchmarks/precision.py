@@ -135,7 +135,7 @@ def main(argv=None) -> int:
               f"| b1_hat(T): mean | {np.mean(d.b_hat_final[:, 1]):.6f} | {np.mean(s.b_hat_final[:, 1]):.6f} | "
               f"relative: median {np.median(b_rel[:, 1]):.1e}, max {np.max(b_rel[:, 1]):.1e} |",
               f"| ||x(T)||: median / max | {np.median(nd):.2e} / {np.max(nd):.2e} | {np.median(ns_):.2e} / "
-              f"{np.max(ns_):.2e} | ratio single/double: {np.min(ns_ / nd):.2f} to {np.max(ns_ / nd):.2f} |"]
+              f"{np.max(ns_):.2e} | max |x_single(T) - x_double(T)| {np.max(np.abs(s.x_final - d.x_final)):.1e} |"]
     if flipped.size:
         lines.append("")
         lines.append(f"Changed verdicts: final ||x|| of the double run between {nd[flipped].min():.3e} and "

@@ -78,7 +78,8 @@ def _run(cmd, env) -> tuple:
     import subprocess
 
     t0 = time.time()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    # from a neutral folder: ``python -c`` puts the working directory first on sys.path
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False, cwd=env["AFTC_CACHE_DIR"])
     t1 = time.time()
     return t1 - t0, t0, t1, proc
 
@@ -88,7 +89,7 @@ def _import_breakdown(cmd, env) -> dict:
     import re
     import subprocess
 
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False, cwd=env["AFTC_CACHE_DIR"])
     totals = {}
     for line in proc.stderr.splitlines():
         m = re.match(r"import time:\s+(\d+) \|\s+\d+ \|\s*(\S+)", line)
@@ -110,6 +111,7 @@ def main(argv=None) -> int:
         return _child((sys.argv[1:] if argv is None else argv)[1:])
     import argparse
     import os
+    import re
     import shutil
     import statistics
     import tempfile
@@ -140,6 +142,7 @@ def main(argv=None) -> int:
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     tmp = Path(tempfile.mkdtemp(prefix="aftc-startup-"))
     env["AFTC_CACHE_DIR"] = str(tmp / "cache")        # its own cache: the records can be removed safely
+    (tmp / "cache").mkdir()
     out_file = tmp / "run.npz"
     batch_args = ["batch", "--n", str(args.n), "--seed", str(args.seed), "--t-final", repr(args.t_final), "--dt",
                   repr(args.dt), "--out", str(out_file), "--no-progress", "--precision", args.precision]
@@ -149,6 +152,7 @@ def main(argv=None) -> int:
     if args.other_tree is not None:
         other_env = dict(env, PYTHONPATH=str(args.other_tree.resolve()))
         other_env["AFTC_CACHE_DIR"] = str(tmp / "cache-other")
+        (tmp / "cache-other").mkdir()
     machine = machine_info()
     t_start = time.perf_counter()
     try:
@@ -162,8 +166,16 @@ def main(argv=None) -> int:
                 other_env = None
         floors = {"python -c pass": "pass", "import numpy": "import numpy",
                   "import numpy, casadi": "import numpy, casadi", "import aftc_sym": "import aftc_sym"}
-        runs = {k: [] for k in (*floors, "aftc --help", "aftc batch", "child", "child (no build records)",
-                                "other: aftc --help", "other: aftc batch")}
+        runs = {k: [] for k in (*floors, "aftc --help", "aftc batch", "aftc batch less its kernel", "child",
+                                "child (no build records)", "other: aftc --help", "other: aftc batch",
+                                "other: aftc batch less its kernel")}
+
+        def batch_run(label, cmd, e):
+            wall, _, _, proc = _run(cmd, e)
+            runs[label].append(wall)
+            m = re.search(r" in ([0-9.]+) s on ", proc.stdout)       # the command's own report of the kernel
+            if m:
+                runs[f"{label} less its kernel"].append(wall - float(m.group(1)))
         phases, phases_norec = [], []
         for rnd in range(args.repeats):
             for name, code in floors.items():
@@ -182,10 +194,10 @@ def main(argv=None) -> int:
                 rec["wall"] = wall
                 sink.append(rec)
                 runs[label].append(wall)
-            runs["aftc batch"].append(_run(aftc + batch_args, env)[0])
+            batch_run("aftc batch", aftc + batch_args, env)
             if other_env is not None:
                 runs["other: aftc --help"].append(_run(aftc + ["--help"], other_env)[0])
-                runs["other: aftc batch"].append(_run(aftc + other_batch, other_env)[0])
+                batch_run("other: aftc batch", aftc + other_batch, other_env)
             print(f"round {rnd + 1}: aftc batch {runs['aftc batch'][-1]:.3f} s", file=sys.stderr, flush=True)
         imports = _group(_import_breakdown([py, "-X", "importtime", *child[1:]], env))
     finally:
