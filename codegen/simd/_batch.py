@@ -35,8 +35,13 @@ from aftc_sym import ParameterError, paper_closed_loop
 
 from .._batch_result import SETTLE_TOL, BatchResult
 from .._progress import progress_bar
-from ._generate import SIMD_GENERATOR_VERSION, generate_simd
-from ._kernel import LANES, MAX_BLOCK, Kernel, StaleKernel, aligned
+from ._generate import SIMD_GENERATOR_VERSION, check_precision, plan_simd
+from ._kernel import LANES, MAX_BLOCK, Kernel, StaleKernel, aligned, check_vector_width
+
+#: numpy types of the kernel's state and of its settle marks, per precision
+_DTYPES = {"double": (np.float64, np.float64), "single": (np.float32, np.int32)}
+#: Longest run a single-precision kernel takes (its settle marks are C ints).
+MAX_STEPS_SINGLE = 2**31 - 3
 
 __all__ = ["SimdBatch", "available_cpus"]
 
@@ -90,6 +95,18 @@ class SimdBatch:
     portable : bool
         Build with :data:`PORTABLE_FLAGS` (no ``-march=native``, no fast-math)
         instead of :data:`NATIVE_FLAGS`.
+    precision : {"double", "single"}
+        ``"single"``: state, estimates and per-trajectory parameters in float
+        (twice the lanes per vector); the time ``t = k dt`` from the step index,
+        the terms of time and shared parameters alone in double, rounded to
+        float (see :func:`codegen.generate_simd`). Initial states and
+        parameters are rounded to float; results are returned as float64
+        arrays of the float values. Default ``"double"``.
+    vector_width : None, 128, 256 or 512
+        Vector width (bits) the native build asks the compiler to prefer; None
+        (default): 512 where ``-march=native`` has AVX-512F, else the
+        compiler's own choice. The choice and its reason are in ``describe()``
+        and ``BatchResult.info["vector_width"]``, ``["vector_source"]``.
     cheap_powers : bool
         See :func:`codegen.generate_simd`; False with ``portable=True``
         reproduces CasADi's evaluation bit for bit.
@@ -111,10 +128,23 @@ class SimdBatch:
     >>> res = sb.batch(np.array([[-2.0, 1.0], [0.5, 0.0]]), t_final=0.01, dt=1e-3, progress=False)
     >>> res.x_final.shape, res.info["backend"], bool(res.finite.all())
     ((2, 2), 'simd', True)
+    >>> f32 = SimdBatch(portable=True, precision="single")
+    >>> f32.batch(np.array([[-2.0, 1.0]]), t_final=0.01, dt=1e-3, progress=False).info["precision"]
+    'single'
     """
 
     def __init__(self, cl=None, *, varying=(), varying_model=(), tie=None, portable: bool = False,
-                 cheap_powers: bool = True, name=None, source=None, flags=None, cc=None, cache_dir=None):
+                 precision: str = "double", vector_width=None, cheap_powers: bool = True, name=None, source=None,
+                 flags=None, cc=None, cache_dir=None):
+        self.precision = check_precision(precision)
+        vector_width = check_vector_width(vector_width)
+        if vector_width is not None and (portable or flags is not None):
+            raise ParameterError(f"vector_width applies to the native build only, got vector_width={vector_width} "
+                                 "with " + ("portable=True" if portable else
+                                            "explicit flags (put -mprefer-vector-width=N in the flags)"))
+        if source is not None and self.precision != "double":
+            raise ParameterError(f"source: committed kernels are double precision; precision={self.precision!r} "
+                                 "generates its own kernel (leave source out)")
         cl = paper_closed_loop() if cl is None else cl
         if name is not None and name != cl.name:
             cl = cl.renamed(name)
@@ -122,7 +152,7 @@ class SimdBatch:
         self.name = cl.name
         self.portable = bool(portable)
         self._opts = dict(portable=self.portable, cc=cc, cache_dir=None if cache_dir is None else Path(cache_dir),
-                          flags=None if flags is None else tuple(flags))
+                          flags=None if flags is None else tuple(flags), vector_width=vector_width)
         self.cheap_powers = bool(cheap_powers)
         if tie not in (None, True, False):
             raise ParameterError(f"tie must be None (automatic), True or False, got {tie!r}")
@@ -131,8 +161,8 @@ class SimdBatch:
         # model's defaults ask for.
         tied = False if source is not None else (tie if tie is not None else
                                                   bool(np.array_equal(cl.p_plant, cl.p_model)) and not varying_model)
-        src = generate_simd(cl, varying=varying, varying_model=() if tied else varying_model, tied=tied,
-                            cheap_powers=self.cheap_powers)
+        src = plan_simd(cl, varying=varying, varying_model=() if tied else varying_model, tied=tied,
+                        cheap_powers=self.cheap_powers, precision=self.precision)
         source_file = None
         if source is not None:
             source_file = Path(source)
@@ -164,45 +194,88 @@ class SimdBatch:
     def library(self):
         return self.kernel.library
 
+    @property
+    def vector(self):
+        """The kernel's :class:`codegen.simd._kernel.VectorChoice`: width, instruction set, and why."""
+        return self.kernel.vector
+
     def describe(self) -> str:
+        """The kernel's build in one line: precision, compiler, flags, vector width, vector math, notes.
+
+        Examples
+        --------
+        >>> SimdBatch(portable=True).describe()    # doctest: +ELLIPSIS
+        'hps_aftc SIMD kernel (portable, double precision): ...; flags -std=c99 -O3 -fopenmp; ...'
+        """
         k = self.kernel
         vm = ", ".join(k.vector_math) or "none"
-        return (f"{self.cl.name} SIMD kernel ({k.build}): {k.library.compiler}; flags {' '.join(k.flags)}; "
-                f"vector math {vm}" + "".join(f"; {n}" for n in k.notes))
+        return (f"{self.cl.name} SIMD kernel ({k.build}, {self.precision} precision): {k.library.compiler}; "
+                f"flags {' '.join(k.flags)}; {k.vector.describe()}; vector math {vm}"
+                + "".join(f"; {n}" for n in k.notes))
 
     def _kernel_for(self, key: tuple) -> Kernel:
         if key not in self._kernels:
-            src = generate_simd(self.cl, varying=key[0], varying_model=key[1], tied=key[2],
-                                cheap_powers=self.cheap_powers)
+            src = plan_simd(self.cl, varying=key[0], varying_model=key[1], tied=key[2],
+                            cheap_powers=self.cheap_powers, precision=self.precision)
             self._kernels[key] = Kernel(src, source_file=None, **self._opts)
         return self._kernels[key]
 
     # -- inputs ---------------------------------------------------------------
     def _params(self, what: str, base: np.ndarray, params, n_traj: int) -> np.ndarray:
+        """One row ``(n_params,)`` where every trajectory has the same parameters, else ``(N, n_params)``.
+
+        (A batch of a million trajectories with shared parameters then holds no million-row copies.)
+        """
         names = self.cl.param_names
         if params is None:
-            return np.tile(base, (n_traj, 1))
+            return np.array(base, dtype=float)
         if isinstance(params, dict):
             unknown = sorted(set(params) - set(names))
             if unknown:
                 raise ParameterError(f"unknown {what} parameter(s) {unknown} for plant {self.cl.plant.name!r}; "
                                      f"known: {list(names)}")
-            out = np.tile(base, (n_traj, 1))
+            row = np.array(base, dtype=float)
+            per = {}
             for k, v in params.items():
                 arr = np.asarray(v, dtype=float)
-                if arr.ndim == 0 or arr.shape == (n_traj,):
-                    out[:, names.index(k)] = arr
+                if arr.ndim == 0:
+                    row[names.index(k)] = arr
+                elif arr.shape == (n_traj,):
+                    per[names.index(k)] = arr
                 else:
                     raise ParameterError(f"{what} params[{k!r}] must be a number or have shape ({n_traj},), got "
                                          f"shape {arr.shape}")
+            if not per:
+                return row
+            out = np.tile(row, (n_traj, 1))
+            for i, arr in per.items():
+                out[:, i] = arr
             return out
         arr = np.asarray(params, dtype=float)
         if arr.shape == (len(names),):
-            return np.tile(arr, (n_traj, 1))
+            return arr.copy()
         if arr.shape != (n_traj, len(names)):
             raise ParameterError(f"{what} params must be None, a dict, or have shape ({n_traj}, {len(names)}) "
                                  f"(columns {', '.join(names)}), got shape {arr.shape}")
-        return arr.copy()
+        return arr
+
+    def _check_values(self, name: str, arr: np.ndarray, single: bool) -> None:
+        """Finite (and within the float range in single precision), naming the rows or parameters that are not."""
+        names = self.cl.param_names if name != "x0" else None
+
+        def where(bad):
+            if arr.ndim == 1:
+                return f"{[names[i] for i in np.nonzero(bad)[0]]} (every trajectory)"
+            return f"rows {np.nonzero(bad.reshape(arr.shape[0], -1).any(axis=1))[0][:10].tolist()}"
+
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            raise ParameterError(f"{name} must be finite; {where(bad)} hold Inf or NaN")
+        if single:
+            big = np.abs(arr) > np.finfo(np.float32).max
+            if big.any():
+                raise ParameterError(f"{name} must be within the float range (|value| <= "
+                                     f"{np.finfo(np.float32).max:.4g}) in single precision; {where(big)} are not")
 
     @staticmethod
     def _steps(t_final, dt) -> int:
@@ -256,12 +329,14 @@ class SimdBatch:
                                  f"{', '.join(cl.layout.labels('x'))}), got shape {x0.shape}")
         n_traj = x0.shape[0]
         n_steps = self._steps(t_final, dt)
+        real, mark = _DTYPES[self.precision]
+        if self.precision == "single" and n_steps > MAX_STEPS_SINGLE:
+            raise ParameterError(f"t_final/dt must be at most {MAX_STEPS_SINGLE} steps in single precision, got "
+                                 f"{n_steps}")
         pp = self._params("plant", cl.p_plant, params, n_traj)
         pm = self._params("model", cl.p_model, model_params, n_traj)
         for name, arr in (("x0", x0), ("params", pp), ("model_params", pm)):
-            if not np.all(np.isfinite(arr)):
-                rows = np.nonzero(~np.all(np.isfinite(arr.reshape(n_traj, -1)), axis=1))[0]
-                raise ParameterError(f"{name} must be finite; rows {rows[:10].tolist()} hold Inf or NaN")
+            self._check_values(name, arr, real is np.float32)
         if threads is None:
             threads = available_cpus()
         if isinstance(threads, bool) or int(threads) != threads or threads < 1:
@@ -271,10 +346,14 @@ class SimdBatch:
         names = cl.param_names
 
         def varies(P):
-            return tuple(nm for i, nm in enumerate(names) if np.any(P[:, i] != P[0, i]))
+            if P.ndim == 1:
+                return ()
+            differs = np.any(P != P[0], axis=0)
+            return tuple(nm for i, nm in enumerate(names) if differs[i])
 
         vp, vm = varies(pp), varies(pm)
-        same = bool(np.array_equal(pp, pm))
+        same = bool(np.array_equal(pp, pm)) if pp.shape == pm.shape else bool(np.all(pp == pm))
+        row_p, row_m = (pp if pp.ndim == 1 else pp[0]), (pm if pm.ndim == 1 else pm[0])
         if self.tie is True and not same:
             raise ParameterError("tie=True: this batch's p_model differs from its p_plant; use tie=None or False")
         tied = same and self.tie is not False
@@ -292,28 +371,31 @@ class SimdBatch:
         n_pad = -(-n_traj // LANES) * LANES
         lay = cl.layout
         nxa, xs = cl.nxa, lay.slice("x")
-        xa = aligned((nxa, n_pad))
+        xa = aligned((nxa, n_pad), dtype=real)
         xa[:, :] = cl.initial_state(np.zeros(cl.nx))[:, None]
         xa[xs, :n_traj] = x0.T
         xa[xs, n_traj:] = x0[0][:, None]     # padding lanes repeat trajectory 0
 
-        def arrays(P, traj_names, shared_names):
-            P_pad = np.vstack([P, np.repeat(P[:1], n_pad - n_traj, axis=0)])
+        def arrays(P, row, traj_names, shared_names):
             vi = [names.index(nm) for nm in traj_names]
             si = [names.index(nm) for nm in shared_names]
-            traj = aligned((max(len(vi), 1), n_pad))
+            traj = aligned((max(len(vi), 1), n_pad), dtype=real)
             if vi:
-                traj[:, :] = P_pad[:, vi].T
-            shared = np.ascontiguousarray(P[0, si]) if si else np.zeros(1)
+                if P.ndim == 1:
+                    traj[:, :] = P[vi][:, None]
+                else:
+                    traj[:, :n_traj] = P[:, vi].T
+                    traj[:, n_traj:] = row[vi][:, None]      # padding lanes repeat trajectory 0
+            shared = np.ascontiguousarray(row[si]) if si else np.zeros(1)
             return traj, shared
 
-        p_traj, p_shared = arrays(pp, src.varying, src.shared)
-        pm_traj, pm_shared = arrays(pm, src.varying_model, src.shared_model)
-        settle = aligned((n_pad,))
+        p_traj, p_shared = arrays(pp, row_p, src.varying, src.shared)
+        pm_traj, pm_shared = arrays(pm, row_m, src.varying_model, src.shared_model)
+        settle = aligned((n_pad,), dtype=mark)
 
         hist_idx, h_every, h_order = self._history(history, n_traj, n_steps)
         n_rec = n_steps // h_every + 1 if hist_idx.size else 0
-        hist = np.zeros((hist_idx.size, n_rec, nxa)) if hist_idx.size else np.zeros(1)
+        hist = np.zeros((hist_idx.size, n_rec, nxa) if hist_idx.size else 1, dtype=real)
 
         if block is None:
             per_thread = -(-n_pad // threads)
@@ -358,7 +440,7 @@ class SimdBatch:
         bad = np.zeros(n_pad, dtype=np.uint8)
         kern.nonfinite(n_pad, nxa, xa.ctypes.data, bad.ctypes.data)
         finite = bad[:n_traj] == 0
-        idx = settle[:n_traj]
+        idx = settle[:n_traj].astype(np.float64)
         settle_time = np.where(idx <= n_steps, idx * float(dt), np.nan)
         settle_time[~finite] = np.nan
         final = xa[:, :n_traj].T
@@ -372,15 +454,18 @@ class SimdBatch:
             backend="simd", model=cl.name, controller=ctrl.kind, switch=ctrl.switch, rho=ctrl.rho, integrator="rk4",
             t_final=float(t_final), dt=float(dt), n_steps=n_steps, n_traj=n_traj, threads=threads,
             block=block, build=kern.build, flags=list(kern.flags), openmp=kern.openmp, compiler=kern.library.compiler,
+            precision=self.precision, vector_width=kern.vector.width, vector_isa=kern.vector.isa,
+            vector_source=kern.vector.source,
             library=str(kern.library.path), vector_math=kern.vector_math, notes=list(kern.notes),
             varying=list(src.varying), shared=list(src.shared), varying_model=list(src.varying_model), tied=src.tied,
             generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest, settle_tol=SETTLE_TOL,
             n_nonfinite=n_bad, wall_s=wall,
-            params={nm: (float(pp[0, i]) if nm not in vp else "per trajectory") for i, nm in enumerate(names)},
-            model_params={nm: (float(pm[0, i]) if nm not in vm else "per trajectory") for i, nm in enumerate(names)},
+            params={nm: (float(row_p[i]) if nm not in vp else "per trajectory") for i, nm in enumerate(names)},
+            model_params={nm: (float(row_m[i]) if nm not in vm else "per trajectory") for i, nm in enumerate(names)},
         )
-        xc = {b.name: final[:, lay.slice(b.name)].copy() for b in ctrl.state_blocks()}
-        res = BatchResult(x0=x0.copy(), x_final=final[:, xs].copy(), xc_final=xc, settle_time=settle_time,
+        xc = {b.name: np.array(final[:, lay.slice(b.name)], dtype=np.float64) for b in ctrl.state_blocks()}
+        res = BatchResult(x0=x0.copy(), x_final=np.array(final[:, xs], dtype=np.float64), xc_final=xc,
+                          settle_time=settle_time,
                           finite=finite, info=info)
         if hist_idx.size:
             res.history.update(self._history_out(hist, h_order, hist_idx, h_every, n_rec, float(dt), pp, pm))
@@ -407,17 +492,23 @@ class SimdBatch:
         order = np.argsort(idx, kind="stable")
         return np.ascontiguousarray(idx[order]), int(every), order
 
+    @staticmethod
+    def _rows(P: np.ndarray, rows) -> np.ndarray:
+        """Rows ``rows`` of parameters given as one shared row or one row per trajectory."""
+        return np.tile(P, (len(rows), 1)) if P.ndim == 1 else P[rows]
+
     def _history_out(self, hist, order, idx_sorted, every, n_rec, dt, pp, pm) -> dict:
         cl = self.cl
         inv = np.empty_like(order)
         inv[order] = np.arange(order.size)
-        xa = hist[inv]                                   # back to the caller's order
+        xa = hist[inv].astype(np.float64)                # back to the caller's order
         t = np.arange(n_rec) * every * dt
         m = xa.shape[0]
         out = cl.output_function().map(m * n_rec)
         rows = idx_sorted[inv]
         u, s = out(ca.DM(np.tile(t, m)).T, ca.DM(xa.reshape(-1, cl.nxa).T),
-                   ca.DM(np.repeat(pp[rows], n_rec, axis=0).T), ca.DM(np.repeat(pm[rows], n_rec, axis=0).T))
+                   ca.DM(np.repeat(self._rows(pp, rows), n_rec, axis=0).T),
+                   ca.DM(np.repeat(self._rows(pm, rows), n_rec, axis=0).T))
         lay = cl.layout
         blocks = {b.name: xa[..., lay.slice(b.name)] for b in cl.controller.state_blocks()}
         return dict(t=t, index=rows, x=xa[..., lay.slice("x")], **blocks,
