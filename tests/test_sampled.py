@@ -213,7 +213,8 @@ def test_sampled_commands_write_their_files(tmp_path, capsys):
     (["simulate", "--sampled", "1e-3", "--method", "cvodes", "--out", "x.csv"], ("--method",)),
     (["simulate", "--sampled", "3e-3", "--t-final", "1", "--out", "x.csv"], ("t_final", "ts = 0.003")),
     (["batch", "--sampled", "1e-3", "--backend", "simd", "--n", "2", "--out", "x.npz"], ("--backend simd",)),
-    (["batch", "--precision", "single", "--n", "2", "--out", "x.npz"], ("--precision single", "--sampled")),
+    (["batch", "--precision", "single", "--backend", "casadi", "--n", "2", "--out", "x.npz"],
+     ("--precision single", "--backend simd and to the firmware loop")),
     (["sampling", "--ts", "3e-3", "--out", "o"], ("t_final", "3e-3", "0.003")),
 ])
 def test_sampled_options_are_checked(argv, words, tmp_path, capsys, monkeypatch):

@@ -230,4 +230,4 @@ def test_aftc_batch_precision_option(tmp_path, capsys):
                             x0)
         assert EPS32 / 64 < err <= 51 * EPS32
     assert main([*args, "--precision", "single", "--backend", "casadi", "--out", str(tmp_path / "x.npz")]) == 2
-    assert "--precision single applies to --backend simd only" in capsys.readouterr().err
+    assert "--precision single applies to --backend simd and to the firmware loop" in capsys.readouterr().err
