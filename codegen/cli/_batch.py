@@ -198,6 +198,7 @@ def register(subparsers) -> None:
                         "compiler has no vector math)")
     p.add_argument("--precision", choices=("double", "single"), default="double",
                    help="simd back end: state and estimates in double (default) or single precision (float: "
-                        "twice the trajectories per vector; settled or not unchanged on the paper's box, settle "
-                        "times and estimates to about 1e-4; see the README)")
+                        "twice the trajectories per vector; on the paper's box every settled / not-settled verdict "
+                        "unchanged, settle times within tens of ms, final estimates within 2e-4 relative; see the "
+                        "README)")
     p.set_defaults(func=cmd_batch)
