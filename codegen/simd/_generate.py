@@ -26,7 +26,10 @@ C99 in the layout that vectorises:
   tracked inside the loop; a decimated history of chosen trajectories is
   copied out every k-th step, outside the vector loop;
 * non-finite final states are found with integer operations on the bit
-  pattern, which ``-ffast-math`` cannot remove.
+  pattern, which ``-ffast-math`` cannot remove;
+* ``precision="single"`` writes the trajectory loop in float (``sqrtf``,
+  ``2.f``, float arrays) while the once- and per-step values stay double and
+  are rounded to float where the loop reads them.
 
 Works for any :class:`aftc_sym.ClosedLoop`: nothing here knows the plant or
 the controller. The plant's parameters (``p_plant``) and the controller's
