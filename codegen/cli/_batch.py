@@ -217,9 +217,9 @@ def register(subparsers) -> None:
                         f"with --sampled)")
     p.add_argument("--precision", choices=("double", "single"), default="double",
                    help="simd back end: state and estimates in double or single precision (float: twice the "
-                        "trajectories per vector; settled or not unchanged on the paper's box, settle times and "
-                        "estimates to about 1e-4; see the README); with --sampled, the precision of the firmware "
-                        "controller (default: %(default)s)")
+                        "trajectories per vector; on the paper's box every settled / not-settled verdict unchanged, "
+                        "settle times within tens of ms, final estimates within 2e-4 relative; see the README); with "
+                        "--sampled, the precision of the firmware controller (default: %(default)s)")
     p.add_argument("--portable", action="store_true",
                    help="simd back end: build for any CPU of this architecture without fast-math "
                         "(default: -march=native -ffast-math, falling back to portable where the "
