@@ -231,6 +231,31 @@ class ClosedLoop:
         out = replace(self, controller=controller, spec=None, **({"name": None} if self._default_name else {}))
         return out
 
+    def with_disturbance_scale(self) -> "ClosedLoop":
+        """The same loop with one more plant parameter, ``d_scale`` (default 1), multiplying the disturbance.
+
+        A robustness study sets ``d_scale`` per run (``p_plant``) to scale the
+        plant's ``D`` without a model of its own for each factor; the
+        controller's ``F`` and ``G`` do not read it. The loop is another model
+        (its parameter vectors are one longer): named ``<name>_ds``, no spec.
+
+        Examples
+        --------
+        >>> from aftc_sym import load_model
+        >>> cl = load_model("hps").with_disturbance_scale()
+        >>> cl.name, cl.param_names[-1], float(cl.p_plant[-1])
+        ('hps_aftc_ds', 'd_scale', 1.0)
+        """
+        if "d_scale" in self.plant.params:
+            raise ParameterError(f"plant {self.plant.name!r} already has a parameter d_scale")
+        d = self.plant.d
+
+        def scaled(x1, x2, t, p):
+            return p["d_scale"] * d(x1, x2, t, p)
+
+        plant = replace(self.plant, params={**self.plant.params, "d_scale": 1.0}, d=scaled)
+        return replace(self, plant=plant, name=f"{self.name}_ds", spec=None)
+
     def with_params(self, *, plant=None, model=None) -> "ClosedLoop":
         """The same loop with other default ``p_plant`` / ``p_model`` overrides (merged)."""
         pp = {**self.plant_params, **_overrides(self.plant, "plant", plant)}
@@ -353,6 +378,19 @@ class ClosedLoop:
         xn = xa + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return ca.Function(f"{self.name}_rk4", [t, xa, pp, pm, dt], [xn], ["t", "xa", "p_plant", "p_model", "dt"],
                            ["xa_next"])
+
+    def rk4_output_step_function(self) -> ca.Function:
+        """``(xa_next, u) = rk4_u(t, xa, p_plant, p_model, dt)``: the RK4 step and the control at ``(t, xa)``.
+
+        ``u`` is the control on the output grid (the first stage's), for
+        measures accumulated along a compiled run (energy, chattering, the
+        largest ``|u|``); the step itself is that of :meth:`rk4_step_function`.
+        """
+        step, out = self.rk4_step_function(), self.output_function()
+        t, xa, pp, pm = self._symbols()
+        dt = ca.SX.sym("dt")
+        return ca.Function(f"{self.name}_rk4_u", [t, xa, pp, pm, dt], [step(t, xa, pp, pm, dt), out(t, xa, pp, pm)[0]],
+                           ["t", "xa", "p_plant", "p_model", "dt"], ["xa_next", "u"])
 
     def open_loop_function(self, *, disturbance: bool = True) -> ca.Function:
         """``x_dot = ol(t, x, p_plant)``: the plant with ``u = 0`` (and its disturbance unless switched off)."""

@@ -37,6 +37,7 @@ COMMAND_MODULES = (
     "codegen.cli._embedded",
     "codegen.cli._studies",
     "codegen.cli._compare",
+    "codegen.cli._montecarlo",
 )
 EXIT_INTERRUPTED = 130
 

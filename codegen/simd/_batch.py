@@ -135,8 +135,14 @@ class SimdBatch:
 
     def __init__(self, cl=None, *, varying=(), varying_model=(), tie=None, portable: bool = False,
                  precision: str = "double", vector_width=None, cheap_powers: bool = True, name=None, source=None,
-                 flags=None, cc=None, cache_dir=None):
+                 flags=None, cc=None, cache_dir=None, metrics: bool = False):
         self.precision = check_precision(precision)
+        if metrics not in (True, False):
+            raise ParameterError(f"metrics must be True or False, got {metrics!r}")
+        if metrics and source is not None:
+            raise ParameterError("source: committed kernels do not measure the control; metrics=True generates "
+                                 "its own kernel (leave source out)")
+        self.metrics = bool(metrics)
         vector_width = check_vector_width(vector_width)
         if vector_width is not None and (portable or flags is not None):
             raise ParameterError(f"vector_width applies to the native build only, got vector_width={vector_width} "
@@ -162,7 +168,7 @@ class SimdBatch:
         tied = False if source is not None else (tie if tie is not None else
                                                   bool(np.array_equal(cl.p_plant, cl.p_model)) and not varying_model)
         src = plan_simd(cl, varying=varying, varying_model=() if tied else varying_model, tied=tied,
-                        cheap_powers=self.cheap_powers, precision=self.precision)
+                        cheap_powers=self.cheap_powers, precision=self.precision, metrics=self.metrics)
         source_file = None
         if source is not None:
             source_file = Path(source)
@@ -174,7 +180,7 @@ class SimdBatch:
             if not m or m.group(1) != src.digest:
                 raise StaleKernel(f"{source_file} was generated for hash {m.group(1) if m else '?'}, but the model "
                                   f"and options give {src.digest}; regenerate it (aftc codegen)")
-        self._key = (src.varying, src.varying_model, src.tied)
+        self._key = (src.varying, src.varying_model, src.tied, self.metrics)
         self._kernels = {self._key: Kernel(src, source_file=source_file, **self._opts)}
 
     # -- facts ----------------------------------------------------------------
@@ -216,7 +222,7 @@ class SimdBatch:
     def _kernel_for(self, key: tuple) -> Kernel:
         if key not in self._kernels:
             src = plan_simd(self.cl, varying=key[0], varying_model=key[1], tied=key[2],
-                            cheap_powers=self.cheap_powers, precision=self.precision)
+                            cheap_powers=self.cheap_powers, precision=self.precision, metrics=key[3])
             self._kernels[key] = Kernel(src, source_file=None, **self._opts)
         return self._kernels[key]
 
@@ -286,9 +292,34 @@ class SimdBatch:
                 raise ParameterError(f"{name} must be a real number, got {v!r}")
         return time_grid(float(t_final), float(dt)).size - 1
 
+    def _measures(self, marr: dict, final, pp, pm, n_traj: int, n_steps: int, dt: float, t_final: float) -> dict:
+        """The kernel's sums over ``u_0 .. u_(n-1)`` completed with ``u_n`` at the final state (CasADi)."""
+        import casadi as ca
+
+        cl = self.cl
+        xa_n = np.array(final, dtype=np.float64)                   # (N, nxa)
+        PP = np.broadcast_to(pp, (n_traj, pp.shape[-1])) if pp.ndim == 1 else pp
+        PM = np.broadcast_to(pm, (n_traj, pm.shape[-1])) if pm.ndim == 1 else pm
+        out = cl.output_function().map(n_traj)
+        with np.errstate(all="ignore"):
+            u_n = np.asarray(out(t_final, ca.DM(xa_n.T), ca.DM(np.ascontiguousarray(PP.T)),
+                                 ca.DM(np.ascontiguousarray(PM.T)))[0]).T.reshape(n_traj, cl.n)
+            e2, tv, umax, nf = (marr[k][:n_traj] for k in ("e2", "tv", "umax", "nf"))
+            uf, ul = marr["uf"][:, :n_traj].T, marr["ul"][:, :n_traj].T
+            if n_steps == 0:          # the grid is t_0 alone: u_0 = u_n
+                e2, tv, umax, uf, ul = np.zeros(n_traj), np.zeros(n_traj), np.zeros(n_traj), u_n, u_n
+            energy = dt * (e2 - 0.5 * np.sum(uf * uf, axis=1) + 0.5 * np.sum(u_n * u_n, axis=1))
+            total = tv + np.sum(np.abs(u_n - ul), axis=1)
+            chatter = total / t_final if t_final > 0 else np.zeros(n_traj)
+            bad_n = ~np.all(np.isfinite(u_n), axis=1)
+            first = np.where(nf >= 0, nf * dt, np.where(bad_n, t_final, np.nan))
+            u_max = np.where(np.isfinite(first), np.inf, np.maximum(umax, np.max(np.abs(u_n), axis=1)))
+        return {"energy": energy, "chatter": chatter, "u_max": u_max, "nonfinite_at": first}
+
     # -- the run --------------------------------------------------------------
     def batch(self, x0, *, t_final: float, dt: float, params=None, model_params=None, threads: int | None = None,
-              progress: bool = True, history=None, block: int | None = None) -> BatchResult:
+              progress: bool = True, history=None, block: int | None = None, metrics: bool | None = None
+              ) -> BatchResult:
         """Run the closed loop from every row of ``x0`` over ``[0, t_final]`` with RK4 steps ``dt``.
 
         Parameters
@@ -314,6 +345,15 @@ class SimdBatch:
             controller block (m, R, size), ``s`` and ``u`` (m, R, n).
         block : int, optional
             Trajectories per OpenMP task (rounded up to a multiple of 16).
+        metrics : bool, optional
+            Also measure the control of every trajectory on the way, in the
+            kernel (default: as the batch was made, ``SimdBatch(metrics=)``):
+            ``BatchResult.metrics`` then holds ``energy`` (trapezoid of
+            ``||u||^2``), ``chatter`` (total variation of ``u`` per second),
+            ``u_max`` (``max |u_i|``, inf where ``u`` was non-finite) and
+            ``nonfinite_at`` (time of the first non-finite ``u``, NaN if none),
+            each ``(N,)``, as :func:`aftc_sym.trajectory_metrics` defines them
+            on the grid ``0, dt, ..., t_final`` -- without storing trajectories.
 
         Returns
         -------
@@ -359,9 +399,12 @@ class SimdBatch:
         tied = same and self.tie is not False
         vary_p = tuple(nm for nm in names if nm in set(self._key[0]) | set(vp))
         vary_m = () if tied else tuple(nm for nm in names if nm in set(self._key[1]) | set(vm))
-        key = (vary_p, vary_m, tied)
-        if key not in self._kernels and not tied and self._key[2] is False and set(vary_p) <= set(self._key[0]) \
-                and set(vary_m) <= set(self._key[1]):
+        measure = self.metrics if metrics is None else metrics
+        if measure not in (True, False):
+            raise ParameterError(f"metrics must be True or False, got {metrics!r}")
+        key = (vary_p, vary_m, tied, bool(measure))
+        if key not in self._kernels and not tied and self._key[2] is False and self._key[3] == key[3] \
+                and set(vary_p) <= set(self._key[0]) and set(vary_m) <= set(self._key[1]):
             key = self._key            # the kernel we have reads at least these per trajectory
         kern = self._kernel_for(key)
         src = kern.src
@@ -408,11 +451,16 @@ class SimdBatch:
         cancel = ctypes.c_int(0)
         total = n_pad * n_steps
         status = []
+        n_u = cl.n
+        marr = {k: aligned((n_pad,), dtype=np.float64) for k in ("e2", "tv", "umax", "nf")} if measure else {}
+        if measure:
+            marr.update(uf=aligned((n_u, n_pad), dtype=np.float64), ul=aligned((n_u, n_pad), dtype=np.float64))
+        m_ptrs = [marr[k].ctypes.data for k in ("e2", "tv", "umax", "nf", "uf", "ul")] if measure else []
 
         def call():
             status.append(kern.run(n_pad, n_steps, float(dt), xa.ctypes.data, p_traj.ctypes.data,
                                    p_shared.ctypes.data, pm_traj.ctypes.data, pm_shared.ctypes.data, SETTLE_TOL,
-                                   settle.ctypes.data, h_every, hist_idx.size,
+                                   settle.ctypes.data, *m_ptrs, h_every, hist_idx.size,
                                    hist_idx.ctypes.data if hist_idx.size else None, hist.ctypes.data, threads, block,
                                    ctypes.addressof(counter), ctypes.addressof(cancel)))
 
@@ -464,9 +512,11 @@ class SimdBatch:
             model_params={nm: (float(row_m[i]) if nm not in vm else "per trajectory") for i, nm in enumerate(names)},
         )
         xc = {b.name: np.array(final[:, lay.slice(b.name)], dtype=np.float64) for b in ctrl.state_blocks()}
+        measures = self._measures(marr, final, pp, pm, n_traj, n_steps, float(dt), float(t_final)) if measure else {}
+        info["metrics"] = bool(measure)
         res = BatchResult(x0=x0.copy(), x_final=np.array(final[:, xs], dtype=np.float64), xc_final=xc,
                           settle_time=settle_time,
-                          finite=finite, info=info)
+                          finite=finite, info=info, metrics=measures)
         if hist_idx.size:
             res.history.update(self._history_out(hist, h_order, hist_idx, h_every, n_rec, float(dt), pp, pm))
         res.info["wall_total_s"] = time.perf_counter() - t_wall0

@@ -375,8 +375,9 @@ class _KernelFacts:
 
     @property
     def stem(self) -> str:
-        """Prefix of the kernel's symbols and files: ``<name>_simd`` or ``<name>_simd_f32``."""
-        return f"{self.name}_simd{PRECISIONS[self.precision][2]}"
+        """Prefix of the kernel's symbols and files: ``<name>_simd``, ``<name>_simd_f32``, and ``_m`` added
+        for the kernel that also accumulates measures of the control."""
+        return f"{self.name}_simd{PRECISIONS[self.precision][2]}" + ("_m" if self.metrics else "")
 
     @property
     def c_name(self) -> str:
@@ -401,7 +402,9 @@ class SimdPlan(_KernelFacts):
     digest: str
     tied: bool
     precision: str
-    _parts: tuple = field(repr=False, compare=False)
+    metrics: bool = False
+    n_u: int = 0
+    _parts: tuple = field(repr=False, compare=False, default=())
     _memo: dict = field(default_factory=dict, repr=False, compare=False)
 
     def source(self) -> "SimdSource":
@@ -410,7 +413,7 @@ class SimdPlan(_KernelFacts):
             cl, f, roles, traj, cheap_powers = self._parts
             g = _Graph(f, roles, traj, cheap_powers=cheap_powers)
             self._memo["src"] = _emit(cl, f, g, self.varying, self.varying_model, self.digest, self.name,
-                                      tied=self.tied, precision=self.precision)
+                                      tied=self.tied, precision=self.precision, metrics=self.metrics)
         return self._memo["src"]
 
 
@@ -442,6 +445,13 @@ class SimdSource(_KernelFacts):
         ``"double"``, or ``"single"``: state, estimates and per-trajectory
         parameters in float (symbols ``<name>_simd_f32_...``, files
         ``<name>_simd_f32.c/.h``).
+    metrics : bool
+        True for the kernel that also accumulates, per trajectory, the sum of
+        ``||u||^2``, the total variation of ``u``, the largest ``|u_i|``, the
+        first step with a non-finite ``u``, and the first and last ``u``
+        (symbols and files get ``_m``).
+    n_u : int
+        Length of ``u`` (with ``metrics``).
     """
 
     name: str
@@ -457,6 +467,8 @@ class SimdSource(_KernelFacts):
     counts: dict = field(default_factory=dict)
     tied: bool = False
     precision: str = "double"
+    metrics: bool = False
+    n_u: int = 0
 
 
 
@@ -489,7 +501,7 @@ def check_precision(precision) -> str:
 
 
 def generate_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap_powers: bool = True,
-                  name: str | None = None, precision: str = "double") -> SimdSource:
+                  name: str | None = None, precision: str = "double", metrics: bool = False) -> SimdSource:
     """Generate the SIMD batch kernel of a closed loop from its RK4 step's SX graph.
 
     Parameters
@@ -522,6 +534,10 @@ def generate_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap
         computed from the step index, and the values that depend on time,
         ``dt`` and shared parameters only (once per step for the whole block)
         in double, then rounded to float. Symbols and files get ``_f32``.
+    metrics : bool
+        Walk ``cl.rk4_output_step_function()`` (the step and the control at
+        its start) instead, and accumulate measures of ``u`` per trajectory in
+        the loop (see :class:`SimdSource`); symbols and files get ``_m``.
 
     Returns
     -------
@@ -537,11 +553,11 @@ def generate_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap
     True
     """
     return plan_simd(cl, varying=varying, varying_model=varying_model, tied=tied, cheap_powers=cheap_powers,
-                     name=name, precision=precision).source()
+                     name=name, precision=precision, metrics=metrics).source()
 
 
 def plan_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap_powers: bool = True,
-              name: str | None = None, precision: str = "double") -> "SimdPlan":
+              name: str | None = None, precision: str = "double", metrics: bool = False) -> "SimdPlan":
     """What :func:`generate_simd` would generate -- names, sizes and the hash -- without writing the C.
 
     The hash needs only the SX graph of the step; walking it and writing the C
@@ -555,16 +571,20 @@ def plan_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap_pow
     names = cl.param_names
     varying = _varying(names, varying, "varying", cl.plant.name)
     varying_model = _varying(names, varying_model, "varying_model", cl.plant.name)
-    f = cl.rk4_step_function()
-    if f.name_in() != ["t", "xa", "p_plant", "p_model", "dt"] or f.name_out() != ["xa_next"]:
-        raise ModelTypeError(f"{f.name()} must map (t, xa, p_plant, p_model, dt) to xa_next, got {f.name_in()} -> "
-                             f"{f.name_out()}")
+    metrics = bool(metrics)
+    f = cl.rk4_output_step_function() if metrics else cl.rk4_step_function()
+    outs = ["xa_next", "u"] if metrics else ["xa_next"]
+    if f.name_in() != ["t", "xa", "p_plant", "p_model", "dt"] or f.name_out() != outs:
+        raise ModelTypeError(f"{f.name()} must map (t, xa, p_plant, p_model, dt) to {', '.join(outs)}, got "
+                             f"{f.name_in()} -> {f.name_out()}")
     roles = {"t": "time", "xa": "state", "p_plant": "param", "p_model": "param_model", "dt": "step"}
     if tied:
         if varying_model:
             raise ParameterError("a tied kernel (p_model = p_plant) has no varying_model parameters of its own")
         t, xa, pp, dt = (ca.SX.sym(nm, f.sparsity_in(nm)) for nm in ("t", "xa", "p_plant", "dt"))
-        f = ca.Function(f.name(), [t, xa, pp, dt], [f(t, xa, pp, pp, dt)], ["t", "xa", "p_plant", "dt"], ["xa_next"])
+        res = f(t, xa, pp, pp, dt)
+        f = ca.Function(f.name(), [t, xa, pp, dt], list(res) if metrics else [res], ["t", "xa", "p_plant", "dt"],
+                        outs)
         del roles["p_model"]
     if f.sparsity_in("xa").nnz() != cl.nxa or f.sparsity_out("xa_next").nnz() != cl.nxa:
         raise ModelTypeError(f"{f.name()}: xa and xa_next must be dense of length nxa = {cl.nxa}")
@@ -574,20 +594,23 @@ def plan_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap_pow
                "cheap_powers": bool(cheap_powers), "tied": bool(tied)}
     if precision != "double":          # (the double kernel's hash is the one before precisions existed)
         options["precision"] = precision
+    if metrics:
+        options["metrics"] = True
     digest = _digest(f, options)
     return SimdPlan(name=name, nxa=cl.nxa, n_norm=n_norm, state_names=tuple(cl.state_names),
                     param_names=tuple(names), varying=tuple(varying),
                     varying_model=() if tied else tuple(varying_model), digest=digest, tied=bool(tied),
-                    precision=precision, _parts=(cl, f, roles, traj, bool(cheap_powers)))
+                    precision=precision, metrics=metrics, n_u=cl.n if metrics else 0,
+                    _parts=(cl, f, roles, traj, bool(cheap_powers)))
 
 
 # -- emission ---------------------------------------------------------------------
 
 def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = False,
-          precision: str = "double") -> SimdSource:
+          precision: str = "double", metrics: bool = False) -> SimdSource:
     real, _, suffix = PRECISIONS[precision]
     single = precision == "single"
-    S = f"{P}_simd{suffix}"                 # symbol stem
+    S = f"{P}_simd{suffix}" + ("_m" if metrics else "")        # symbol stem
     SU = S.upper()
     nxa, n_norm = cl.nxa, cl.layout.size_of("x")
     names = cl.param_names
@@ -642,6 +665,7 @@ def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = F
                 expr = (u.get(n.op) or b[n.op]).format(*(vv[x] for x in n.args))
         lines[n.level].append(f"const {real if n.level == TRAJ else 'double'} {v} = {expr};")
     out = [var[g.outputs[(0, k)]] for k in range(nxa)]
+    out_u = [var[g.outputs[(1, k)]] for k in range(cl.n)] if metrics else []
     counts = {_LEVEL_NAMES[lv]: len(lines[lv]) for lv in (ONCE, STEP, TRAJ)}
     counts["merged"] = sum(1 for k in range(f.n_instructions())
                            if f.instruction_id(k) not in (ca.OP_OUTPUT,)) - len(g.nodes)
@@ -654,11 +678,12 @@ def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = F
         counts["rounded_to_float"] = len(used)
 
     head = _header_comment(cl, P, S, digest, varying, shared, varying_model, shared_m, tied, precision)
-    h = _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_model, shared_m, precision)
-    c = _emit_c(S, SU, head, nxa, n_norm, len(varying), len(varying_model), lines, out, digest, precision)
+    h = _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_model, shared_m, precision, len(out_u))
+    c = _emit_c(S, SU, head, nxa, n_norm, len(varying), len(varying_model), lines, out, digest, precision, out_u)
     return SimdSource(name=P, c=c, h=h, nxa=nxa, n_norm=n_norm, state_names=tuple(cl.state_names),
                       param_names=tuple(names), varying=tuple(varying), varying_model=tuple(varying_model),
-                      digest=digest, counts=counts, tied=tied, precision=precision)
+                      digest=digest, counts=counts, tied=tied, precision=precision, metrics=metrics,
+                      n_u=len(out_u))
 
 
 def _header_comment(cl, P, S, digest, varying, shared, varying_m, shared_m, tied, precision) -> str:
@@ -683,8 +708,14 @@ def _header_comment(cl, P, S, digest, varying, shared, varying_m, shared_m, tied
     ])
 
 
-def _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_m, shared_m, precision) -> str:
+def _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_m, shared_m, precision, n_u=0) -> str:
     R, M, _ = PRECISIONS[precision]
+    m_args = ", double *m_e2, double *m_tv, double *m_umax, double *m_nf, double *m_uf, double *m_ul" if n_u else ""
+    m_doc = f""" *   m_e2 .. m_ul  (this kernel measures the control u, {n_u} component(s), on the grid t_0 .. t_(n-1)):
+ *             m_e2 sum_k ||u_k||^2, m_tv sum_(k>=1) ||u_k - u_(k-1)||_1, m_umax max_k max_i |u_k,i|
+ *             (each n_traj), m_nf the first k with a non-finite u_k, tested on the bits (-1 if none),
+ *             m_uf u_0 and m_ul u_(n-1) ({n_u} x n_traj, component-major); double throughout
+""" if n_u else ""
     if precision == "single":
         settle_doc = """ *   settle    n_traj out: 1 + the last step index k with ||x(t_k)|| >= settle_tol (0 if none),
  *             so the settle time is settle*dt, and settle = n_steps + 1 means never settled;
@@ -721,7 +752,7 @@ const char *{S}_digest(void);
  *   p_shared  {len(shared)} shared plant parameters
  *   pm_traj, pm_shared  the same for the controller's parameters ({len(varying_m)} and {len(shared_m)})
 {settle_doc}
- *   hist_every, n_hist, hist_idx, hist: every hist_every-th state (step 0 included) of the
+{m_doc} *   hist_every, n_hist, hist_idx, hist: every hist_every-th state (step 0 included) of the
  *             trajectories hist_idx[0..n_hist-1] (ascending) into
  *             hist[(h*(n_steps/hist_every + 1) + r)*{nxa} + c]; n_hist = 0 for none
  *   n_threads OpenMP threads (<= 0: the runtime's default); block: trajectories per task
@@ -729,7 +760,7 @@ const char *{S}_digest(void);
  *   cancel    if not NULL and *cancel becomes non-zero, every block stops at its next step
  * Returns 0; 1 for invalid sizes; 2 when cancelled (the states are then partial). */
 int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R} *p_traj,
-    const double *p_shared, const {R} *pm_traj, const double *pm_shared, double settle_tol, {M} *settle,
+    const double *p_shared, const {R} *pm_traj, const double *pm_shared, double settle_tol, {M} *settle{m_args},
     long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist, int n_threads,
     long long block, long long *progress, const volatile int *cancel);
 
@@ -744,9 +775,36 @@ long long {S}_nonfinite(long long n_traj, long long n_comp, const {R} *xa, unsig
 """
 
 
-def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, digest, precision) -> str:
+def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, digest, precision,
+            out_u=()) -> str:
     R, M, _ = PRECISIONS[precision]
     single = precision == "single"
+    n_u = len(out_u)
+    m_args = ", double *m_e2, double *m_tv, double *m_umax, double *m_nf, double *m_uf, double *m_ul" if n_u else ""
+    m_pass = ", m_e2, m_tv, m_umax, m_nf, m_uf, m_ul" if n_u else ""
+    m_init = m_measure = m_check = ""
+    if n_u:
+        m_init = "\n    m_e2[j] = 0.; m_tv[j] = 0.; m_umax[j] = 0.; m_nf[j] = -1.;"
+        # the control of the step's start (its first stage): accumulated before the state is overwritten
+        us = [f"{' ' * 10}const double u_{i} = (double){v};" for i, v in enumerate(out_u)]
+        bits = [f"{' ' * 10}uint64_t b_{i};\n{' ' * 10}memcpy(&b_{i}, &u_{i}, sizeof b_{i});" for i in range(n_u)]
+        bad = " | ".join(f"((b_{i} & exp_mask_u) == exp_mask_u)" for i in range(n_u))
+        e2 = " + ".join(f"u_{i}*u_{i}" for i in range(n_u))
+        tv = " + ".join(f"fabs(u_{i} - m_ul[{i}*n_traj + j])" for i in range(n_u))
+        umax = f"fabs(u_0)" if n_u == 1 else "fmax(" * (n_u - 1) + "fabs(u_0)" + "".join(
+            f", fabs(u_{i}))" for i in range(1, n_u))
+        ind = " " * 10
+        m_measure = "\n".join([f"{' ' * 8}{{", *us, *bits,
+                               f"{ind}const int bad_u = {bad};",
+                               f"{ind}m_e2[j] += {e2};",
+                               f"{ind}m_tv[j] += k > 0 ? {tv} : 0.;",
+                               f"{ind}m_umax[j] = fmax(m_umax[j], {umax});",
+                               f"{ind}m_nf[j] = (bad_u && m_nf[j] < 0.) ? (double)k : m_nf[j];",
+                               *[f"{ind}m_uf[{i}*n_traj + j] = k == 0 ? u_{i} : m_uf[{i}*n_traj + j];"
+                                 for i in range(n_u)],
+                               *[f"{ind}m_ul[{i}*n_traj + j] = u_{i};" for i in range(n_u)],
+                               f"{' ' * 8}}}"]) + "\n"
+        m_check = " || !m_e2 || !m_tv || !m_umax || !m_nf || !m_uf || !m_ul"
     ind3, ind4 = " " * 6, " " * 8
     x_ptrs = "\n".join(f"  {R} *const x_{c} = xa + {c}*n_traj;" for c in range(nxa))
     q_ptrs = "\n".join(f"  const {R} *const q_{k} = p_traj + {k}*n_traj;" for k in range(n_traj_params))
@@ -772,6 +830,7 @@ def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, d
         unused.append("  (void)dt;")
     unused = "\n".join(unused)
     ptrs = "\n".join(x for x in (x_ptrs, q_ptrs, m_ptrs) if x)
+    m_mask = "\n  const uint64_t exp_mask_u = (uint64_t)0x7ff << 52;" if n_u else ""
     if single:
         includes = "#include <limits.h>\n#include <math.h>\n#include <stdint.h>\n#include <string.h>\n"
         cosarg = ("#include <float.h>\n"
@@ -831,10 +890,10 @@ const char *{S}_digest(void)
 /* One block of trajectories [lo, hi) through the whole time loop; returns 1 if cancelled. */
 static int {S}_block(long long lo, long long hi, long long n_traj, long long n_steps, double dt,
     {R} *xa, const {R} *p_traj, const double *p_shared, const {R} *pm_traj, const double *pm_shared,
-    {tol_type} tol2, {M} *settle, long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist,
+    {tol_type} tol2, {M} *settle{m_args}, long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist,
     long long *progress, const volatile int *cancel)
 {{
-{ptrs}
+{ptrs}{m_mask}
   long long j, k, h, h_lo = 0, h_hi = 0, r = 0;
   const long long n_rec = hist_every > 0 ? n_steps / hist_every + 1 : 0;
   const long long tick = 64;
@@ -847,7 +906,7 @@ static int {S}_block(long long lo, long long hi, long long n_traj, long long n_s
   {SU}_LOOP
   for (j = lo; j < hi; ++j) {{
     const {R} n2 = {norm0};
-    settle[j] = n2 < tol2 ? {settle0};
+    settle[j] = n2 < tol2 ? {settle0};{m_init}
   }}
   for (k = 0; ; ++k) {{
     if (h_hi > h_lo && k % hist_every == 0) {{
@@ -874,7 +933,7 @@ static int {S}_block(long long lo, long long hi, long long n_traj, long long n_s
       {SU}_LOOP
       for (j = lo; j < hi; ++j) {{
 {traj}
-{stores}
+{m_measure}{stores}
         {{
           const {R} n2 = {norm1};
           settle[j] = n2 < tol2 ? settle[j] : mark;
@@ -890,7 +949,7 @@ static int {S}_block(long long lo, long long hi, long long n_traj, long long n_s
 }}
 
 int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R} *p_traj,
-    const double *p_shared, const {R} *pm_traj, const double *pm_shared, double settle_tol, {M} *settle,
+    const double *p_shared, const {R} *pm_traj, const double *pm_shared, double settle_tol, {M} *settle{m_args},
     long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist, int n_threads,
     long long block, long long *progress, const volatile int *cancel)
 {{
@@ -898,7 +957,7 @@ int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R}
   int stopped = 0;
   const {tol_type} tol2 = {tol2_init};
   if (n_traj < 0 || n_steps < 0 || block < 1 || n_hist < 0 || (n_hist > 0 && hist_every < 1)) return 1;{size_check}
-  if (!xa || !settle || ({n_traj_params} > 0 && !p_traj) || ({SU}_NP_SHARED > 0 && !p_shared)) return 1;
+  if (!xa || !settle || ({n_traj_params} > 0 && !p_traj) || ({SU}_NP_SHARED > 0 && !p_shared){m_check}) return 1;
   if (({n_traj_model} > 0 && !pm_traj) || ({SU}_NPM_SHARED > 0 && !pm_shared)) return 1;
   if (n_hist > 0 && (!hist_idx || !hist)) return 1;
   n_blocks = (n_traj + block - 1)/block;
@@ -911,7 +970,7 @@ int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R}
   for (b = 0; b < n_blocks; ++b) {{
     const long long lo = b*block;
     const long long hi = lo + block < n_traj ? lo + block : n_traj;
-    if ({S}_block(lo, hi, n_traj, n_steps, dt, xa, p_traj, p_shared, pm_traj, pm_shared, tol2, settle,
+    if ({S}_block(lo, hi, n_traj, n_steps, dt, xa, p_traj, p_shared, pm_traj, pm_shared, tol2, settle{m_pass},
         hist_every, n_hist, hist_idx, hist, progress, cancel)) {{
       {SU}_ATOMIC
       stopped |= 1;

@@ -348,8 +348,9 @@ class Kernel:
             raise StaleKernel(f"{Path(path).name}: the library reports dims {tuple(dims)} and hash "
                               f"{digest_fn().decode()}, expected {want} and {self.src.digest}")
         run = getattr(lib, f"{S}_batch")
-        run.argtypes = [_LL, _LL, ctypes.c_double, _P, _P, _P, _P, _P, ctypes.c_double, _P, _LL, _LL, _P, _P,
-                        ctypes.c_int, _LL, _P, _P]
+        measures = [_P] * 6 if getattr(self.src, "metrics", False) else []     # m_e2 .. m_ul
+        run.argtypes = [_LL, _LL, ctypes.c_double, _P, _P, _P, _P, _P, ctypes.c_double, _P, *measures, _LL, _LL, _P,
+                        _P, ctypes.c_int, _LL, _P, _P]
         run.restype = ctypes.c_int
         bad = getattr(lib, f"{S}_nonfinite")
         bad.argtypes = [_LL, _LL, _P, _P]

@@ -1,0 +1,136 @@
+"""``aftc montecarlo``: every controller over a box of initial states, disturbance scales and plant mismatch."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from aftc_sym import CONTROLLERS, ParameterError
+
+from ._argtypes import finite_float, nonnegative_float, path_with, positive_float, positive_int
+from ._options import add_model_options, spec_from_args
+
+__all__ = ["register", "cmd_montecarlo", "parse_spread"]
+
+
+def parse_spread(text: str) -> dict:
+    """``NAME=REL,NAME=REL`` -> ``{NAME: REL}`` with ``0 <= REL < 1``."""
+    out = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise argparse.ArgumentTypeError(f"expected NAME=REL[,NAME=REL...], got {text!r}")
+        try:
+            rel = finite_float(value)
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentTypeError(f"{name}: {exc}") from None
+        if not 0 <= rel < 1:
+            raise argparse.ArgumentTypeError(f"{name}: the relative spread must be in [0, 1), got {value!r}")
+        if name in out:
+            raise argparse.ArgumentTypeError(f"{name} given twice in {text!r}")
+        out[name] = rel
+    return out
+
+
+def cmd_montecarlo(args) -> int:
+    from aftc_sym._files import check_writable_dir
+
+    from ..montecarlo import Study, format_statistics, run_study, write_results
+    from ._batch import _box
+    from ._files import load_table
+
+    names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
+    if args.controller is not None:
+        raise ParameterError("--controller picks one controller; aftc montecarlo runs several: use --controllers")
+    if args.gain:
+        raise ParameterError("--gain: aftc montecarlo runs every controller with its defaults and the model's "
+                             "options; study one controller's gains with aftc batch --controller NAME --gain ...")
+    if (args.n is None) == (args.x0 is None):
+        raise ParameterError("give one of --n (initial states drawn from --box) or --x0 FILE")
+    spec = spec_from_args(args)
+    cl = spec.build()
+    x0 = None
+    box = None
+    if args.x0 is not None:
+        if args.box is not None:
+            raise ParameterError("--box applies to --n, not to --x0 FILE")
+        _, x0 = load_table(args.x0, columns=list(cl.layout.labels("x")), what="initial-state")
+        n = x0.shape[0]
+    else:
+        n = args.n
+        box = tuple(map(tuple, _box(cl, args.box).tolist()))
+    t_final = cl.plant.horizon if args.t_final is None else args.t_final
+    study = Study(spec, tuple(names), n, box=box, x0=x0, seed=args.seed,
+                  disturbance_scales=tuple(args.disturbance_scale), param_spread=args.param_spread or {},
+                  t_final=t_final, dt=args.dt, precision=args.precision, chunk=args.chunk)
+    study.check()
+    check_writable_dir(args.out / "montecarlo.json", what="--out")
+    t0 = time.perf_counter()
+    data, x0_all, spread, info = run_study(study, threads=args.threads, scheduler=args.scheduler,
+                                           progress=not args.no_progress)
+    doc = write_results(study, data, x0_all, spread, info, args.out, figures=not args.no_figures)
+    total = time.perf_counter() - t0
+    if not args.quiet:
+        print(format_statistics(doc))
+        n_traj = info["trajectories"]
+        steps = int(round(study.t_final / study.dt))
+        print(f"\n{n_traj:,} trajectories ({len(names)} controllers x {len(study.disturbance_scales)} disturbance "
+              f"scales x {n:,}) x {steps:,} RK4 steps in {info['wall_s']:.2f} s ({info['runner']}, "
+              f"{study.precision} precision; kernels {info['kernel_s']:.2f} s, "
+              f"{1e9 * info['kernel_s'] / (n_traj * steps):.1f} ns per trajectory-step); {total:.2f} s with the files")
+        print(f"wrote {args.out}/montecarlo.json, trajectories.npz"
+              + ("" if args.no_figures else ", settle_map.png, histograms.png and success_vs_scale.png"))
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "montecarlo",
+        help="robustness study: every controller over a box of initial states, disturbance scales and plant "
+             "mismatch, on the compiled SIMD batch (optionally on a Dask cluster)",
+        description="Run every controller of the comparison (AFTC and the baselines) from N initial states, at "
+                    "each disturbance scale (the plant's D times the factor), with plant parameters drawn per "
+                    "trajectory around the nominal ones while the controllers keep the nominal model; in the "
+                    "SIMD kernel with per-trajectory metrics computed on the way. Writes DIR/montecarlo.json "
+                    "(success rate, settle-time quantiles, energy, chattering, max |u|, estimates, singular "
+                    "count per controller and scale), DIR/trajectories.npz (every trajectory's initial state, "
+                    "parameters, metrics and final state) and three figures. Success: a finite trajectory whose "
+                    "||x|| stays below 1e-3 from some time to the end.",
+    )
+    add_model_options(p, gain_help="not used by montecarlo: every controller runs with its defaults")
+    p.add_argument("--controllers", default=None, metavar="NAME,...",
+                   help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLERS)})")
+    src = p.add_argument_group("initial states (one of --n or --x0)")
+    src.add_argument("--n", type=positive_int, default=None, metavar="N",
+                     help="draw N initial states uniformly from --box (default: --x0)")
+    src.add_argument("--box", type=finite_float, nargs="+", default=None, metavar="LO HI",
+                     help="LO HI for every state, or one pair per state (default: the model's, hps -3 3)")
+    src.add_argument("--x0", type=path_with(".npy", ".csv"), default=None, metavar="FILE",
+                     help="initial states from a file instead, one row per trajectory (default: --n)")
+    src.add_argument("--seed", type=int, default=0, metavar="S",
+                     help="seed of every draw; chunk c draws from (S, c) (default: %(default)s)")
+    p.add_argument("--disturbance-scale", type=nonnegative_float, nargs="+", default=[1.0], metavar="D",
+                   help="multiply the plant's disturbance by each factor, one study each (default: 1)")
+    p.add_argument("--param-spread", type=parse_spread, default=None, metavar="NAME=REL,...",
+                   help="draw each named plant parameter per trajectory uniformly in nominal * (1 +- REL), the "
+                        "controllers keeping the nominal model, e.g. h=0.2,b=0.1 (default: none)")
+    p.add_argument("--t-final", type=positive_float, default=None, metavar="T",
+                   help="horizon in s (default: the model's, hps 10)")
+    p.add_argument("--dt", type=positive_float, default=1e-3, metavar="DT", help="RK4 step (default: %(default)s)")
+    p.add_argument("--precision", choices=("double", "single"), default="double",
+                   help="precision of the SIMD kernel; single runs twice the lanes per vector (default: %(default)s)")
+    p.add_argument("--threads", type=positive_int, default=None, metavar="K",
+                   help="OpenMP threads per chunk here (default: all CPUs available)")
+    p.add_argument("--chunk", type=positive_int, default=4096, metavar="K",
+                   help="trajectories per chunk, a multiple of 16; the result depends on it (through the draws) "
+                        "but not on threads or workers (default: %(default)s)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the chunks on a dask.distributed cluster, e.g. tcp://10.0.0.5:8786 (default: here)")
+    p.add_argument("--out", type=Path, default="out/montecarlo", metavar="DIR",
+                   help="output folder, created if missing (default: %(default)s)")
+    p.add_argument("--no-figures", action="store_true", help="write the JSON and the npz only")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no table on the terminal")
+    p.set_defaults(func=cmd_montecarlo)

@@ -1,0 +1,15 @@
+"""Robustness studies on the compiled batch: ``aftc montecarlo``.
+
+Every controller of :data:`aftc_sym.CONTROLLERS` at every disturbance scale,
+from initial states over a box and plant parameters drawn around the nominal
+ones, in the SIMD kernel with per-trajectory metrics computed on the way
+(no trajectory is stored), chunk by chunk here or on a ``dask.distributed``
+cluster, with the same result either way.
+"""
+
+from ._report import FILES, format_statistics, statistics, write_results
+from ._run import assemble, run_study
+from ._study import PRECISIONS, Study, Task, run_task
+
+__all__ = ["FILES", "PRECISIONS", "Study", "Task", "assemble", "format_statistics", "run_study", "run_task",
+           "statistics", "write_results"]

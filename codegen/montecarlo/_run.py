@@ -1,0 +1,103 @@
+"""Running a study: chunk by chunk in this process, or on a ``dask.distributed`` cluster.
+
+Both runners compute the same tasks (:meth:`Study.tasks`) and put the results
+in the same order, so a study gives the same numbers, bit for bit, on one
+thread, on every core, and on a cluster. On a cluster each worker builds or
+loads the compiled kernel itself (cached by hash), and a worker that dies
+holding a chunk costs nothing but time: the scheduler runs the chunk again
+elsewhere, from the same seed. Dask is imported only when a scheduler is given.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .._progress import progress_bar
+from ._study import Study, run_task
+
+__all__ = ["run_study", "assemble"]
+
+
+def assemble(study: Study, results: list) -> dict:
+    """Per-trajectory arrays of every (controller, scale), from the task results in any order.
+
+    Returns ``{"x0": (N, 2n), "params": {name: (N,)}, "<quantity>": (C, S, N[, k])}``.
+    """
+    ci = {c: i for i, c in enumerate(study.controllers)}
+    si = {s: i for i, s in enumerate(study.disturbance_scales)}
+    C, S, N = len(ci), len(si), study.n
+    # the estimates: as many columns as the controller with the most; NaN for a controller with fewer (none)
+    nb = max((np.asarray(r["b_hat_final"]).shape[1] for r in results), default=0)
+    out = {"b_hat_final": np.full((C, S, N, nb), np.nan)}
+    for r in results:
+        rows = study.chunk_rows(r["chunk"])
+        i, j = ci[r["controller"]], si[r["scale"]]
+        for key in ("settle_time", "finite", "energy", "chatter", "u_max", "nonfinite_at", "x_final"):
+            v = np.asarray(r[key])
+            if key not in out:
+                out[key] = np.full((C, S, N) + v.shape[1:], np.nan if v.dtype.kind == "f" else False, dtype=v.dtype)
+            out[key][i, j, rows] = v
+        b = np.asarray(r["b_hat_final"])
+        out["b_hat_final"][i, j, rows, :b.shape[1]] = b
+    return out
+
+
+def _draws(study: Study, cl) -> tuple:
+    x0, spread = [], {k: [] for k in sorted(study.param_spread)}
+    for c in range(study.n_chunks):
+        xc, sc = study.draws(c, cl)
+        x0.append(xc)
+        for k, v in sc.items():
+            spread[k].append(v)
+    return np.vstack(x0), {k: np.concatenate(v) for k, v in spread.items()}
+
+
+def run_study(study: Study, *, threads: int | None = None, scheduler: str | None = None, progress: bool = True,
+              dask_client=None) -> tuple:
+    """Run every task; returns ``(assembled arrays, x0, spread values, info)``.
+
+    ``scheduler`` is the address of a ``dask.distributed`` scheduler (or
+    ``dask_client`` a connected ``Client``); without either, the chunks run
+    here one after the other, each on ``threads`` OpenMP threads.
+    """
+    cl = study.check()
+    tasks = study.tasks()
+    total = sum(t.rows for t in tasks)
+    bar = progress_bar(total, enabled=progress, desc="montecarlo", unit="traj")
+    t0 = time.perf_counter()
+    results = []
+    kernel_s = 0.0
+    try:
+        if scheduler is None and dask_client is None:
+            for t in tasks:
+                r = run_task(t, threads=threads)
+                kernel_s += r["wall_s"]
+                results.append(r)
+                bar.update(t.rows)
+            where = "local"
+        else:
+            from distributed import Client, as_completed
+
+            client = dask_client if dask_client is not None else Client(scheduler)
+            try:
+                # pure=False: a chunk is run again (not taken from a dead worker's memory) when its worker dies;
+                # retries only for errors raised by the task itself, the scheduler reschedules lost ones
+                futures = client.map(run_task, tasks, pure=False, retries=2)
+                for fut in as_completed(futures):
+                    r = fut.result()
+                    kernel_s += r["wall_s"]
+                    results.append(r)
+                    bar.update(study.chunk_rows(r["chunk"]).stop - study.chunk_rows(r["chunk"]).start)
+                where = f"dask {client.scheduler.address}"
+            finally:
+                if dask_client is None:
+                    client.close()
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t0
+    data = assemble(study, results)
+    x0, spread = _draws(study, cl)
+    info = {"wall_s": wall, "kernel_s": kernel_s, "tasks": len(tasks), "runner": where, "trajectories": total}
+    return data, x0, spread, info
