@@ -131,6 +131,9 @@ def arm2() -> Plant:
         units=("rad", "rad/s", "N m"),
         box=((-1.5, 1.5), (-1.5, 1.5), (-1.0, 1.0), (-1.0, 1.0)),
         horizon=5.0,
+        # masses, lengths and inertias > 0; viscous friction >= 0
+        bounds={**{k: (0, None) for k in ("m1", "m2", "l1", "l2", "lc1", "lc2", "i1", "i2")},
+                "fv1": (0, None, False), "fv2": (0, None, False)},
     )
 
 

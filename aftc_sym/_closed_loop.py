@@ -40,6 +40,7 @@ def _overrides(plant: Plant, what: str, values) -> dict:
             raise ParameterError(f"unknown {what} parameter {k!r} for plant {plant.name!r}; known: "
                                  f"{list(plant.params)}")
         out[k] = check_finite_scalar(f"{what} parameter {k}", v)
+        plant.check_values(k, out[k], what=f"{what} parameter")
     return out
 
 

@@ -79,6 +79,12 @@ class Plant:
         (``2n`` pairs). Default ``(-3, 3)``.
     horizon : float
         The default simulated time in s of checks and studies (default 10).
+    bounds : mapping of str to tuple, optional
+        Physical ranges of parameters: ``{name: (lo, hi)}`` for ``lo < value <
+        hi`` (``None`` for no bound), or ``(lo, hi, False)`` to include the
+        ends (``{"m": (0, None), "c": (0, None, False)}``: a mass > 0, a
+        friction >= 0). A value outside is refused wherever parameters are
+        set (``--param``, ``--model-param``, per-trajectory tables).
 
     Examples
     --------
@@ -99,6 +105,7 @@ class Plant:
     units: tuple = ("", "", "")
     box: tuple = (-3.0, 3.0)
     horizon: float = 10.0
+    bounds: Mapping = field(default_factory=dict)
     _sym: dict = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -127,6 +134,17 @@ class Plant:
         object.__setattr__(self, "units", units)
         object.__setattr__(self, "box", _box(self.box, 2 * self.n))
         object.__setattr__(self, "horizon", check_finite_scalar("horizon", self.horizon, low=0))
+        bounds = {}
+        for k, b in dict(self.bounds or {}).items():
+            if k not in params:
+                raise ParameterError(f"bounds name an unknown parameter {k!r}; parameters: {list(params)}")
+            if not isinstance(b, (tuple, list)) or len(b) not in (2, 3):
+                raise ParameterError(f"bounds[{k!r}] must be (lo, hi) or (lo, hi, open), got {b!r}")
+            lo, hi = (None if v is None else float(v) for v in b[:2])
+            bounds[k] = (lo, hi, bool(b[2]) if len(b) == 3 else True)
+        object.__setattr__(self, "bounds", bounds)
+        for k, v in params.items():
+            self.check_values(k, v, what="nominal parameter")
         # Build the expressions once, on fixed symbols, and check their shapes.
         x1 = ca.SX.sym("x1", self.n)
         x2 = ca.SX.sym("x2", self.n)
@@ -160,13 +178,44 @@ class Plant:
         return np.array(list(self.params.values()), dtype=float)
 
     def param_vector(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
-        """Nominal parameters with ``overrides`` applied; unknown names are an error."""
+        """Nominal parameters with ``overrides`` applied; unknown names and values out of bounds are errors."""
         p = dict(self.params)
         for k, v in (overrides or {}).items():
             if k not in p:
                 raise ParameterError(f"unknown parameter {k!r} for plant {self.name!r}; known: {list(p)}")
             p[k] = check_finite_scalar(f"parameter {k}", v)
+            self.check_values(k, p[k])
         return np.array(list(p.values()), dtype=float)
+
+    def check_values(self, name: str, values, *, what: str = "parameter") -> None:
+        """Refuse values of parameter ``name`` (a number or an array) outside its :attr:`bounds`.
+
+        Examples
+        --------
+        >>> pendulum().check_values("m", [0.5, 1.0])
+        >>> pendulum().check_values("m", -1.0)
+        Traceback (most recent call last):
+        ...
+        aftc_sym._errors.ParameterError: plant 'pendulum': parameter m must be > 0, got -1.0
+        """
+        b = self.bounds.get(name)
+        if b is None:
+            return
+        lo, hi, open_ = b
+        v = np.asarray(values, dtype=float)
+        bad = np.zeros(v.shape, dtype=bool)
+        if lo is not None:
+            bad |= (v <= lo) if open_ else (v < lo)
+        if hi is not None:
+            bad |= (v >= hi) if open_ else (v > hi)
+        if bad.any():
+            rng = (f"> {lo:g}" if open_ else f">= {lo:g}") if hi is None else \
+                (f"< {hi:g}" if open_ else f"<= {hi:g}") if lo is None else \
+                (f"in ({lo:g}, {hi:g})" if open_ else f"in [{lo:g}, {hi:g}]")
+            got = v[bad].ravel()
+            where = "" if v.ndim == 0 else f" (rows {np.nonzero(bad.ravel())[0][:10].tolist()})"
+            raise ParameterError(f"plant {self.name!r}: {what} {name} must be {rng}, got "
+                                 f"{float(got[0])!r}{where}")
 
     def expressions(self, x1, x2, t, p):
         """``(F, G, D)`` substituted at the given (symbolic) arguments."""
@@ -248,6 +297,7 @@ def pendulum() -> Plant:
         d_bound=(0.3, 0.1),
         description="damped pendulum with input gain 1/(m l^2)",
         units=("rad", "rad/s", "N m"),
+        bounds={"l": (0, None), "m": (0, None), "c": (0, None, False)},
     )
 
 

@@ -198,3 +198,42 @@ def test_validation_does_not_modify_valid_gains_silently():
     assert law.surface.k1[0] == 123.0 and law.eta[0] == 0.001 and law.rho == 1e-9
     assert law.kappa.tolist() == [7.0, 1e-6]
     assert re.fullmatch(r"0\.947368421052631\d*", repr(float(law.surface.alpha2[0])))
+
+
+def test_physical_parameter_bounds():
+    """A mass, length or inertia must be > 0 and a friction >= 0, wherever parameters are set."""
+    import numpy as np
+
+    import aftc_sym as A
+
+    for call, msg in [
+        (lambda: A.build_model("arm2", plant_params={"m1": -1.0}), "plant parameter m1 must be > 0, got -1.0"),
+        (lambda: A.build_model("arm2", model_params={"lc2": 0.0}), "model parameter lc2 must be > 0"),
+        (lambda: A.build_model("arm2", plant_params={"fv1": -0.1}), "fv1 must be >= 0"),
+        (lambda: A.simulate(A.load_model("pendulum"), t_final=0.01, dt=1e-3, params={"l": 0.0}), "l must be > 0"),
+        (lambda: A.Plant(name="p", n=1, params={"m": -1.0}, f=lambda *a: 0, g=lambda *a: 1, d=lambda *a: 0,
+                         bounds={"m": (0, None)}), "nominal parameter m must be > 0"),
+        (lambda: A.Plant(name="p", n=1, params={"m": 1.0}, f=lambda *a: 0, g=lambda *a: 1, d=lambda *a: 0,
+                         bounds={"mass": (0, None)}), "unknown parameter 'mass'"),
+    ]:
+        with pytest.raises(A.ParameterError, match=re.escape(msg)):
+            call()
+    assert A.build_model("arm2", plant_params={"fv1": 0.0, "m1": 1.3}).p_plant[0] == 1.3    # the ends as stated
+    from codegen.simd import SimdBatch
+
+    with pytest.raises(A.ParameterError, match=re.escape("plant parameter m must be > 0, got -1.0 (rows [1])")):
+        SimdBatch(A.load_model("pendulum"), portable=True).batch(np.zeros((3, 2)), t_final=0.01, dt=1e-3,
+                                                                  params={"m": np.array([1.0, -1.0, 2.0])},
+                                                                  progress=False)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["codegen", "--out", "x", "--all", "--reference", "sine"], "--reference: --all takes each model"),
+    (["embedded", "--eta", "3"], "--eta: without --model every model folder"),
+    (["memcheck", "--controller", "smc"], "--controller: without --model every model folder"),
+])
+def test_model_options_need_a_model(argv, message, capsys):
+    from codegen.cli import main
+
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err

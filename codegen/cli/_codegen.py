@@ -15,7 +15,7 @@ from pathlib import Path
 
 from aftc_sym import EXIT_FAILED, ParameterError
 
-from ._options import add_model_options, spec_from_args
+from ._options import add_model_options, reject_model_options, spec_from_args
 
 __all__ = ["register", "cmd_codegen"]
 
@@ -35,9 +35,11 @@ def cmd_codegen(args) -> int:
     """Generate (``--out``) or check (``--check``); return the exit code."""
     from .._generation import MANIFEST_NAME, check_generated, generate
 
-    if args.all and (args.name is not None or args.model != "hps" or
-                     any(getattr(args, k) is not None for k in vars(args) if k.startswith("ctl_"))):
-        raise ParameterError("--all takes each model from its folder's manifest; give no model options with it")
+    if args.all:
+        if args.model != "hps":
+            raise ParameterError("--all takes each model from its folder's manifest; give no --model with it")
+        reject_model_options(args, "--all takes each model from its folder's manifest; give no model options "
+                                   "with it")
     if args.check is not None:
         root = Path(args.check)
         failed = 0

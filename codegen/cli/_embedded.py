@@ -15,7 +15,7 @@ from pathlib import Path
 from aftc_sym import EXIT_FAILED, EXIT_TOOL
 
 from ._argtypes import path_with, positive_float, positive_int
-from ._options import add_model_options, spec_from_args
+from ._options import add_model_options, reject_model_options, spec_from_args
 
 __all__ = ["register", "cmd_embedded", "cmd_memcheck"]
 
@@ -28,6 +28,8 @@ def cmd_embedded(args) -> int:
 
     root = Path(args.generated)
     if args.model is None:
+        reject_model_options(args, "without --model every model folder is checked as its manifest says; give "
+                                   "--model with them")
         folders = model_folders(root)
         if not folders:
             from aftc_sym import ParameterError
@@ -98,6 +100,8 @@ def cmd_memcheck(args) -> int:
 
     root = Path(args.generated)
     if args.model is None:
+        reject_model_options(args, "without --model every model folder is checked as its manifest says; give "
+                                   "--model with them")
         folders = model_folders(root)
         if not folders:
             from aftc_sym import ParameterError

@@ -19,7 +19,7 @@ from aftc_sym import CONTROLLERS, MODELS, REFERENCES, REGRESSORS, SWITCHES, Mode
 from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int
 
 __all__ = ["add_model_options", "add_reference_options", "add_sampled_options", "sampled_from_args", "spec_from_args",
-           "closed_loop_from_args", "CONTROLLER_OPTIONS"]
+           "closed_loop_from_args", "CONTROLLER_OPTIONS", "model_options_given", "reject_model_options"]
 
 #: option name -> (argparse kwargs, help); nargs="+" options take one value or one per axis/regressor
 CONTROLLER_OPTIONS = {
@@ -146,6 +146,22 @@ def _reference(args):
             raise ParameterError(f"--ref-param {k} given twice ({params[k]} and {v})")
         params[k] = v
     return {"kind": kind, "params": params}
+
+
+def model_options_given(args) -> list:
+    """The model options given on the command line besides ``--model`` (``["--eta", "--reference"]``)."""
+    given = [f"--{k[4:].replace('_', '-')}" for k, v in vars(args).items() if k.startswith("ctl_") and v is not None]
+    for key in ("name", "controller", "gain", "param", "model_param", "reference", "ref_param"):
+        if getattr(args, key, None) not in (None, [], ()):
+            given.append("--" + key.replace("_", "-"))
+    return given
+
+
+def reject_model_options(args, why: str) -> None:
+    """A clear error where a command takes its models from elsewhere (manifests) but got model options."""
+    given = model_options_given(args)
+    if given:
+        raise ParameterError(f"{', '.join(given)}: {why}")
 
 
 def spec_from_args(args) -> ModelSpec:

@@ -377,6 +377,9 @@ class SimdBatch:
         pm = self._params("model", cl.p_model, model_params, n_traj)
         for name, arr in (("x0", x0), ("params", pp), ("model_params", pm)):
             self._check_values(name, arr, real is np.float32)
+        for what, arr in (("plant parameter", pp), ("model parameter", pm)):
+            for i, nm in enumerate(cl.param_names):
+                cl.plant.check_values(nm, arr[..., i], what=what)
         if threads is None:
             threads = available_cpus()
         if isinstance(threads, bool) or int(threads) != threads or threads < 1:
