@@ -19,7 +19,6 @@ address the paper's claims directly:
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -30,7 +29,7 @@ from ._baselines import CONTROLLERS
 from ._closed_loop import ClosedLoop
 from ._errors import ModelTypeError, ParameterError
 from ._files import atomic_write, check_writable_dir
-from ._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, settle_time, trajectory_metrics
+from ._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, settle_time, trajectory_metrics
 from ._simulate import METHODS, simulate
 from ._validate import as_vector, check_finite_scalar
 
@@ -63,12 +62,7 @@ def _envelope(t, y, window: float):
 
 def _num(v):
     """JSON value of a number: None for NaN, "inf"/"-inf" for infinities."""
-    v = float(v)
-    if math.isnan(v):
-        return None
-    if math.isinf(v):
-        return "inf" if v > 0 else "-inf"
-    return v
+    return _json_number(float(v))
 
 
 def _vec(v):
@@ -299,6 +293,14 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
             title += f"\n{what}: " + ", ".join(f"{k} = {v:g}" for k, v in changed.items()) + " (nominal: " + \
                 ", ".join(f"{nominal[k]:g}" for k in changed) + ")"
 
+    def finish(fig, axes, path):
+        axes[0].legend(ncol=4, fontsize=8, loc="upper right")
+        axes[0].set_title(title, fontsize=9)
+        for ax in axes:
+            ax.grid(alpha=0.3)
+        fig.tight_layout()
+        _save(fig, path)
+
     def each(ax, fn, envelope=False):
         for name, tr in runs.items():
             y = fn(tr)
@@ -320,12 +322,7 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
     axes[2].axhline(SETTLE_TOL, color="k", lw=0.6, ls=":")
     axes[2].set_ylabel(f"||x||, max over {_ENVELOPE_S * 1e3:g} ms (log)")
     axes[2].set_xlabel("t (s)")
-    axes[0].legend(ncol=4, fontsize=8, loc="upper right")
-    axes[0].set_title(title, fontsize=9)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    _save(fig, out_dir / "comparison_states.png")
+    finish(fig, axes, out_dir / "comparison_states.png")
 
     # control: the whole run, the first second where the controllers differ most, and the last 20 ms where the
     # switching term shows (the chattering band of each law)
@@ -344,12 +341,7 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
                         label=name, drawstyle="steps-post" if what == "last 20 ms" else "default")
         ax.set_ylabel(f"{ulab}, {what}")
     axes[2].set_xlabel("t (s)")
-    axes[0].legend(ncol=4, fontsize=8, loc="upper right")
-    axes[0].set_title(title, fontsize=9)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    _save(fig, out_dir / "comparison_control.png")
+    finish(fig, axes, out_dir / "comparison_control.png")
 
     # sliding variables (each controller's own s: their definitions differ), and the adaptive estimates beside
     # the fixed bounds of aftc_fixed
