@@ -38,7 +38,7 @@ from ._simulate import METHODS, IntegrationError, SignLawNotSupported, simulate
 from ._surface import NTSMSurface
 from ._trajectory import Trajectory, first_time_below
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 __all__ = [
     "AftcError",
