@@ -47,6 +47,7 @@ from ._errors import ParameterError
 from ._layout import Block, axis_names
 from ._law import REGRESSORS, AFTCLaw
 from ._power import signed_power
+from ._surface import GAIN_NAMES as SURFACE_GAINS
 from ._validate import ModelTypeError, _fmt, as_vector, check_finite_scalar, check_int, check_nonnegative, \
     check_positive
 
@@ -353,7 +354,7 @@ class FixedBoundAFTC(AFTCLaw):
         return g
 
     def gain_bounds(self) -> dict:
-        out = {k: (0.0, True) for k in ("k1", "k2", "k3", "k4", "eta", "rho")}
+        out = {k: (0.0, True) for k in (*SURFACE_GAINS, "eta", "rho")}
         out["bounds"] = (0.0, False)
         return out
 
@@ -380,7 +381,7 @@ class FixedBoundAFTC(AFTCLaw):
         return super().control(replace(ci, xc=frozen))
 
     def state_rate(self, ci: ControlInputs, s) -> dict:
-        return {"z": self.surface.equivalent_term(ci.e1, ci.e2, {k: ci.gains[k] for k in ("k1", "k2", "k3", "k4")})}
+        return {"z": self.surface.equivalent_term(ci.e1, ci.e2, {k: ci.gains[k] for k in SURFACE_GAINS})}
 
     def describe(self) -> str:
         law = "sign law" if self.switch == "sign" else f"boundary layer rho = {self.rho:g}"

@@ -229,8 +229,7 @@ class ClosedLoop:
             kept = {k: v for k, v in (self.spec.options if self.spec is not None else {}).items()
                     if k in ctrl.option_names}
             return self._derive({"controller": controller, "options": kept}, controller=ctrl)
-        out = replace(self, controller=controller, spec=None, **({"name": None} if self._default_name else {}))
-        return out
+        return replace(self, controller=controller, spec=None, **({"name": None} if self._default_name else {}))
 
     def with_disturbance_scale(self) -> "ClosedLoop":
         """The same loop with one more plant parameter, ``d_scale`` (default 1), multiplying the disturbance.

@@ -10,14 +10,13 @@ from ._options import add_model_options, spec_from_args
 __all__ = ["register", "cmd_compare", "split_gains"]
 
 
-def split_gains(items, names) -> dict:
+def split_gains(items, names, base) -> dict:
     """``--gain [CONTROLLER.]NAME=V`` -> ``{controller: {NAME: V}}``.
 
     A name with a controller prefix goes to that controller; without one, to
-    every controller of ``names`` that has the option (an error when none has).
+    every controller of ``names`` that has the option (an error when none has),
+    as each is built for the compared closed loop ``base``.
     """
-    from aftc_sym import load_model
-
     out = {n: {} for n in names}
     probe = None
     for key, value in items or []:
@@ -28,9 +27,8 @@ def split_gains(items, names) -> dict:
                                      f"({', '.join(names)})")
             targets = [ctrl]
         else:
-            if probe is None:           # option names of every controller, built once for a plant of n = 1
-                cl = load_model("hps")
-                probe = {n: set(cl.with_controller(n).controller.option_names) for n in names}
+            if probe is None:           # option names of every controller, built once
+                probe = {n: set(base.with_controller(n).controller.option_names) for n in names}
             targets = [n for n in names if opt in probe[n]]
             if not targets:
                 raise ParameterError(f"--gain {key}: no compared controller has an option {opt!r}; prefix it with "
@@ -51,9 +49,9 @@ def cmd_compare(args) -> int:
             raise ParameterError(f"--controllers: unknown controller {n!r}; known: {', '.join(CONTROLLERS)}")
     if args.controller is not None:
         raise ParameterError("--controller picks one controller; aftc compare runs several: use --controllers")
-    gains = split_gains(args.gain, names)
-    args.gain = None                     # the model's own options only: --gain went to the controllers
+    items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
     base = spec_from_args(args).build()
+    gains = split_gains(items, names, base)
     data = compare(base, controllers=names, gains=gains, x0=args.x0, t_final=args.t_final, dt=args.dt,
                    method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)
     if not args.quiet:

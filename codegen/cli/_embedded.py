@@ -20,24 +20,29 @@ from ._options import add_model_options, reject_model_options, spec_from_args
 __all__ = ["register", "cmd_embedded", "cmd_memcheck"]
 
 
+def _models(args) -> list:
+    """``[(closed loop, its folder)]``: the one model of the options, or every folder under --generated."""
+    from .._generation import model_folders, spec_of_folder
+
+    root = Path(args.generated)
+    if args.model is not None:
+        cl = spec_from_args(args).build()
+        return [(cl, root / cl.name)]
+    reject_model_options(args, "without --model every model folder is checked as its manifest says; give "
+                               "--model with them")
+    folders = model_folders(root)
+    if not folders:
+        from aftc_sym import ParameterError
+        raise ParameterError(f"{root} holds no model folders; run `aftc codegen` first or give --generated")
+    return [(spec_of_folder(f).build(), f) for f in folders]
+
+
 def cmd_embedded(args) -> int:
     import sys
 
-    from .._generation import model_folders, spec_of_folder
     from ..embedded import ToolNotFound, check_embedded, write_report
 
-    root = Path(args.generated)
-    if args.model is None:
-        reject_model_options(args, "without --model every model folder is checked as its manifest says; give "
-                                   "--model with them")
-        folders = model_folders(root)
-        if not folders:
-            from aftc_sym import ParameterError
-            raise ParameterError(f"{root} holds no model folders; run `aftc codegen` first or give --generated")
-        models = [(spec_of_folder(f).build(), f) for f in folders]
-    else:
-        cl = spec_from_args(args).build()
-        models = [(cl, root / cl.name)]
+    models = _models(args)
     build_root = Path(args.build_dir)
     reports = []
     try:
@@ -95,21 +100,9 @@ def cmd_memcheck(args) -> int:
 
     from aftc_sym._files import atomic_write
 
-    from .._generation import model_folders, spec_of_folder
     from ..embedded._memcheck import memcheck
 
-    root = Path(args.generated)
-    if args.model is None:
-        reject_model_options(args, "without --model every model folder is checked as its manifest says; give "
-                                   "--model with them")
-        folders = model_folders(root)
-        if not folders:
-            from aftc_sym import ParameterError
-            raise ParameterError(f"{root} holds no model folders; run `aftc codegen` first or give --generated")
-        models = [(spec_of_folder(f).build(), f) for f in folders]
-    else:
-        cl = spec_from_args(args).build()
-        models = [(cl, root / cl.name)]
+    models = _models(args)
     reports = []
     for cl, folder in models:
         with tempfile.TemporaryDirectory(prefix="aftc-memcheck-") as tmp:

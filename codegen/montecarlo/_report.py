@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aftc_sym._compare import _COLORS    # one colour per controller in every figure
 from aftc_sym._files import atomic_write
 from aftc_sym._metrics import SINGULAR_U
 
@@ -17,8 +18,6 @@ __all__ = ["statistics", "write_results", "FILES"]
 
 FILES = ("montecarlo.json", "trajectories.npz", "settle_map.png", "histograms.png", "success_vs_scale.png")
 
-_COLORS = {"aftc": "#1f77b4", "aftc_fixed": "#17becf", "smc": "#ff7f0e", "tsm": "#d62728", "ftsm": "#9467bd",
-           "ntsm": "#2ca02c", "lqr": "#7f7f7f"}
 
 
 def _num(v):

@@ -23,7 +23,9 @@ __all__ = ["run_study", "assemble"]
 def assemble(study: Study, results: list) -> dict:
     """Per-trajectory arrays of every (controller, scale), from the task results in any order.
 
-    Returns ``{"x0": (N, 2n), "params": {name: (N,)}, "<quantity>": (C, S, N[, k])}``.
+    Returns ``{"<quantity>": (C, S, N[, k])}`` (controllers, scales, trajectories): settle time, finite,
+    energy, chatter, u_max, nonfinite_at, x_final and b_hat_final (NaN columns for a controller with fewer
+    estimates than the most).
     """
     ci = {c: i for i, c in enumerate(study.controllers)}
     si = {s: i for i, s in enumerate(study.disturbance_scales)}

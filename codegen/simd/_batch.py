@@ -180,6 +180,7 @@ class SimdBatch:
             if not m or m.group(1) != src.digest:
                 raise StaleKernel(f"{source_file} was generated for hash {m.group(1) if m else '?'}, but the model "
                                   f"and options give {src.digest}; regenerate it (aftc codegen)")
+        self._output = None            # the control's Function, for the last sample of measured runs
         self._key = (src.varying, src.varying_model, src.tied, self.metrics)
         self._kernels = {self._key: Kernel(src, source_file=source_file, **self._opts)}
 
@@ -300,7 +301,9 @@ class SimdBatch:
         xa_n = np.array(final, dtype=np.float64)                   # (N, nxa)
         PP = np.broadcast_to(pp, (n_traj, pp.shape[-1])) if pp.ndim == 1 else pp
         PM = np.broadcast_to(pm, (n_traj, pm.shape[-1])) if pm.ndim == 1 else pm
-        out = cl.output_function().map(n_traj)
+        if self._output is None:       # built once per batch object, not once per call (chunked studies)
+            self._output = cl.output_function()
+        out = self._output.map(n_traj)
         with np.errstate(all="ignore"):
             u_n = np.asarray(out(t_final, ca.DM(xa_n.T), ca.DM(np.ascontiguousarray(PP.T)),
                                  ca.DM(np.ascontiguousarray(PM.T)))[0]).T.reshape(n_traj, cl.n)
