@@ -26,7 +26,9 @@ from ._files import atomic_write
 from ._law import AFTCLaw, REGRESSORS
 from ._layout import Block, StateLayout
 from ._lyapunov import LyapunovEstimate, largest_lyapunov_exponent, lyapunov_spectrum, open_loop_trajectory
-from ._metrics import METRICS, REACH_TOL, SETTLE_TOL, SINGULAR_U, trajectory_metrics
+from ._metrics import (METRICS, REACH_TOL, SETTLE_DWELL, SETTLE_TOL, SINGULAR_U, check_settle_tol, default_dwell,
+                       describe_settle_tol, resolve_settle_tol, settle_verdicts, trajectory_metrics,
+                       verdicts_from_entries)
 from ._models import MODELS, ModelSpec, build_model, load_model, paper_closed_loop, paper_law, parse_model, register_model
 from ._pycontrol import closed_loop_system, controller_system, plant_system
 from ._plants import PLANTS, Plant, hps, pendulum
@@ -101,7 +103,14 @@ __all__ = [
     "reproduce",
     "safe_norm",
     "SetPoint",
+    "SETTLE_DWELL",
     "SETTLE_TOL",
+    "settle_verdicts",
+    "verdicts_from_entries",
+    "check_settle_tol",
+    "default_dwell",
+    "describe_settle_tol",
+    "resolve_settle_tol",
     "signed_power",
     "SignLawNotSupported",
     "simulate",

@@ -9,9 +9,19 @@ its ``u_max`` is infinite.
 
 Definitions (``||.||`` is the Euclidean norm over the components):
 
-* ``settle_time``: the first grid time after which ``||x|| < tol`` holds to
-  the end (:data:`SETTLE_TOL` = 1e-3, as ``summary.json``); NaN if it does not
-  hold at the end.
+* ``settle_time``: the first grid time ``t_s`` after which the state stays
+  below the settle tolerance to the end, provided it stays there for at least
+  the minimum dwell (``t_end - t_s >= dwell``); NaN otherwise. The tolerance is
+  one number ``TOL`` (``||x|| < TOL``, :data:`SETTLE_TOL` = 1e-3 by default) or
+  two, ``(TOL1, TOL2)`` (``||x1|| < TOL1`` and ``||x2|| < TOL2``: positions and
+  rates in their own units); the dwell defaults to :data:`SETTLE_DWELL` s or
+  :data:`SETTLE_DWELL_FRACTION` of the horizon, whichever is smaller
+  (:func:`default_dwell`). A trajectory below the tolerance at the end but for
+  less than the dwell is *late*: not settled.
+* ``marginal`` (:func:`settle_verdicts`): the settled verdict changes when the
+  tolerance is halved or doubled (:data:`MARGINAL_FACTORS`): the verdict then
+  says more about the tolerance than about the loop (the sign law keeps the
+  state in a band of width ~ gain * dt, which may sit on the tolerance).
 * ``reach_time``: the same for ``||s||`` and :data:`REACH_TOL` = 1e-2.
 * ``iae``, ``ise``: trapezoid integrals of ``||x1||_1 = sum |x1_i|`` and of
   ``||x1||^2``.
@@ -31,11 +41,19 @@ import numpy as np
 
 from ._errors import ParameterError
 
-__all__ = ["SETTLE_TOL", "REACH_TOL", "SINGULAR_U", "METRICS", "settle_time", "reach_time", "iae", "ise", "energy",
-           "u_max", "chatter", "singular", "nonfinite_at", "time_below", "trajectory_metrics"]
+__all__ = ["SETTLE_TOL", "SETTLE_DWELL", "SETTLE_DWELL_FRACTION", "MARGINAL_FACTORS", "REACH_TOL", "SINGULAR_U", "METRICS", "settle_time", "reach_time", "iae", "ise", "energy",
+           "u_max", "chatter", "singular", "nonfinite_at", "time_below", "trajectory_metrics",
+           "check_settle_tol", "default_dwell", "settle_ratio", "settle_entries", "settle_verdicts",
+           "verdicts_from_entries", "settle_weights", "describe_settle_tol", "resolve_settle_tol", "check_dwell"]
 
 #: ``||x||`` threshold of the settle time.
 SETTLE_TOL = 1e-3
+#: Longest minimum dwell below the tolerance of a settled trajectory, in s.
+SETTLE_DWELL = 0.5
+#: The minimum dwell as a fraction of the horizon, where that is shorter than :data:`SETTLE_DWELL`.
+SETTLE_DWELL_FRACTION = 0.1
+#: A trajectory is marginal when its verdict at ``tol * f`` differs from the one at ``tol`` for one of these f.
+MARGINAL_FACTORS = (0.5, 2.0)
 #: ``||s||`` threshold of the reach time (the sign law keeps ``s`` in a band of width ~ gain * dt).
 REACH_TOL = 1e-2
 #: ``|u|`` above this counts as a singular control (the paper's example needs |u| < 40).
@@ -85,17 +103,190 @@ def time_below(t, signal, tol: float):
     return out if out.ndim else float(out)
 
 
-def settle_time(t, x, tol: float = SETTLE_TOL):
-    """First time after which ``||x|| < tol`` to the end (``x``: ``(..., N, 2n)``).
+def check_settle_tol(tol, *, name: str = "settle_tol") -> tuple:
+    """The settle tolerance as a tuple: ``(TOL,)`` on ``||x||`` or ``(TOL1, TOL2)`` on ``||x1||``, ``||x2||``.
+
+    Accepts a number or a sequence of one or two numbers, each finite and > 0.
+
+    Examples
+    --------
+    >>> check_settle_tol(1e-3), check_settle_tol([1e-3, 5e-3])
+    ((0.001,), (0.001, 0.005))
+    """
+    vals = tol if isinstance(tol, (tuple, list, np.ndarray)) else (tol,)
+    vals = tuple(np.ravel(np.asarray(vals, dtype=object)))
+    if len(vals) not in (1, 2):
+        raise ParameterError(f"{name} must be one value (on ||x||) or two (on ||x1|| and ||x2||), got "
+                             f"{len(vals)} values {list(vals)!r}")
+    out = []
+    for v in vals:
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                or not np.isfinite(v) or v <= 0:
+            raise ParameterError(f"{name} must be finite numbers > 0, got {v!r}")
+        out.append(float(v))
+    return tuple(out)
+
+
+def resolve_settle_tol(tol=None, plant=None) -> tuple:
+    """``tol`` checked, else the plant's declared ``settle_tol``, else ``(SETTLE_TOL,)``."""
+    if tol is not None:
+        return check_settle_tol(tol)
+    declared = getattr(plant, "settle_tol", ()) if plant is not None else ()
+    return tuple(declared) if declared else (SETTLE_TOL,)
+
+
+def describe_settle_tol(tol) -> str:
+    """``"||x|| < 0.001"`` or ``"||x1|| < 0.001 and ||x2|| < 0.005"``, for messages and tables."""
+    tol = check_settle_tol(tol)
+    if len(tol) == 1:
+        return f"||x|| < {tol[0]:g}"
+    return f"||x1|| < {tol[0]:g} and ||x2|| < {tol[1]:g}"
+
+
+def default_dwell(horizon: float) -> float:
+    """The minimum dwell of a settled trajectory: ``min(SETTLE_DWELL, SETTLE_DWELL_FRACTION * horizon)``.
+
+    Examples
+    --------
+    >>> default_dwell(10.0), default_dwell(2.0)
+    (0.5, 0.2)
+    """
+    if not (np.isfinite(horizon) and horizon >= 0):
+        raise ParameterError(f"horizon must be a finite number >= 0, got {horizon!r}")
+    return float(min(SETTLE_DWELL, SETTLE_DWELL_FRACTION * float(horizon)))
+
+
+def check_dwell(dwell, horizon: float) -> float:
+    """``dwell`` checked (a finite number >= 0, in s), or :func:`default_dwell` of ``horizon`` for None."""
+    if dwell is None:
+        return default_dwell(horizon)
+    if isinstance(dwell, (bool, np.bool_)) or not isinstance(dwell, (int, float, np.integer, np.floating)) \
+            or not np.isfinite(dwell) or dwell < 0:
+        raise ParameterError(f"dwell must be a finite number >= 0 (s), got {dwell!r}")
+    return float(dwell)
+
+
+def settle_weights(tol) -> tuple:
+    """The four weights the compiled kernels take for a settle tolerance.
+
+    With ``a = ||x1||^2`` and ``b = ||x2||^2`` the kernels form
+    ``q1 = w0 a + w1 b`` and ``q2 = w2 a + w3 b`` and count a sample below
+    ``f * tol`` where ``q1 < f^2`` and ``q2 < f^2``: one tolerance gives
+    ``q1 = ||x||^2 / TOL^2`` and ``q2 = 0``, two give ``q1 = ||x1||^2 / TOL1^2``
+    and ``q2 = ||x2||^2 / TOL2^2``. A NaN or inf state makes ``q1`` or ``q2``
+    NaN or inf, never below.
+    """
+    tol = check_settle_tol(tol)
+    if len(tol) == 1:
+        w = 1.0 / tol[0] ** 2
+        return (w, w, 0.0, 0.0)
+    return (1.0 / tol[0] ** 2, 0.0, 0.0, 1.0 / tol[1] ** 2)
+
+
+def settle_ratio(x, tol=SETTLE_TOL):
+    """``||x|| / TOL``, or ``max(||x1|| / TOL1, ||x2|| / TOL2)``, per sample (``x``: ``(..., N, 2n)``).
+
+    The state is below ``f`` times the tolerance exactly where this is below
+    ``f``. NaN where the state is NaN.
+    """
+    tol = check_settle_tol(tol)
+    x = np.asarray(x, dtype=float)
+    if len(tol) == 1:
+        return _norm(x) / tol[0]
+    k = x.shape[-1]
+    if k % 2:
+        raise ParameterError(f"two settle tolerances need a state (x1, x2) of even length, got {k} components")
+    h = k // 2
+    # np.maximum (not fmax) keeps a NaN of either block: a NaN state is never below
+    return np.maximum(_norm(x[..., :h]) / tol[0], _norm(x[..., h:]) / tol[1])
+
+
+def settle_entries(t, x, tol=SETTLE_TOL, factors=(MARGINAL_FACTORS[0], 1.0, MARGINAL_FACTORS[1])):
+    """First grid time after which the state stays below ``f * tol`` to the end, per factor; no dwell.
+
+    Returns an array of shape ``(..., len(factors))``; NaN where the state is
+    not below at the end.
+    """
+    t, x = _grid(t, x, "x")
+    q = settle_ratio(x, tol)
+    return np.stack([np.asarray(time_below(t, q, float(f))) for f in factors], axis=-1)
+
+
+def verdicts_from_entries(entries, t_end: float, dwell: float, finite=None) -> dict:
+    """Settle times, late and marginal flags from entry times at ``tol/2``, ``tol`` and ``2 tol``.
+
+    Parameters
+    ----------
+    entries : (..., 3) array
+        First times after which the state stays below half, one and two times
+        the tolerance to the end (NaN: not below at the end), as
+        :func:`settle_entries` or the compiled kernels return them.
+    t_end : float
+        The last grid time.
+    dwell : float
+        The minimum time below the tolerance before ``t_end``.
+    finite : bool array, optional
+        False for diverged trajectories: never settled, late or marginal.
+
+    Returns
+    -------
+    dict
+        ``settle_time`` (NaN unless settled), ``settled``, ``late`` (below at
+        the end, for less than the dwell) and ``marginal`` (the verdict at
+        ``tol/2`` or ``2 tol`` differs from the one at ``tol``).
+    """
+    e = np.asarray(entries, dtype=float)
+    if e.shape[-1] != 3:
+        raise ParameterError(f"entries must have shape (..., 3), got {e.shape}")
+    # a small slack so that grid times (k*dt, rounded) do not miss a dwell they meet exactly
+    slack = 1e-9 * max(abs(float(t_end)), 1.0)
+    ok = np.isfinite(e) & (float(t_end) - e >= dwell - slack)
+    if finite is not None:
+        ok &= np.asarray(finite, dtype=bool)[..., None]
+    settled = ok[..., 1]
+    below = np.isfinite(e[..., 1]) if finite is None else np.isfinite(e[..., 1]) & np.asarray(finite, dtype=bool)
+    return {"settle_time": np.where(settled, e[..., 1], np.nan), "settled": settled,
+            "late": below & ~settled, "marginal": (ok[..., 0] != settled) | (ok[..., 2] != settled)}
+
+
+def settle_verdicts(t, x, tol=SETTLE_TOL, *, dwell=None) -> dict:
+    """:func:`verdicts_from_entries` of a sampled trajectory or batch (``x``: ``(..., N, 2n)``).
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 10, 11)
+    >>> x = np.zeros((11, 2)); x[:10, 0] = 1.5e-3    # below 1e-3 only at the last sample
+    >>> v = settle_verdicts(t, x)
+    >>> bool(v["settled"]), bool(v["late"]), bool(v["marginal"])
+    (False, True, True)
+    """
+    t, x = _grid(t, x, "x")
+    d = check_dwell(dwell, t[-1] - t[0])
+    out = verdicts_from_entries(settle_entries(t, x, tol), t[-1], d)
+    return {k: (v if np.ndim(v) else v[()]) for k, v in out.items()}
+
+
+def settle_time(t, x, tol=SETTLE_TOL, *, dwell=None):
+    """First time ``t_s`` after which the state stays below ``tol`` to the end, for at least ``dwell``.
+
+    ``x``: ``(..., N, 2n)``; ``tol``: one number (on ``||x||``) or two (on
+    ``||x1||`` and ``||x2||``); ``dwell`` in s, default :func:`default_dwell`
+    of the horizon (0 for the bare first time below). NaN where not settled.
 
     Examples
     --------
     >>> t = np.linspace(0, 4, 5)
     >>> settle_time(t, np.array([[1.0, 0], [0.5, 0], [0, 1e-4], [0, 0], [0, 0]]))
     2.0
+    >>> settle_time(t, np.array([[1.0, 0], [0.5, 0], [0, 1e-4], [0, 0], [0, 0]]), [1e-3, 1e-4])
+    3.0
     """
     t, x = _grid(t, x, "x")
-    return time_below(t, _norm(x), tol)
+    d = check_dwell(dwell, t[-1] - t[0])
+    e = time_below(t, settle_ratio(x, tol), 1.0)
+    slack = 1e-9 * max(abs(float(t[-1])), 1.0)
+    out = np.where(np.isfinite(e) & (t[-1] - np.asarray(e) >= d - slack), e, np.nan)
+    return out if out.ndim else float(out)
 
 
 def reach_time(t, s, tol: float = REACH_TOL):
@@ -199,8 +390,8 @@ def nonfinite_at(t, u):
     return out if np.ndim(out) else float(out)
 
 
-def trajectory_metrics(tr, *, settle_tol: float = SETTLE_TOL, reach_tol: float = REACH_TOL,
-                       singular_u: float = SINGULAR_U) -> dict:
+def trajectory_metrics(tr, *, settle_tol=SETTLE_TOL, reach_tol: float = REACH_TOL,
+                       singular_u: float = SINGULAR_U, dwell=None) -> dict:
     """Every metric of :data:`METRICS` for one :class:`~aftc_sym.Trajectory`, as JSON-ready values.
 
     Tracking runs measure the error ``E = X - (R, R')`` where the trajectory
@@ -210,7 +401,7 @@ def trajectory_metrics(tr, *, settle_tol: float = SETTLE_TOL, reach_tol: float =
     x = tr.e
     n = tr.n
     vals = {
-        "settle_time": settle_time(tr.t, x, settle_tol),
+        "settle_time": settle_time(tr.t, x, settle_tol, dwell=dwell),
         "reach_time": reach_time(tr.t, tr.s, reach_tol),
         "iae": iae(tr.t, x[:, :n]),
         "ise": ise(tr.t, x[:, :n]),

@@ -18,6 +18,7 @@ from typing import Callable, Mapping
 import casadi as ca
 import numpy as np
 
+from ._metrics import check_settle_tol
 from ._validate import ModelTypeError, ParameterError, check_finite_scalar
 
 __all__ = ["Plant", "hps", "pendulum", "PLANTS"]
@@ -79,6 +80,14 @@ class Plant:
         (``2n`` pairs). Default ``(-3, 3)``.
     horizon : float
         The default simulated time in s of checks and studies (default 10).
+    settle_tol : float or (float, float), optional
+        This plant's default settle tolerance: one number on ``||x||`` or two,
+        on ``||x1||`` and ``||x2||`` (for states in different units, e.g. rad
+        and rad/s); default the toolkit's :data:`aftc_sym.SETTLE_TOL` on ``||x||``.
+    dt : float, optional
+        The default RK4 step of the compiled batch studies (``batch``,
+        ``montecarlo``) in s; default 1e-3. A plant whose sign-law band at
+        1e-3 sits on its settle tolerance declares a finer one.
     bounds : mapping of str to tuple, optional
         Physical ranges of parameters: ``{name: (lo, hi)}`` for ``lo < value <
         hi`` (``None`` for no bound), or ``(lo, hi, False)`` to include the
@@ -106,6 +115,8 @@ class Plant:
     box: tuple = (-3.0, 3.0)
     horizon: float = 10.0
     bounds: Mapping = field(default_factory=dict)
+    settle_tol: tuple = ()
+    dt: float | None = None
     _sym: dict = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -134,6 +145,15 @@ class Plant:
         object.__setattr__(self, "units", units)
         object.__setattr__(self, "box", _box(self.box, 2 * self.n))
         object.__setattr__(self, "horizon", check_finite_scalar("horizon", self.horizon, low=0))
+        if self.settle_tol is not None and not (isinstance(self.settle_tol, (tuple, list)) and not self.settle_tol):
+            object.__setattr__(self, "settle_tol", check_settle_tol(self.settle_tol, name="plant settle_tol"))
+        else:
+            object.__setattr__(self, "settle_tol", ())
+        if self.dt is not None:
+            dt = check_finite_scalar("dt", self.dt, low=0)
+            if not dt > 0 or dt > self.horizon:
+                raise ParameterError(f"plant dt must be in (0, horizon = {self.horizon:g}] s, got {self.dt!r}")
+            object.__setattr__(self, "dt", dt)
         bounds = {}
         for k, b in dict(self.bounds or {}).items():
             if k not in params:

@@ -11,8 +11,51 @@ import numpy as np
 # SETTLE_TOL (aftc_sym._metrics): ||x|| stays below it from the settle time to the end of the run
 from aftc_sym import SETTLE_TOL, ParameterError
 from aftc_sym._files import atomic_write
+from aftc_sym._metrics import check_dwell, resolve_settle_tol, settle_ratio, verdicts_from_entries
 
-__all__ = ["BatchResult", "SETTLE_TOL"]
+__all__ = ["BatchResult", "SETTLE_TOL", "settle_options", "settle_fields", "marginal_message", "MARGINAL_WARN"]
+
+#: The fraction of marginal trajectories above which the batch commands say so.
+MARGINAL_WARN = 0.01
+
+
+def settle_options(cl, settle_tol, dwell, t_final: float) -> tuple:
+    """``(tol, dwell)`` of a batch: the given ones checked, else the plant's tolerance and the default dwell."""
+    tol = resolve_settle_tol(settle_tol, cl.plant)
+    return tol, check_dwell(dwell, float(t_final))
+
+
+def settle_fields(entries, t_end: float, dwell: float, finite) -> dict:
+    """``settle_time``, ``late`` and ``marginal`` of a :class:`BatchResult` from the kernels' entry times."""
+    v = verdicts_from_entries(entries, t_end, dwell, finite)
+    return {"settle_time": v["settle_time"], "late": v["late"], "marginal": v["marginal"]}
+
+
+def marginal_message(marginal, x_final, finite, tol, dt: float) -> str | None:
+    """One line when more than :data:`MARGINAL_WARN` of the trajectories are marginal, else None.
+
+    The sign law keeps the state in a band whose width grows with the step;
+    the band is estimated from the runs as the 90th percentile, over the
+    marginal trajectories, of the final state in units of the tolerance
+    (``B``, :func:`aftc_sym._metrics.settle_ratio`). A tolerance ``k = max(4 B, 2)``
+    times larger, or (the band being proportional to ``dt`` for the sign law) a
+    step ``k`` times smaller, puts half the tolerance above the band.
+    """
+    marginal = np.asarray(marginal, dtype=bool)
+    if not marginal.size or marginal.mean() <= MARGINAL_WARN:
+        return None
+    tol = tuple(tol)
+    sel = marginal & np.asarray(finite, dtype=bool)
+    q = settle_ratio(np.asarray(x_final)[sel], tol)
+    q = q[np.isfinite(q)]
+    b = float(np.quantile(q, 0.9)) if q.size else 1.0
+    k = max(4.0 * b, 2.0)
+    band = " and ".join(f"{b * t:.2g}" for t in tol)
+    what = "||x||" if len(tol) == 1 else "||x1||, ||x2||"
+    return (f"note: {100 * marginal.mean():.1f} % of the trajectories are marginal (settled or not depending on "
+            f"halving or doubling the settle tolerance): the sign law's band at dt = {dt:g} is about {band} in "
+            f"{what} (from the final states), against a tolerance of {' and '.join(f'{t:g}' for t in tol)}; "
+            f"--dt {dt / k:.2g} or --settle-tol {' '.join(f'{t * k:.2g}' for t in tol)} would resolve it")
 
 
 @dataclass(eq=False)
@@ -27,8 +70,10 @@ class BatchResult:
     xc_final : dict of str to (N, k) arrays
         The controller's final state by block (AFTC: ``z``, ``b_hat``).
     settle_time : (N,) array
-        First time after which ``||x|| < SETTLE_TOL`` holds to the end; NaN where
-        it never settles within the horizon, or where the run diverged.
+        First time after which the state stays below the settle tolerance
+        (``info['settle_tol']``: on ``||x||``, or on ``||x1||`` and ``||x2||``)
+        to the end, for at least ``info['settle_dwell']`` s; NaN where it does
+        not (never below at the end, late, or diverged).
     finite : (N,) bool array
         False where the trajectory produced a non-finite value.
     info : dict
@@ -38,6 +83,10 @@ class BatchResult:
     metrics : dict of str to (N,) or (N, k) arrays, optional
         Per-trajectory measures a back end computed on the way (the
         sampled-data loop: ``band``, ``chatter``, ``refused``, ``u_final``).
+    late : (N,) bool array, optional
+        Below the tolerance at the end, but for less than the dwell: not settled.
+    marginal : (N,) bool array, optional
+        The settled verdict changes when the tolerance is halved or doubled.
     """
 
     x0: np.ndarray
@@ -48,6 +97,14 @@ class BatchResult:
     info: dict = field(default_factory=dict)
     history: dict = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
+    late: np.ndarray | None = None
+    marginal: np.ndarray | None = None
+
+    def __post_init__(self):
+        n = np.shape(self.settle_time)
+        for name in ("late", "marginal"):
+            v = getattr(self, name)
+            setattr(self, name, np.zeros(n, dtype=bool) if v is None else np.asarray(v, dtype=bool))
 
     @property
     def n_traj(self) -> int:
@@ -63,6 +120,11 @@ class BatchResult:
         """True where the trajectory is finite and settled within the horizon."""
         return self.finite & np.isfinite(self.settle_time)
 
+    @property
+    def marginal_rate(self) -> float:
+        """The fraction of marginal trajectories (0 for an empty batch)."""
+        return float(np.mean(self.marginal)) if self.marginal.size else 0.0
+
     def ns_per_step(self) -> float:
         """Wall time per trajectory-step in nanoseconds (``info['wall_s']`` over N * steps)."""
         steps = int(round(self.info["t_final"] / self.info["dt"]))
@@ -76,6 +138,7 @@ class BatchResult:
         extra = {f"history_{k}": v for k, v in self.history.items()}
         extra.update({f"metric_{k}": v for k, v in self.metrics.items()})
         arrays = dict(x0=self.x0, x_final=self.x_final, settle_time=self.settle_time, finite=self.finite,
+                      late=self.late, marginal=self.marginal,
                       b_hat_final=self.b_hat_final, **{f"xc_final_{k}": v for k, v in self.xc_final.items()})
         options = json.dumps({**self.info, "blocks": list(self.xc_final)}, sort_keys=True, default=str)
         return atomic_write(path, lambda fh: np.savez(fh, options=options, **arrays, **extra))
@@ -89,4 +152,5 @@ class BatchResult:
             metrics = {k[len("metric_"):]: d[k] for k in d.files if k.startswith("metric_")}
             return cls(x0=d["x0"], x_final=d["x_final"], xc_final={b: d[f"xc_final_{b}"] for b in blocks},
                        settle_time=d["settle_time"], finite=d["finite"], info=info, history=history,
-                       metrics=metrics)
+                       metrics=metrics, late=d["late"] if "late" in d.files else None,
+                       marginal=d["marginal"] if "marginal" in d.files else None)

@@ -24,9 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError, Trajectory
+from aftc_sym._metrics import check_dwell, check_settle_tol, settle_weights
 from aftc_sym._simulate import time_grid
 
-from .._batch_result import SETTLE_TOL, BatchResult
+from .._batch_result import SETTLE_TOL, BatchResult, settle_fields
 from .._build import DEFAULT_CFLAGS, Library, compile_shared, openmp_flags
 from .._generation import StaleGenerated, cached_folder, read_manifest
 from .._progress import progress_bar
@@ -287,7 +288,7 @@ class CompiledModel:
         self._batch = getattr(lib, f"{m}_batch")
         self._batch.restype = ctypes.c_int
         self._batch.argtypes = [ci, ci, ctypes.c_double, ctypes.c_double, p_real, p_real, ci, p_real, ci,
-                                ctypes.c_int, ctypes.c_double, ci, ctypes.c_int, p_real, p_real]
+                                ctypes.c_int, p_real, ci, ctypes.c_int, p_real, p_real]
         dims = getattr(lib, f"{m}_batch_dims")
         dims.restype = ctypes.c_int
         dims.argtypes = [ctypes.POINTER(ci)] * 4
@@ -463,7 +464,8 @@ class CompiledModel:
         return P, P.shape[1], "per-trajectory"
 
     def batch(self, x0, *, t_final: float, dt: float, params=None, model_params=None, threads: int | None = None,
-              progress: bool = True, block: int | None = None) -> BatchResult:
+              progress: bool = True, block: int | None = None, settle_tol=None,
+              dwell: float | None = None) -> BatchResult:
         """Many trajectories in parallel in C (``<m>_batch``); final values and settle times.
 
         Parameters
@@ -485,13 +487,23 @@ class CompiledModel:
         block : int, optional
             Trajectories per block (default up to 64); a thread runs the
             whole time loop over one block at a time.
+        settle_tol : float or (float, float), optional
+            The settle tolerance on ``||x||``, or on ``||x1||`` and ``||x2||``
+            (default :data:`aftc_sym.SETTLE_TOL` on ``||x||``).
+        dwell : float, optional
+            Minimum time below it of a settled trajectory (default
+            :func:`aftc_sym.default_dwell` of ``t_final``).
 
         Returns
         -------
         BatchResult
-            ``settle_time`` uses ``SETTLE_TOL`` on ``||x||``; ``info`` holds the
-            back end, threads, flags and wall time of the C calls.
+            ``settle_time``, ``late`` and ``marginal`` by the settle tolerance;
+            ``info`` holds it and the back end, threads, flags and wall time of
+            the C calls.
         """
+        tol = check_settle_tol(SETTLE_TOL if settle_tol is None else settle_tol)
+        dwell = check_dwell(dwell, float(t_final))
+        weights = np.array(settle_weights(tol), dtype=np.float64)
         n_steps = _time_grid(t_final, dt)
         x0 = np.asarray(x0, dtype=float)
         if x0.ndim != 2 or x0.shape[1] != self._nx or x0.shape[0] < 1:
@@ -521,7 +533,7 @@ class CompiledModel:
             raise ParameterError(f"block must be an integer >= 1, got {block!r}")
         xa0 = np.ascontiguousarray(np.hstack([x0, np.tile(self.xc0, (n_traj, 1))]))
         xa = np.empty_like(xa0)
-        settle = np.empty(n_traj)
+        settle = np.empty((n_traj, 3))           # entry times at tol/2, tol, 2 tol
         work = n_traj * n_steps
         show = bool(progress) and work >= PROGRESS_MIN_WORK
         # Calls of a bounded size keep Ctrl-C responsive (it is seen between calls) and feed the bar.
@@ -539,8 +551,8 @@ class CompiledModel:
                 t0 = time.perf_counter()
                 status = self._batch(hi - lo, n_steps, 0.0, float(dt), ptr(xa0, lo * self._nxa),
                                      ptr(PP, lo * pp_stride), pp_stride, ptr(PM, lo * pm_stride), pm_stride,
-                                     int(shared_time), SETTLE_TOL, block, threads,
-                                     ptr(xa, lo * self._nxa), ptr(settle, lo))
+                                     int(shared_time), ptr(weights), block, threads,
+                                     ptr(xa, lo * self._nxa), ptr(settle, 3 * lo))
                 wall += time.perf_counter() - t0
                 if status != 0:
                     raise RuntimeError(f"{self.name}_batch returned status {status}")
@@ -548,16 +560,16 @@ class CompiledModel:
         finally:
             bar.close()
         finite = np.isfinite(xa).all(axis=1)
-        settle[~finite] = np.nan
+        verdicts = settle_fields(settle, float(t_final), dwell, finite)
         info = dict(backend="casadi", model=self.name, controller=self.layout["controller"], hash=self.hash,
                     library=str(self.library.path), compiler=self.library.compiler, flags=list(self.flags),
                     openmp=self.openmp, threads=threads, block=int(block), t_final=float(t_final), dt=float(dt),
                     n_steps=n_steps, n_traj=n_traj, params=pp_kind, model_params=pm_kind, time_shared=shared_time,
-                    settle_tol=SETTLE_TOL, switch=self.layout["switch"], rho=self.layout["rho"], wall_s=wall)
+                    settle_tol=list(tol), settle_dwell=dwell, switch=self.layout["switch"], rho=self.layout["rho"], wall_s=wall)
         parts = self._split_blocks(xa)
         xc = {name: parts[name].copy() for name, _ in self.blocks if name not in ("x1", "x2")}
-        return BatchResult(x0=x0.copy(), x_final=xa[:, : self._nx].copy(), xc_final=xc, settle_time=settle,
-                           finite=finite, info=info)
+        return BatchResult(x0=x0.copy(), x_final=xa[:, : self._nx].copy(), xc_final=xc, finite=finite, info=info,
+                           **verdicts)
 
 
 def _batch_signature(name: str) -> str:

@@ -14,15 +14,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from aftc_sym import ParameterError
+from aftc_sym import ParameterError, describe_settle_tol
 from aftc_sym._files import check_writable_dir
 
+from .._batch_result import marginal_message
 from ._argtypes import finite_float, path_with, positive_float, positive_int
 from ._files import load_table
-from ._options import add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
+from ._options import (add_model_options, add_sampled_options, add_settle_options, closed_loop_from_args,
+                       sampled_from_args, settle_from_args)
 
 __all__ = ["register", "cmd_batch", "BACKENDS", "DEFAULT_BACKEND", "make_backend", "initial_states",
-           "param_table", "memory_needed"]
+           "param_table", "memory_needed", "model_dt", "BATCH_DT"]
 
 #: Batch back ends of ``--backend``: name -> ``"module:callable"``; the callable takes the closed
 #: loop (and back-end options) and returns an object whose ``batch(x0, *, t_final, dt, params,
@@ -108,6 +110,17 @@ def param_table(cl, path, n_traj: int, what: str):
     return {h: rows[:, j] for j, h in enumerate(names)}
 
 
+#: The RK4 step of the compiled batch studies where the model declares none.
+BATCH_DT = 1e-3
+
+
+def model_dt(cl, dt=None) -> float:
+    """``dt`` if given, else the plant's declared ``dt``, else :data:`BATCH_DT`."""
+    if dt is not None:
+        return float(dt)
+    return float(cl.plant.dt) if getattr(cl.plant, "dt", None) is not None else BATCH_DT
+
+
 def _median(values: np.ndarray) -> float:
     # np.median imports numpy.ma (about 10 ms of the command's start-up) to look for masked arrays
     v = np.sort(values)
@@ -135,24 +148,26 @@ def cmd_batch(args) -> int:
     params = param_table(cl, args.params, x0.shape[0], "plant")
     model_params = param_table(cl, args.model_params, x0.shape[0], "model")
     t_final = cl.plant.horizon if args.t_final is None else args.t_final
+    dt = model_dt(cl, args.dt)
+    tol, dwell = settle_from_args(args, cl)
     if sampled:
         from ..embedded._sampled import SampledLoop
 
         loop = SampledLoop(cl, precision=args.precision)
         res = loop.run(x0, t_final=t_final, params=params, model_params=model_params, threads=args.threads,
-                       progress=not args.no_progress, **sampled)
+                       progress=not args.no_progress, settle_tol=tol, dwell=dwell, **sampled)
     else:
         options = {"portable": True} if args.portable else {}
         if backend == "simd":
             options["precision"] = args.precision
         model = make_backend(backend, cl, **options)
-        res = model.batch(x0, t_final=t_final, dt=args.dt, params=params, model_params=model_params,
-                          threads=args.threads, progress=not args.no_progress)
+        res = model.batch(x0, t_final=t_final, dt=dt, params=params, model_params=model_params,
+                          threads=args.threads, progress=not args.no_progress, settle_tol=tol, dwell=dwell)
     res.info.update(source, t_final=t_final, spec=cl.spec.to_json() if cl.spec else None,
                     params_file=None if args.params is None else str(args.params),
                     model_params_file=None if args.model_params is None else str(args.model_params))
     if not sampled:
-        res.info["dt"] = args.dt
+        res.info["dt"] = dt
     res.save(args.out)
     n, steps, wall = res.n_traj, res.info["n_steps"], res.info["wall_s"]
     settled = res.settled
@@ -167,10 +182,14 @@ def cmd_batch(args) -> int:
               f"vectors ({res.info.get('vector_isa')}; {res.info.get('vector_source')})")
     for note in res.info.get("notes", []):
         print(f"  note: {note}")
-    msg = f"  settled (||x|| < {res.info['settle_tol']:g} to the end): {int(settled.sum())} of {n}"
+    msg = (f"  settled ({describe_settle_tol(res.info['settle_tol'])} to the end, for at least "
+           f"{res.info['settle_dwell']:g} s): {int(settled.sum())} of {n}")
     if settled.any():
         msg += f", median settle time {_median(res.settle_time[settled]):.3f} s"
-    print(msg)
+    print(msg + f"; late {int(res.late.sum())}, marginal {int(res.marginal.sum())}")
+    note = marginal_message(res.marginal, res.x_final, res.finite, res.info["settle_tol"], res.info["dt"])
+    if note:
+        print("  " + note)
     if sampled:
         m = res.metrics
         print(f"  max ||x|| over the last second: median {float(np.median(m['band'])):.3g}, largest "
@@ -200,7 +219,8 @@ def register(subparsers) -> None:
                           "hps -3 3)")
     p.add_argument("--t-final", type=positive_float, default=None, metavar="T",
                    help="horizon in seconds, a whole multiple of --dt (default: the model's, hps 10)")
-    p.add_argument("--dt", type=positive_float, default=1e-3, metavar="DT", help="RK4 step (default 1e-3)")
+    p.add_argument("--dt", type=positive_float, default=None, metavar="DT",
+                   help="RK4 step (default: the model's, else 1e-3; see the README for why not simulate's 1e-4)")
     p.add_argument("--out", type=path_with(".npz"), required=True, metavar="OUT.npz", help="result file")
     p.add_argument("--params", type=path_with(".npy", ".csv"), default=None, metavar="FILE",
                    help="per-trajectory parameters of the simulated plant: .npy with full rows, or .csv whose "
@@ -225,4 +245,5 @@ def register(subparsers) -> None:
                         "(default: -march=native -ffast-math, falling back to portable where the "
                         "compiler has no vector math)")
     add_sampled_options(p)
+    add_settle_options(p)
     p.set_defaults(func=cmd_batch)

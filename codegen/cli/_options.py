@@ -18,8 +18,8 @@ from aftc_sym import CONTROLLERS, MODELS, REFERENCES, REGRESSORS, SWITCHES, Mode
 
 from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int
 
-__all__ = ["add_model_options", "add_reference_options", "add_sampled_options", "sampled_from_args", "spec_from_args",
-           "closed_loop_from_args", "CONTROLLER_OPTIONS", "model_options_given", "reject_model_options"]
+__all__ = ["add_settle_options", "settle_from_args", "add_model_options", "add_reference_options",
+           "add_sampled_options", "sampled_from_args", "spec_from_args", "closed_loop_from_args", "CONTROLLER_OPTIONS", "model_options_given", "reject_model_options"]
 
 #: option name -> (argparse kwargs, help); nargs="+" options take one value or one per axis/regressor
 CONTROLLER_OPTIONS = {
@@ -212,3 +212,30 @@ def sampled_from_args(args) -> dict:
     noise = None if args.noise is None else (args.noise[0] if len(args.noise) == 1 else list(args.noise))
     return {"ts": args.sampled, "substeps": args.substeps, "noise": noise, "seed": args.noise_seed,
             "delay": args.delay}
+
+
+def add_settle_options(p: argparse.ArgumentParser) -> None:
+    """``--settle-tol`` and ``--settle-dwell``: what a settled verdict means."""
+    g = p.add_argument_group("settling", "a trajectory is settled when it stays below the tolerance from its settle "
+                                         "time to the end, for at least the dwell; below at the end for less is "
+                                         "'late' (not settled)")
+    g.add_argument("--settle-tol", type=positive_float, nargs="+", default=None, metavar="TOL",
+                   help="TOL: ||x|| < TOL; TOL1 TOL2: ||x1|| < TOL1 and ||x2|| < TOL2 (positions and rates in "
+                        "their own units) (default: the model's, else 1e-3 on ||x||)")
+    g.add_argument("--settle-dwell", type=nonnegative_float, default=None, metavar="S",
+                   help="minimum time below the tolerance before the end, in s (default: 0.5 s or 10 %% of the "
+                        "horizon, whichever is smaller)")
+
+
+def settle_from_args(args, cl) -> tuple:
+    """``(tol, dwell)`` from ``--settle-tol`` / ``--settle-dwell``: the model's tolerance where not given.
+
+    ``tol`` is a tuple of one or two numbers; ``dwell`` None means the default of the horizon.
+    """
+    from aftc_sym._metrics import resolve_settle_tol
+
+    tol = getattr(args, "settle_tol", None)
+    if tol is not None and len(tol) not in (1, 2):
+        raise ParameterError(f"--settle-tol takes one value (on ||x||) or two (on ||x1|| and ||x2||), got "
+                             f"{len(tol)} values {list(tol)}")
+    return resolve_settle_tol(tol, cl.plant), getattr(args, "settle_dwell", None)

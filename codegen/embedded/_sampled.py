@@ -28,10 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
+from aftc_sym._metrics import settle_weights
 from aftc_sym._simulate import time_grid
 from aftc_sym._validate import as_vector, check_finite_scalar, check_int
 
-from .._batch_result import SETTLE_TOL, BatchResult
+from .._batch_result import BatchResult, settle_fields, settle_options
 from .._build import compile_shared, openmp_flags
 from .._generation import StaleGenerated, cached_folder, model_hash, read_manifest
 from .._progress import progress_bar
@@ -106,7 +107,7 @@ class SampledLoop:
         lib = ctypes.CDLL(str(self.library.path))
         self._run = getattr(lib, f"{m}_loop_sampled")
         L, D, I = ctypes.c_long, ctypes.c_double, ctypes.c_int
-        self._run.argtypes = [L, L, D, I, I, _P, _P, L, _P, L, _P, _P, ctypes.c_ulonglong, D, L, L, _P,
+        self._run.argtypes = [L, L, D, I, I, _P, _P, L, _P, L, _P, _P, ctypes.c_ulonglong, _P, L, L, _P,
                               _P, _P, _P, _P, _P, _P, _P, _P, I, _P, _P]
         self._run.restype = I
         self._noise = getattr(lib, f"{m}_loop_noise")
@@ -150,7 +151,8 @@ class SampledLoop:
 
     def run(self, x0, *, t_final: float, ts: float, substeps: int = 1, noise=None, seed: int = 0,
             delay: bool = False, params=None, model_params=None, gains=None, record_every: int | None = None,
-            band_window: float = 1.0, threads: int | None = None, progress: bool = True) -> BatchResult:
+            band_window: float = 1.0, threads: int | None = None, progress: bool = True, settle_tol=None,
+            dwell: float | None = None) -> BatchResult:
         """Run the loop from every row of ``x0`` over ``[0, t_final]`` with sample period ``ts``.
 
         Parameters
@@ -180,6 +182,12 @@ class SampledLoop:
             OpenMP threads over trajectories (default: the CPUs available).
         progress : bool
             A progress bar on runs longer than half a second.
+        settle_tol : float or (float, float), optional
+            The settle tolerance on ``||x||`` or on ``||x1||`` and ``||x2||``
+            at the samples (default: the plant's, else 1e-3 on ``||x||``).
+        dwell : float, optional
+            Minimum time below it of a settled trajectory (default
+            :func:`aftc_sym.default_dwell` of ``t_final``).
 
         Returns
         -------
@@ -229,7 +237,9 @@ class SampledLoop:
         x_final = np.empty((n_traj, self._nx))
         xc_final = np.empty((n_traj, max(self._nxc, 1)))
         u_final = np.empty((n_traj, self._nu))
-        settle = np.empty(n_traj)
+        settle = np.empty((n_traj, 3))            # entry times at tol/2, tol, 2 tol
+        tol, dwell = settle_options(cl, settle_tol, dwell, n_samples * ts)
+        weights = np.array(settle_weights(tol), dtype=np.float64)
         band = np.empty(n_traj)
         chatter = np.empty(n_traj)
         refused = np.zeros(n_traj, dtype=np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32)
@@ -243,7 +253,7 @@ class SampledLoop:
 
         def call():
             status.append(self._run(n_traj, n_samples, ts, substeps, int(delay), ptr(x0), ptr(pp), pp_stride,
-                                    ptr(pm), pm_stride, ptr(k), ptr(std), int(seed) & (2**64 - 1), SETTLE_TOL,
+                                    ptr(pm), pm_stride, ptr(k), ptr(std), int(seed) & (2**64 - 1), ptr(weights),
                                     band_from, rec, ptr(record), ptr(x_final), ptr(xc_final), ptr(u_final),
                                     ptr(settle), ptr(band), ptr(chatter), ptr(refused), ptr(finite), threads,
                                     ctypes.addressof(counter), ctypes.addressof(cancel)))
@@ -278,9 +288,10 @@ class SampledLoop:
                     switch=cl.controller.switch, ts=ts, dt=ts, t_final=float(t_final), n_steps=n_samples,
                     n_traj=n_traj, substeps=substeps, delay=delay, noise=None if std is None else std.tolist(),
                     seed=int(seed), threads=threads, flags=list(self.library.flags), compiler=self.library.compiler,
-                    library=str(self.library.path), settle_tol=SETTLE_TOL, band_window=band_window, wall_s=wall,
+                    library=str(self.library.path), settle_tol=list(tol), settle_dwell=dwell, band_window=band_window, wall_s=wall,
                     wall_total_s=time.perf_counter() - t_wall0)
-        res = BatchResult(x0=x0.copy(), x_final=x_final, xc_final=xc, settle_time=settle, finite=finite.astype(bool),
+        verdicts = settle_fields(settle, n_samples * ts, dwell, finite.astype(bool))
+        res = BatchResult(x0=x0.copy(), x_final=x_final, xc_final=xc, finite=finite.astype(bool), **verdicts,
                           info=info, metrics={"band": band, "chatter": chatter, "refused": refused.astype(np.int64),
                                               "u_final": u_final})
         if rec:

@@ -52,6 +52,8 @@ int main(void)
     double *xa0, *xa, *soa, *settle, *x0, *x_final, *xc_final, *u_final, *band, *chatter;
     long *refused;
     int *fin, rc, failures = 0;
+    /* settle weights of ||x|| < 1e-3: q1 = ||x||^2 / 1e-6, q2 = 0 */
+    const double settle_w[4] = {1e6, 1e6, 0.0, 0.0};
 
     AFTC_FN(_loop_dims)(dims);
     nx = dims[0];
@@ -65,7 +67,7 @@ int main(void)
     xa0 = calloc((size_t)(N_TRAJ * nxa), sizeof *xa0);
     xa = calloc((size_t)(N_TRAJ * nxa), sizeof *xa);
     soa = calloc((size_t)(N_TRAJ * nxa), sizeof *soa);
-    settle = calloc(N_TRAJ, sizeof *settle);
+    settle = calloc(3 * N_TRAJ, sizeof *settle);     /* the batch kernels' entry times at tol/2, tol, 2 tol */
     x0 = calloc((size_t)(N_TRAJ * nx), sizeof *x0);
     x_final = calloc((size_t)(N_TRAJ * nx), sizeof *x_final);
     xc_final = calloc((size_t)(N_TRAJ * (nxc > 0 ? nxc : 1)), sizeof *xc_final);
@@ -88,12 +90,12 @@ int main(void)
 
     /* CasADi's generated batch entry */
     rc = AFTC_FN(_batch)(N_TRAJ, N_STEPS, 0.0, 1e-3, xa0, AFTC_FN(_loop_p_plant), 0, AFTC_FN(_loop_p_model), 0, 1,
-                         1e-3, 2, 1, xa, settle);
+                         settle_w, 2, 1, xa, settle);
     for (j = 0, n_bad = 0; j < N_TRAJ; ++j) {
         int ok = 1;
         for (c = 0; c < nxa; ++c) ok &= finite(xa[j * nxa + c]);
         n_bad += !ok;
-        failures += check("casadi batch", j, ok, settle[j]);
+        failures += check("casadi batch", j, ok, settle[3 * j + 1]);
     }
     printf("casadi batch: status %d, %ld of %d trajectories non-finite\n", rc, n_bad, N_TRAJ);
     failures += rc != 0;
@@ -105,7 +107,7 @@ int main(void)
         unsigned char bad[N_TRAJ];
         long long n_nonfinite;
         rc = AFTC_FN(_simd_batch)(N_TRAJ, N_STEPS, 1e-3, soa, NULL, AFTC_FN(_loop_p_plant), NULL,
-                                  AFTC_FN(_loop_p_model), 1e-3, settle, 0, 0, NULL, NULL, 1, 2, NULL, NULL);
+                                  AFTC_FN(_loop_p_model), settle_w, settle, 0, 0, NULL, NULL, 1, 2, NULL, NULL);
         n_nonfinite = AFTC_FN(_simd_nonfinite)(N_TRAJ, nxa, soa, bad);
         printf("simd kernel: status %d, %lld of %d trajectories non-finite\n", rc, n_nonfinite, N_TRAJ);
         failures += rc != 0;
@@ -115,11 +117,11 @@ int main(void)
     {
         const double noise[2] = {1e-4, 1e-3};
         rc = AFTC_FN(_loop_sampled)(N_TRAJ, N_STEPS, 1e-3, 2, 1, x0, NULL, 0, NULL, 0, NULL, nx == 2 ? noise : NULL,
-                                    7u, 1e-3, N_STEPS - 1000, 0, NULL, x_final, xc_final, u_final, settle, band,
+                                    7u, settle_w, N_STEPS - 1000, 0, NULL, x_final, xc_final, u_final, settle, band,
                                     chatter, refused, fin, 1, NULL, NULL);
         for (j = 0, n_bad = 0; j < N_TRAJ; ++j) {
             n_bad += !fin[j];
-            failures += check("firmware loop", j, fin[j], settle[j]);
+            failures += check("firmware loop", j, fin[j], settle[3 * j + 1]);
         }
         printf("firmware loop: status %d, %ld of %d trajectories non-finite, %ld samples refused in the first\n",
                rc, n_bad, N_TRAJ, refused[0]);

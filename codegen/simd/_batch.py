@@ -33,7 +33,9 @@ import numpy as np
 
 from aftc_sym import ParameterError, paper_closed_loop
 
-from .._batch_result import SETTLE_TOL, BatchResult
+from aftc_sym._metrics import settle_weights
+
+from .._batch_result import BatchResult, settle_fields, settle_options
 from .._progress import progress_bar
 from ._generate import SIMD_GENERATOR_VERSION, check_precision, plan_simd
 from ._kernel import LANES, MAX_BLOCK, Kernel, StaleKernel, aligned, check_vector_width
@@ -321,8 +323,8 @@ class SimdBatch:
 
     # -- the run --------------------------------------------------------------
     def batch(self, x0, *, t_final: float, dt: float, params=None, model_params=None, threads: int | None = None,
-              progress: bool = True, history=None, block: int | None = None, metrics: bool | None = None
-              ) -> BatchResult:
+              progress: bool = True, history=None, block: int | None = None, metrics: bool | None = None,
+              settle_tol=None, dwell: float | None = None) -> BatchResult:
         """Run the closed loop from every row of ``x0`` over ``[0, t_final]`` with RK4 steps ``dt``.
 
         Parameters
@@ -357,6 +359,13 @@ class SimdBatch:
             ``nonfinite_at`` (time of the first non-finite ``u``, NaN if none),
             each ``(N,)``, as :func:`aftc_sym.trajectory_metrics` defines them
             on the grid ``0, dt, ..., t_final`` -- without storing trajectories.
+        settle_tol : float or (float, float), optional
+            The settle tolerance, on ``||x||`` or on ``||x1||`` and ``||x2||``
+            (default: the plant's, else :data:`aftc_sym.SETTLE_TOL`); the
+            kernel tracks the entry times at half, one and two times it.
+        dwell : float, optional
+            Minimum time below the tolerance of a settled trajectory (default:
+            :func:`aftc_sym.default_dwell` of ``t_final``).
 
         Returns
         -------
@@ -372,6 +381,8 @@ class SimdBatch:
                                  f"{', '.join(cl.layout.labels('x'))}), got shape {x0.shape}")
         n_traj = x0.shape[0]
         n_steps = self._steps(t_final, dt)
+        tol, dwell = settle_options(cl, settle_tol, dwell, t_final)
+        weights = np.array(settle_weights(tol), dtype=np.float64)
         real, mark = _DTYPES[self.precision]
         if self.precision == "single" and n_steps > MAX_STEPS_SINGLE:
             raise ParameterError(f"t_final/dt must be at most {MAX_STEPS_SINGLE} steps in single precision, got "
@@ -440,7 +451,7 @@ class SimdBatch:
 
         p_traj, p_shared = arrays(pp, row_p, src.varying, src.shared)
         pm_traj, pm_shared = arrays(pm, row_m, src.varying_model, src.shared_model)
-        settle = aligned((n_pad,), dtype=mark)
+        settle = aligned((3, n_pad), dtype=mark)      # rows: entry at tol/2, tol, 2 tol
 
         hist_idx, h_every, h_order = self._history(history, n_traj, n_steps)
         n_rec = n_steps // h_every + 1 if hist_idx.size else 0
@@ -465,7 +476,7 @@ class SimdBatch:
 
         def call():
             status.append(kern.run(n_pad, n_steps, float(dt), xa.ctypes.data, p_traj.ctypes.data,
-                                   p_shared.ctypes.data, pm_traj.ctypes.data, pm_shared.ctypes.data, SETTLE_TOL,
+                                   p_shared.ctypes.data, pm_traj.ctypes.data, pm_shared.ctypes.data, weights.ctypes.data,
                                    settle.ctypes.data, *m_ptrs, h_every, hist_idx.size,
                                    hist_idx.ctypes.data if hist_idx.size else None, hist.ctypes.data, threads, block,
                                    ctypes.addressof(counter), ctypes.addressof(cancel)))
@@ -494,9 +505,8 @@ class SimdBatch:
         bad = np.zeros(n_pad, dtype=np.uint8)
         kern.nonfinite(n_pad, nxa, xa.ctypes.data, bad.ctypes.data)
         finite = bad[:n_traj] == 0
-        idx = settle[:n_traj].astype(np.float64)
-        settle_time = np.where(idx <= n_steps, idx * float(dt), np.nan)
-        settle_time[~finite] = np.nan
+        idx = settle[:, :n_traj].T.astype(np.float64)
+        verdicts = settle_fields(np.where(idx <= n_steps, idx * float(dt), np.nan), n_steps * float(dt), dwell, finite)
         final = xa[:, :n_traj].T
         n_bad = int(n_traj - finite.sum())
         if n_bad:
@@ -512,7 +522,7 @@ class SimdBatch:
             vector_source=kern.vector.source,
             library=str(kern.library.path), vector_math=kern.vector_math, notes=list(kern.notes),
             varying=list(src.varying), shared=list(src.shared), varying_model=list(src.varying_model), tied=src.tied,
-            generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest, settle_tol=SETTLE_TOL,
+            generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest, settle_tol=list(tol), settle_dwell=dwell,
             n_nonfinite=n_bad, wall_s=wall,
             params={nm: (float(row_p[i]) if nm not in vp else "per trajectory") for i, nm in enumerate(names)},
             model_params={nm: (float(row_m[i]) if nm not in vm else "per trajectory") for i, nm in enumerate(names)},
@@ -521,8 +531,7 @@ class SimdBatch:
         measures = self._measures(marr, final, pp, pm, n_traj, n_steps, float(dt), float(t_final)) if measure else {}
         info["metrics"] = bool(measure)
         res = BatchResult(x0=x0.copy(), x_final=np.array(final[:, xs], dtype=np.float64), xc_final=xc,
-                          settle_time=settle_time,
-                          finite=finite, info=info, metrics=measures)
+                          finite=finite, info=info, metrics=measures, **verdicts)
         if hist_idx.size:
             res.history.update(self._history_out(hist, h_order, hist_idx, h_every, n_rec, float(dt), pp, pm))
         res.info["wall_total_s"] = time.perf_counter() - t_wall0

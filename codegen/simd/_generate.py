@@ -62,7 +62,7 @@ __all__ = ["PRECISIONS", "SIMD_GENERATOR_VERSION", "SimdPlan", "SimdSource", "Un
            "check_precision", "generate_simd", "plan_simd", "simd_generator"]
 
 #: Bumped whenever the emitted C changes for the same model and options.
-SIMD_GENERATOR_VERSION = "2"
+SIMD_GENERATOR_VERSION = "3"
 
 # Dependency levels of a value.
 ONCE, STEP, TRAJ = 0, 1, 2
@@ -717,13 +717,21 @@ def _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_m, shared_m, 
  *             m_uf u_0 and m_ul u_(n-1) ({n_u} x n_traj, component-major); double throughout
 """ if n_u else ""
     if precision == "single":
-        settle_doc = """ *   settle    n_traj out: 1 + the last step index k with ||x(t_k)|| >= settle_tol (0 if none),
- *             so the settle time is settle*dt, and settle = n_steps + 1 means never settled;
- *             a non-finite ||x|| counts as not settled; n_steps at most INT_MAX - 2"""
+        settle_doc = """ *   settle_w  4 weights of the settle test: with a = ||x1||^2, b = ||x2||^2 (the first NNORM/2
+ *             and the next NNORM/2 states), q1 = w0 a + w1 b and q2 = w2 a + w3 b, a state is
+ *             below f times the tolerance where q1 < f^2 and q2 < f^2 (whole-state 1/TOL^2, 1/TOL^2,
+ *             0, 0; per block 1/TOL1^2, 0, 0, 1/TOL2^2); a non-finite state is never below
+ *   settle    3 x n_traj out, rows f = 1/2, 1, 2: 1 + the last step index k at which x(t_k) is not
+ *             below f times the tolerance (0 if none), so the entry time is settle*dt, and
+ *             settle = n_steps + 1 means not below at the end; n_steps at most INT_MAX - 2"""
     else:
-        settle_doc = """ *   settle    n_traj out: 1 + the last step index k with ||x(t_k)|| >= settle_tol (0 if none),
- *             so the settle time is settle*dt, and settle = n_steps + 1 means never settled;
- *             a non-finite ||x|| counts as not settled"""
+        settle_doc = """ *   settle_w  4 weights of the settle test: with a = ||x1||^2, b = ||x2||^2 (the first NNORM/2
+ *             and the next NNORM/2 states), q1 = w0 a + w1 b and q2 = w2 a + w3 b, a state is
+ *             below f times the tolerance where q1 < f^2 and q2 < f^2 (whole-state 1/TOL^2, 1/TOL^2,
+ *             0, 0; per block 1/TOL1^2, 0, 0, 1/TOL2^2); a non-finite state is never below
+ *   settle    3 x n_traj out, rows f = 1/2, 1, 2: 1 + the last step index k at which x(t_k) is not
+ *             below f times the tolerance (0 if none), so the entry time is settle*dt, and
+ *             settle = n_steps + 1 means not below at the end"""
     return f"""{head}
 #ifndef {SU}_H
 #define {SU}_H
@@ -760,7 +768,7 @@ const char *{S}_digest(void);
  *   cancel    if not NULL and *cancel becomes non-zero, every block stops at its next step
  * Returns 0; 1 for invalid sizes; 2 when cancelled (the states are then partial). */
 int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R} *p_traj,
-    const double *p_shared, const {R} *pm_traj, const double *pm_shared, double settle_tol, {M} *settle{m_args},
+    const double *p_shared, const {R} *pm_traj, const double *pm_shared, const double *settle_w, {M} *settle{m_args},
     long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist, int n_threads,
     long long block, long long *progress, const volatile int *cancel);
 
@@ -813,8 +821,11 @@ def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, d
     step = "\n".join(ind3 + s for s in lines[STEP])
     traj = "\n".join(ind4 + s for s in lines[TRAJ])
     stores = "\n".join(f"{ind4}x_{c}[j] = {out[c]};" for c in range(nxa))
-    norm0 = " + ".join(f"x_{c}[j]*x_{c}[j]" for c in range(n_norm))
-    norm1 = " + ".join(f"{out[c]}*{out[c]}" for c in range(n_norm))
+    if n_norm % 2:
+        raise ModelTypeError(f"the settle test needs a plant state (x1, x2) of even length, got {n_norm}")
+    half = n_norm // 2
+    blocks0 = [" + ".join(f"x_{c}[j]*x_{c}[j]" for c in cs) for cs in (range(half), range(half, n_norm))]
+    blocks1 = [" + ".join(f"{out[c]}*{out[c]}" for c in cs) for cs in (range(half), range(half, n_norm))]
     hist_copy = "\n".join(f"        row[{c}] = x_{c}[jj];" for c in range(nxa))
     body = once + step + traj
     unused = []
@@ -836,8 +847,9 @@ def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, d
         cosarg = ("#include <float.h>\n"
                   f"#define {SU}_COSARG(x) fmaxf((x), -FLT_MAX)")
         cosarg_doc = "fmaxf(x, -FLT_MAX)"
-        tol_type, tol2_init = "float", "(float)(settle_tol*settle_tol)"
+        tol_type, sw_init = "float", "(float)settle_w[{i}]"
         settle0, mark = "0 : 1", "const int mark = (int)(k + 2);"
+        f2 = ("0.25f", "1.f", "4.f")
         size_check = "\n  if (n_steps > INT_MAX - 2) return 1;"
         bits = ("uint32_t", "(uint32_t)0xff << 23")
     else:
@@ -845,10 +857,24 @@ def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, d
         cosarg = ("#include <float.h>\n"
                   f"#define {SU}_COSARG(x) fmax((x), -DBL_MAX)")
         cosarg_doc = "fmax(x, -DBL_MAX)"
-        tol_type, tol2_init = "double", "settle_tol*settle_tol"
+        tol_type, sw_init = "double", "settle_w[{i}]"
         settle0, mark = "0. : 1.", "const double mark = (double)(k + 2);"
+        f2 = ("0.25", "1.", "4.")
         size_check = ""
         bits = ("uint64_t", "(uint64_t)0x7ff << 52")
+
+    def settle_test(blocks, ind, init):
+        # q < f^2 is false for NaN: a non-finite state is never below the tolerance
+        lines = [f"{ind}const {R} a = {blocks[0]}, b = {blocks[1]};",
+                 f"{ind}const {R} q1 = a*sw[0] + b*sw[1], q2 = a*sw[2] + b*sw[3];"]
+        for r, f in enumerate(f2):
+            at = f"settle[{r}*n_traj + j]" if r else "settle[j]"
+            below = f"(q1 < {f}) & (q2 < {f})"
+            lines.append(f"{ind}{at} = {below} ? {settle0};" if init else f"{ind}{at} = {below} ? {at} : mark;")
+        return "\n".join(lines)
+
+    settle_init = settle_test(blocks0, "    ", True)
+    settle_step = settle_test(blocks1, "          ", False)
     return f"""{head}
 {includes}
 #include "{S}.h"
@@ -890,7 +916,7 @@ const char *{S}_digest(void)
 /* One block of trajectories [lo, hi) through the whole time loop; returns 1 if cancelled. */
 static int {S}_block(long long lo, long long hi, long long n_traj, long long n_steps, double dt,
     {R} *xa, const {R} *p_traj, const double *p_shared, const {R} *pm_traj, const double *pm_shared,
-    {tol_type} tol2, {M} *settle{m_args}, long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist,
+    const {tol_type} *sw, {M} *settle{m_args}, long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist,
     long long *progress, const volatile int *cancel)
 {{
 {ptrs}{m_mask}
@@ -905,8 +931,7 @@ static int {S}_block(long long lo, long long hi, long long n_traj, long long n_s
   while (h_hi < n_hist && hist_idx[h_hi] < hi) ++h_hi;
   {SU}_LOOP
   for (j = lo; j < hi; ++j) {{
-    const {R} n2 = {norm0};
-    settle[j] = n2 < tol2 ? {settle0};{m_init}
+{settle_init}{m_init}
   }}
   for (k = 0; ; ++k) {{
     if (h_hi > h_lo && k % hist_every == 0) {{
@@ -935,8 +960,7 @@ static int {S}_block(long long lo, long long hi, long long n_traj, long long n_s
 {traj}
 {m_measure}{stores}
         {{
-          const {R} n2 = {norm1};
-          settle[j] = n2 < tol2 ? settle[j] : mark;
+{settle_step}
         }}
       }}
     }}
@@ -949,17 +973,18 @@ static int {S}_block(long long lo, long long hi, long long n_traj, long long n_s
 }}
 
 int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R} *p_traj,
-    const double *p_shared, const {R} *pm_traj, const double *pm_shared, double settle_tol, {M} *settle{m_args},
+    const double *p_shared, const {R} *pm_traj, const double *pm_shared, const double *settle_w, {M} *settle{m_args},
     long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist, int n_threads,
     long long block, long long *progress, const volatile int *cancel)
 {{
   long long b, n_blocks;
   int stopped = 0;
-  const {tol_type} tol2 = {tol2_init};
+  {tol_type} sw[4];
   if (n_traj < 0 || n_steps < 0 || block < 1 || n_hist < 0 || (n_hist > 0 && hist_every < 1)) return 1;{size_check}
-  if (!xa || !settle || ({n_traj_params} > 0 && !p_traj) || ({SU}_NP_SHARED > 0 && !p_shared){m_check}) return 1;
+  if (!xa || !settle || !settle_w || ({n_traj_params} > 0 && !p_traj) || ({SU}_NP_SHARED > 0 && !p_shared){m_check}) return 1;
   if (({n_traj_model} > 0 && !pm_traj) || ({SU}_NPM_SHARED > 0 && !pm_shared)) return 1;
   if (n_hist > 0 && (!hist_idx || !hist)) return 1;
+  sw[0] = {sw_init.format(i=0)}; sw[1] = {sw_init.format(i=1)}; sw[2] = {sw_init.format(i=2)}; sw[3] = {sw_init.format(i=3)};
   n_blocks = (n_traj + block - 1)/block;
 #ifndef _OPENMP
   (void)n_threads;
@@ -970,7 +995,7 @@ int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R}
   for (b = 0; b < n_blocks; ++b) {{
     const long long lo = b*block;
     const long long hi = lo + block < n_traj ? lo + block : n_traj;
-    if ({S}_block(lo, hi, n_traj, n_steps, dt, xa, p_traj, p_shared, pm_traj, pm_shared, tol2, settle{m_pass},
+    if ({S}_block(lo, hi, n_traj, n_steps, dt, xa, p_traj, p_shared, pm_traj, pm_shared, sw, settle{m_pass},
         hist_every, n_hist, hist_idx, hist, progress, cancel)) {{
       {SU}_ATOMIC
       stopped |= 1;

@@ -349,7 +349,7 @@ class Kernel:
                               f"{digest_fn().decode()}, expected {want} and {self.src.digest}")
         run = getattr(lib, f"{S}_batch")
         measures = [_P] * 6 if getattr(self.src, "metrics", False) else []     # m_e2 .. m_ul
-        run.argtypes = [_LL, _LL, ctypes.c_double, _P, _P, _P, _P, _P, ctypes.c_double, _P, *measures, _LL, _LL, _P,
+        run.argtypes = [_LL, _LL, ctypes.c_double, _P, _P, _P, _P, _P, _P, _P, *measures, _LL, _LL, _P,
                         _P, ctypes.c_int, _LL, _P, _P]
         run.restype = ctypes.c_int
         bad = getattr(lib, f"{S}_nonfinite")

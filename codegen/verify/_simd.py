@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 
 from aftc_sym import ParameterError, paper_closed_loop
+from aftc_sym._metrics import default_dwell, settle_weights
 
 from .._batch_result import SETTLE_TOL
 from .._build import DEFAULT_CFLAGS, cache_root, compile_shared
@@ -64,9 +65,13 @@ def _reference_function(cl, n_steps: int, settle_tol: float) -> ca.Function:
     dt = ca.SX.sym("dt")
     xa, idx, k = s[: cl.nxa], s[cl.nxa], s[cl.nxa + 1]
     xn = step(k * dt, xa, p[:n_p], p[n_p:], dt)
-    n2 = ca.sumsqr(cl.layout.get(xn, "x"))
-    # not (n2 < tol^2): a NaN norm counts as not settled, as in the kernel
-    g = ca.Function("g", [s, p, dt], [ca.vertcat(xn, ca.if_else(n2 < settle_tol ** 2, idx, k + 2), k + 1)],
+    x = cl.layout.get(xn, "x")
+    h = x.numel() // 2
+    a, b = ca.sumsqr(x[:h]), ca.sumsqr(x[h:])
+    w = settle_weights(settle_tol)
+    # the kernel's test (q1 < 1 and q2 < 1): a NaN norm counts as not settled, as in the kernel
+    below = ca.logic_and(w[0] * a + w[1] * b < 1, w[2] * a + w[3] * b < 1)
+    g = ca.Function("g", [s, p, dt], [ca.vertcat(xn, ca.if_else(below, idx, k + 2), k + 1)],
                     ["s", "p", "dt"], ["s_next"])
     acc = g.fold(n_steps)
     S, Pm, D = ca.MX.sym("s", cl.nxa + 2), ca.MX.sym("p", 2 * n_p), ca.MX.sym("dt")
@@ -97,14 +102,20 @@ def reference_batch(cl, x0, *, t_final, dt, params=None, model_params=None, comp
     s0 = np.zeros((n_traj, cl.nxa + 2))
     for j in range(n_traj):
         s0[j, : cl.nxa] = cl.initial_state(x0[j])
-    s0[:, cl.nxa] = (~(np.sum(x0 ** 2, axis=1) < SETTLE_TOL ** 2)).astype(float)
+    w = settle_weights(SETTLE_TOL)
+    h = x0.shape[1] // 2
+    a, b = np.sum(x0[:, :h] ** 2, axis=1), np.sum(x0[:, h:] ** 2, axis=1)
+    s0[:, cl.nxa] = (~((w[0] * a + w[1] * b < 1) & (w[2] * a + w[3] * b < 1))).astype(float)
     if compiled:
         out = _run_generated(f, s0, p, float(dt), threads, cache_dir)
     else:
         out = np.asarray(f.map(n_traj, "thread", threads)(s0.T, p.T, float(dt)))
     out = out.T
     idx = out[:, cl.nxa]
-    settle = np.where(idx <= n_steps, idx * float(dt), np.nan)
+    entry = np.where(idx <= n_steps, idx * float(dt), np.nan)
+    # the kernels' verdict: below from the entry to the end for at least the default dwell
+    dwell = default_dwell(n_steps * float(dt))
+    settle = np.where(n_steps * float(dt) - entry >= dwell - 1e-9 * max(n_steps * float(dt), 1.0), entry, np.nan)
     return out[:, : cl.nxa], settle
 
 

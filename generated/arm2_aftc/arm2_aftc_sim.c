@@ -4878,19 +4878,26 @@ CASADI_SYMBOL_EXPORT int arm2_aftc_rk4_core_work_bytes(casadi_int *sz_arg, casad
  *                       once per step from the first rows (the caller
  *                       guarantees that the parameters it reads agree across
  *                       trajectories); if 0, per trajectory
- *   settle_tol          threshold on ||x|| (the first 4 entries of xa)
+ *   settle_w[4]         weights of the settle test: with a = ||x1||^2 and
+ *                       b = ||x2||^2 (x: the first 4 entries of xa),
+ *                       q1 = w0 a + w1 b, q2 = w2 a + w3 b; a state is below
+ *                       f times the tolerance where q1 < f^2 and q2 < f^2
  *   block               trajectories per block (>= 1); a thread runs the whole
  *                       time loop over one block at a time
  *   n_threads           OpenMP threads (ignored without OpenMP)
  *   xa_final[n_traj][9]  final states (may not alias xa0)
- *   settle_time[n_traj]  first grid time after which ||x|| < settle_tol holds
- *                       to the end; NaN if it does not hold at the end
+ *   settle_time[n_traj][3]  first grid time after which the state stays below
+ *                       f = 1/2, 1, 2 times the tolerance to the end; NaN if
+ *                       it is not below at the end
  * Returns 0, or 1 on invalid arguments. Allocates nothing.
  * ------------------------------------------------------------------------ */
 #define arm2_aftc_BATCH_NXA 9
 #define arm2_aftc_BATCH_NX 4
 #define arm2_aftc_BATCH_NP 15
 #define arm2_aftc_BATCH_NTT 28
+
+/* (1/2)^2, 1, 2^2: the squared factors of the tolerance whose entry times are tracked */
+static const casadi_real arm2_aftc_SETTLE_F2[3] = {0.25, 1., 4.};
 
 CASADI_SYMBOL_EXPORT int arm2_aftc_batch_dims(casadi_int* nxa, casadi_int* nx, casadi_int* np, casadi_int* ntt) {
   if (nxa) *nxa = 9;
@@ -4911,12 +4918,12 @@ CASADI_SYMBOL_EXPORT int arm2_aftc_batch_openmp(void) {
 CASADI_SYMBOL_EXPORT int arm2_aftc_batch(casadi_int n_traj, casadi_int n_steps, casadi_real t0, casadi_real dt,
     const casadi_real* xa0, const casadi_real* p_plant, casadi_int pp_stride,
     const casadi_real* p_model, casadi_int pm_stride, int time_shared,
-    casadi_real settle_tol, casadi_int block, int n_threads,
+    const casadi_real* settle_w, casadi_int block, int n_threads,
     casadi_real* xa_final, casadi_real* settle_time) {
   casadi_int n_blocks, b;
   int status = 0;
   if (n_traj < 0 || n_steps < 0 || block < 1 || pp_stride < 0 || pm_stride < 0 || !(dt > 0)) return 1;
-  if (n_traj > 0 && (!xa0 || !p_plant || !p_model || !xa_final || !settle_time)) return 1;
+  if (n_traj > 0 && (!xa0 || !p_plant || !p_model || !xa_final || !settle_time || !settle_w)) return 1;
   if (n_threads < 1) n_threads = 1;
   n_blocks = (n_traj + block - 1) / block;
 #ifdef _OPENMP
@@ -4930,16 +4937,19 @@ CASADI_SYMBOL_EXPORT int arm2_aftc_batch(casadi_int n_traj, casadi_int n_steps, 
     casadi_int iw[1];
     casadi_real w[1];
     casadi_real tt[28];
-    casadi_real xn[9], t, r2;
-    casadi_int lo = b * block, hi = lo + block < n_traj ? lo + block : n_traj, i, j, k;
-    /* settle_time[i] holds the last grid index with ||x|| >= settle_tol (-1: none) until the end */
+    casadi_real xn[9], t, qa, qb, q1, q2;
+    casadi_int lo = b * block, hi = lo + block < n_traj ? lo + block : n_traj, i, j, k, r;
+    /* settle_time[i][r] holds the last grid index not below f_r times the tolerance (-1: none) until the end */
     for (i = lo; i < hi; ++i) {
       const casadi_real* x0 = xa0 + i * 9;
       casadi_real* xi = xa_final + i * 9;
-      r2 = 0;
-      for (j = 0; j < 4; ++j) r2 += x0[j] * x0[j];
+      qa = 0; qb = 0;
+      for (j = 0; j < 2; ++j) qa += x0[j] * x0[j];
+      for (j = 2; j < 4; ++j) qb += x0[j] * x0[j];
+      q1 = settle_w[0] * qa + settle_w[1] * qb;
+      q2 = settle_w[2] * qa + settle_w[3] * qb;
       for (j = 0; j < 9; ++j) xi[j] = x0[j];
-      settle_time[i] = sqrt(r2) < settle_tol ? -1 : 0;
+      for (r = 0; r < 3; ++r) settle_time[3 * i + r] = q1 < arm2_aftc_SETTLE_F2[r] && q2 < arm2_aftc_SETTLE_F2[r] ? -1 : 0;
     }
     for (k = 0; k < n_steps; ++k) {
       t = t0 + (casadi_real)k * dt;
@@ -4961,15 +4971,22 @@ CASADI_SYMBOL_EXPORT int arm2_aftc_batch(casadi_int n_traj, casadi_int n_steps, 
         arg[4] = &dt; arg[5] = tt;
         res[0] = xn;
         status |= arm2_aftc_rk4_core(arg, res, iw, w, 0);
-        r2 = 0;
-        for (j = 0; j < 4; ++j) r2 += xn[j] * xn[j];
+        qa = 0; qb = 0;
+        for (j = 0; j < 2; ++j) qa += xn[j] * xn[j];
+        for (j = 2; j < 4; ++j) qb += xn[j] * xn[j];
+        q1 = settle_w[0] * qa + settle_w[1] * qb;
+        q2 = settle_w[2] * qa + settle_w[3] * qb;
         for (j = 0; j < 9; ++j) xi[j] = xn[j];
-        if (!(sqrt(r2) < settle_tol)) settle_time[i] = (casadi_real)(k + 1);
+        /* not below: also where q1 or q2 is NaN */
+        for (r = 0; r < 3; ++r)
+          if (!(q1 < arm2_aftc_SETTLE_F2[r] && q2 < arm2_aftc_SETTLE_F2[r])) settle_time[3 * i + r] = (casadi_real)(k + 1);
       }
     }
     for (i = lo; i < hi; ++i) {
-      casadi_real last = settle_time[i];
-      settle_time[i] = last < 0 ? t0 : last >= (casadi_real)n_steps ? NAN : t0 + (last + 1) * dt;
+      for (r = 0; r < 3; ++r) {
+        casadi_real last = settle_time[3 * i + r];
+        settle_time[3 * i + r] = last < 0 ? t0 : last >= (casadi_real)n_steps ? NAN : t0 + (last + 1) * dt;
+      }
     }
   }
   return status ? 1 : 0;

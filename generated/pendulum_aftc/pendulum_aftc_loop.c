@@ -215,7 +215,7 @@ void pendulum_aftc_loop_noise(unsigned long long seed, long traj, long n, const 
 /* One trajectory of pendulum_aftc_loop_sampled; returns 1 if cancelled. */
 static int pendulum_aftc_loop_one(long j, long n_samples, double ts, int substeps, int delay, const double *x0,
                          const double *pp, const double *pm, const double *gains, const double *noise_std,
-                         unsigned long long seed, double settle_tol, long band_from, long record_every,
+                         unsigned long long seed, const double *settle_w, long band_from, long record_every,
                          double *record, double *x_final, double *xc_final, double *u_final, double *settle_time,
                          double *band, double *chatter, long *refused, int *finite, long long *progress,
                          const volatile int *cancel, int *init_rc)
@@ -224,10 +224,12 @@ static int pendulum_aftc_loop_one(long j, long n_samples, double ts, int substep
     pendulum_aftc_loop_rng g;
     double x[PENDULUM_AFTC_NX], r[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NR)], ud[PENDULUM_AFTC_NU], u_prev_cmd[PENDULUM_AFTC_NU], applied[PENDULUM_AFTC_NU];
     double max_norm = 0, chat = 0;
-    const double h = ts / substeps, tol2 = settle_tol * settle_tol;
+    /* the squared factors 1/2, 1, 2 of the tolerance whose entry times are tracked */
+    static const double f2[3] = {0.25, 1.0, 4.0};
+    const double h = ts / substeps;
     const long n_rec = record_every > 0 ? n_samples / record_every + 1 : 0;
     const long tick = 1024;
-    long k, last_above = -1, bad = 0, done = 0;
+    long k, last_above[3] = {-1, -1, -1}, bad = 0, done = 0;
     int i, ok = 1, rc;
     pendulum_aftc_real pm_r[PENDULUM_AFTC_NP], k_r[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NK)];
 
@@ -244,7 +246,7 @@ static int pendulum_aftc_loop_one(long j, long n_samples, double ts, int substep
     for (k = 0; k <= n_samples; ++k) {
         const double t = (double)k * ts;
         pendulum_aftc_real xm[PENDULUM_AFTC_NX], u[PENDULUM_AFTC_NU], s[PENDULUM_AFTC_NS], rm[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NR)], xc_before[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NXC)];
-        double n2 = 0;
+        double n2 = 0, qa = 0, qb = 0, q1, q2;
         if (k % tick == 0 && k > 0) {
             if (cancel != NULL && *cancel) return 1;
             if (progress != NULL) {
@@ -255,13 +257,20 @@ static int pendulum_aftc_loop_one(long j, long n_samples, double ts, int substep
         }
         for (i = 0; i < PENDULUM_AFTC_NX; ++i) {
             n2 += x[i] * x[i];
+            if (2 * i < PENDULUM_AFTC_NX)
+                qa += x[i] * x[i];
+            else
+                qb += x[i] * x[i];
             xm[i] = (pendulum_aftc_real)(noise_std != NULL ? x[i] + noise_std[i] * pendulum_aftc_loop_normal(&g) : x[i]);
         }
         if (!(n2 == n2) || n2 > 1e300) {                /* the plant state is no longer finite */
             ok = 0;
             break;
         }
-        if (!(n2 < tol2)) last_above = k;
+        q1 = settle_w[0] * qa + settle_w[1] * qb;
+        q2 = settle_w[2] * qa + settle_w[3] * qb;
+        for (i = 0; i < 3; ++i)
+            if (!(q1 < f2[i] && q2 < f2[i])) last_above[i] = k;
         if (k >= band_from && sqrt(n2) > max_norm) max_norm = sqrt(n2);
         pendulum_aftc_reference(t, r);
         for (i = 0; i < PENDULUM_AFTC_NR; ++i) rm[i] = (pendulum_aftc_real)r[i];
@@ -297,7 +306,9 @@ static int pendulum_aftc_loop_one(long j, long n_samples, double ts, int substep
         for (i = 0; i < PENDULUM_AFTC_NXC; ++i) xc_final[j * PENDULUM_AFTC_NXC + i] = (double)ctl.xc[i];
     if (u_final != NULL)
         for (i = 0; i < PENDULUM_AFTC_NU; ++i) u_final[j * PENDULUM_AFTC_NU + i] = u_prev_cmd[i];
-    if (settle_time != NULL) settle_time[j] = !ok || last_above >= n_samples ? NAN : (double)(last_above + 1) * ts;
+    if (settle_time != NULL)
+        for (i = 0; i < 3; ++i)
+            settle_time[3 * j + i] = !ok || last_above[i] >= n_samples ? NAN : (double)(last_above[i] + 1) * ts;
     if (band != NULL) band[j] = max_norm;
     if (chatter != NULL) chatter[j] = n_samples > 0 ? chat / ((double)n_samples * ts) : 0;
     if (refused != NULL) refused[j] = bad;
@@ -309,7 +320,7 @@ static int pendulum_aftc_loop_one(long j, long n_samples, double ts, int substep
 int pendulum_aftc_loop_sampled(long n_traj, long n_samples, double ts, int substeps, int delay, const double *x0,
                       const double *p_plant, long pp_stride, const double *p_model, long pm_stride,
                       const double *gains, const double *noise_std, unsigned long long seed,
-                      double settle_tol, long band_from, long record_every, double *record,
+                      const double *settle_w, long band_from, long record_every, double *record,
                       double *x_final, double *xc_final, double *u_final, double *settle_time, double *band,
                       double *chatter, long *refused, int *finite, int n_threads, long long *progress,
                       const volatile int *cancel)
@@ -320,7 +331,7 @@ int pendulum_aftc_loop_sampled(long n_traj, long n_samples, double ts, int subst
     long j;
     int stopped = 0, init_rc = 0;
     if (n_traj < 0 || n_samples < 0 || !(ts > 0) || substeps < 1 || x0 == NULL || pp_stride < 0 || pm_stride < 0 ||
-        record_every < 0)
+        record_every < 0 || settle_w == NULL)
         return 1;
     if (p_plant == NULL) {
         p_plant = p_plant_default;
@@ -340,7 +351,7 @@ int pendulum_aftc_loop_sampled(long n_traj, long n_samples, double ts, int subst
     for (j = 0; j < n_traj; ++j) {
         int rc_j = 0;
         if (pendulum_aftc_loop_one(j, n_samples, ts, substeps, delay, x0, p_plant + j * pp_stride, p_model + j * pm_stride,
-                          gains, noise_std, seed, settle_tol, band_from, record_every, record, x_final, xc_final,
+                          gains, noise_std, seed, settle_w, band_from, record_every, record, x_final, xc_final,
                           u_final, settle_time, band, chatter, refused, finite, progress, cancel, &rc_j)) {
             PENDULUM_AFTC_LOOP_ATOMIC
             stopped |= 1;

@@ -62,8 +62,11 @@ int pendulum_aftc_loop_replay(FILE *out, FILE *in, double ts);
  * control and is counted.
  *   x0 [n_traj][NX]; p_plant rows of NP with pp_stride (NULL: PENDULUM_AFTC_P_PLANT for all);
  *   p_model likewise (NULL: PENDULUM_AFTC_P_MODEL); gains NK values (NULL: PENDULUM_AFTC_K_DEFAULT)
- *   out per trajectory: x_final [NX], xc_final [NXC], u_final [NU], settle_time (first t
- *     after which ||x|| < settle_tol holds to the end; NaN if not at the end), band (max ||x||
+ *   settle_w: 4 weights of the settle test: with a = ||x1||^2, b = ||x2||^2, q1 = w0 a + w1 b,
+ *     q2 = w2 a + w3 b, the state is below f times the tolerance where q1 < f^2 and q2 < f^2
+ *   out per trajectory: x_final [NX], xc_final [NXC], u_final [NU], settle_time [3] (first t
+ *     after which the state stays below 1/2, 1, 2 times the tolerance to the end; NaN if not
+ *     below at the end), band (max ||x||
  *     over samples k >= band_from), chatter (sum over k of |u_k - u_{k-1}|, over the time),
  *     refused (samples refused), finite (0 if the plant state stopped being finite: the
  *     trajectory ends there); any output pointer may be NULL
@@ -76,7 +79,7 @@ int pendulum_aftc_loop_replay(FILE *out, FILE *in, double ts);
 int pendulum_aftc_loop_sampled(long n_traj, long n_samples, double ts, int substeps, int delay, const double *x0,
                       const double *p_plant, long pp_stride, const double *p_model, long pm_stride,
                       const double *gains, const double *noise_std, unsigned long long seed,
-                      double settle_tol, long band_from, long record_every, double *record,
+                      const double *settle_w, long band_from, long record_every, double *record,
                       double *x_final, double *xc_final, double *u_final, double *settle_time, double *band,
                       double *chatter, long *refused, int *finite, int n_threads, long long *progress,
                       const volatile int *cancel);

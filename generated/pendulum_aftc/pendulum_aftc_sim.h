@@ -121,7 +121,7 @@ int pendulum_aftc_sim_casadi_real_size(void);
 int pendulum_aftc_batch(casadi_int n_traj, casadi_int n_steps, double t0, double dt,
     const double* xa0, const double* p_plant, casadi_int pp_stride,
     const double* p_model, casadi_int pm_stride, int time_shared,
-    double settle_tol, casadi_int block, int n_threads,
+    const double* settle_w, casadi_int block, int n_threads,
     double* xa_final, double* settle_time);
 int pendulum_aftc_batch_dims(casadi_int* nxa, casadi_int* nx, casadi_int* np, casadi_int* ntt);
 int pendulum_aftc_batch_openmp(void);
