@@ -29,7 +29,8 @@ from ._baselines import CONTROLLERS
 from ._closed_loop import ClosedLoop
 from ._errors import ModelTypeError, ParameterError
 from ._files import atomic_write, check_writable_dir
-from ._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, settle_time, trajectory_metrics
+from ._metrics import (REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, check_dwell, describe_settle_tol,
+                       resolve_settle_tol, settle_time, settle_tol_json, settle_verdicts, trajectory_metrics)
 from ._simulate import METHODS, simulate
 from ._validate import as_vector, check_finite_scalar
 
@@ -100,7 +101,7 @@ def _u_at_t0(cl: ClosedLoop, x0) -> np.ndarray:
 
 def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final: float = 10.0, dt: float = 1e-4,
             method: str = "rk4", singular_x0=(0.0, 1.0), singular_u: float = SINGULAR_U, out_dir=None,
-            verbose: bool = True) -> dict:
+            verbose: bool = True, settle_tol=None, dwell=None) -> dict:
     """Run every controller on the scenario of ``base`` and measure it; write the results to ``out_dir``.
 
     Parameters
@@ -122,6 +123,13 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         (two numbers, repeated per axis for n > 1, or ``2n``).
     singular_u : float
         ``|u|`` above this counts as singular (default 1e6).
+    settle_tol : float or (float, float), optional
+        The settle tolerance on ``||x||`` (the tracking error for a
+        reference) or on ``||x1||`` and ``||x2||`` (default: the plant's,
+        else :data:`~aftc_sym.SETTLE_TOL`).
+    dwell : float, optional
+        Minimum time below it of a settled run (default:
+        :func:`~aftc_sym.default_dwell` of ``t_final``).
     out_dir : path, optional
         Folder for :data:`FILES`; nothing is written without it.
 
@@ -149,6 +157,8 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
     t_final = check_finite_scalar("t_final", t_final, low=0)
     dt = check_finite_scalar("dt", dt, low=0)
     singular_u = check_finite_scalar("singular_u", singular_u, low=0)
+    tol = resolve_settle_tol(settle_tol, base.plant)
+    dwell = check_dwell(dwell, t_final)
     xs = _singular_start(base.n, singular_x0)
     x0 = base.initial_state(x0)[base.layout.slice("x")]
     # build every controller first: a bad gain is an error before any run (and before the folder is made)
@@ -166,9 +176,12 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
     for name, cl in loops.items():
         t0 = time.perf_counter()
         tr = simulate(cl, x0=x0, t_final=t_final, dt=dt, method=method)
-        m = trajectory_metrics(tr, singular_u=singular_u)
+        m = trajectory_metrics(tr, singular_u=singular_u, settle_tol=tol, dwell=dwell)
+        verdict = settle_verdicts(tr.t, tr.e, tol, dwell=dwell)
+        m["settle_late"] = bool(verdict["late"])
+        m["settle_marginal"] = bool(verdict["marginal"])
         norm = np.linalg.norm(tr.e, axis=1)[None, :, None]
-        m["settle_times"] = {f"{tol:g}": _num(settle_time(tr.t, norm[0], tol)) for tol in DECADES}
+        m["settle_times"] = {f"{d:g}": _num(settle_time(tr.t, norm[0], d, dwell=dwell)) for d in DECADES}
         shown, stop = _stopped(tr)
         m["stopped_at"] = stop
         m["x_norm_final"] = _num(np.linalg.norm(tr.e[-1]))
@@ -181,7 +194,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         # the singularity entry: the control at t = 0 on x1 = 0, then the run from there
         u0 = _u_at_t0(cl, xs)
         trs = simulate(cl, x0=xs, t_final=t_final, dt=dt, method=method)
-        ms = trajectory_metrics(trs, singular_u=singular_u)
+        ms = trajectory_metrics(trs, singular_u=singular_u, settle_tol=tol, dwell=dwell)
         _, stop_s = _stopped(trs)
         finite0 = bool(np.all(np.isfinite(u0)))
         singularity[name] = {
@@ -213,7 +226,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         "p_plant": dict(zip(base.param_names, base.p_plant.tolist())),
         "p_model": dict(zip(base.param_names, base.p_model.tolist())),
         "fixed_bounds": results["aftc_fixed"]["options"]["bounds"] if "aftc_fixed" in results else None,
-        "settle_tol": SETTLE_TOL, "reach_tol": REACH_TOL, "singular_u": singular_u,
+        "settle_tol": settle_tol_json(tol), "settle_dwell": dwell, "reach_tol": REACH_TOL, "singular_u": singular_u,
         "aftc_version": __version__,
     }
     data = {"controllers": results, "singularity": singularity, "settings": settings}
@@ -259,7 +272,15 @@ def format_comparison(data: dict) -> str:
             f"`{name}`", _cell(m["settle_time"], ".4f", "never"), _cell(m["reach_time"], ".4f", "never"),
             _cell(m["iae"]), _cell(m["ise"]), _cell(m["energy"]), _cell(m["u_max"]), _cell(m["chatter"]),
             _cell(m["b_hat_final"]), _cell(m["singular"]), _cell(m["x_norm_final"], ".2e")]) + " |")
-    lines += ["", f"Settle time (s) to each tolerance: the first time after which ||x|| stays below it.", "",
+    dwell = st.get("settle_dwell")
+    lines += ["", f"Settle time: {describe_settle_tol(st['settle_tol'])} from then to the end, for at least "
+              f"{dwell:g} s (late: below at the end for less; marginal: the verdict changes with half or twice "
+              f"the tolerance): " + ", ".join(f"`{name}` " + ("late" if m.get("settle_late") else "settled"
+                                                              if m["settle_time"] is not None else "not settled")
+                                             + (" (marginal)" if m.get("settle_marginal") else "")
+                                             for name, m in data["controllers"].items()) + "."]
+    lines += ["", f"Settle time (s) to each tolerance: the first time after which ||x|| stays below it, for at least "
+              f"{dwell:g} s.", "",
               "| controller | " + " | ".join(f"{t:g}" for t in DECADES) + " |",
               "|---|" + "---|" * len(DECADES)]
     for name, m in data["controllers"].items():
@@ -319,7 +340,8 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
     each(axes[2], lambda tr: np.maximum(np.linalg.norm(tr.e, axis=1), 1e-300)[:, None], envelope=True)
     axes[2].set_yscale("log")
     axes[2].set_ylim(1e-8, None)
-    axes[2].axhline(SETTLE_TOL, color="k", lw=0.6, ls=":")
+    if not isinstance(settings["settle_tol"], list):         # one tolerance, on ||x||
+        axes[2].axhline(settings["settle_tol"], color="k", lw=0.6, ls=":")
     axes[2].set_ylabel(f"||x||, max over {_ENVELOPE_S * 1e3:g} ms (log)")
     axes[2].set_xlabel("t (s)")
     finish(fig, axes, out_dir / "comparison_states.png")

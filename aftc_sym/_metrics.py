@@ -44,7 +44,8 @@ from ._errors import ParameterError
 __all__ = ["SETTLE_TOL", "SETTLE_DWELL", "SETTLE_DWELL_FRACTION", "MARGINAL_FACTORS", "REACH_TOL", "SINGULAR_U", "METRICS", "settle_time", "reach_time", "iae", "ise", "energy",
            "u_max", "chatter", "singular", "nonfinite_at", "time_below", "trajectory_metrics",
            "check_settle_tol", "default_dwell", "settle_ratio", "settle_entries", "settle_verdicts",
-           "verdicts_from_entries", "settle_weights", "describe_settle_tol", "resolve_settle_tol", "check_dwell"]
+           "verdicts_from_entries", "settle_weights", "describe_settle_tol", "resolve_settle_tol", "check_dwell",
+           "settle_tol_json"]
 
 #: ``||x||`` threshold of the settle time.
 SETTLE_TOL = 1e-3
@@ -133,6 +134,12 @@ def resolve_settle_tol(tol=None, plant=None) -> tuple:
         return check_settle_tol(tol)
     declared = getattr(plant, "settle_tol", ()) if plant is not None else ()
     return tuple(declared) if declared else (SETTLE_TOL,)
+
+
+def settle_tol_json(tol):
+    """The tolerance as outputs record it: a number on ``||x||``, or ``[TOL1, TOL2]``."""
+    tol = check_settle_tol(tol)
+    return tol[0] if len(tol) == 1 else list(tol)
 
 
 def describe_settle_tol(tol) -> str:

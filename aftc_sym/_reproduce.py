@@ -18,7 +18,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ._metrics import REACH_TOL, SETTLE_TOL
+from ._metrics import (REACH_TOL, SETTLE_TOL, check_dwell, describe_settle_tol, resolve_settle_tol, settle_time,
+                       settle_tol_json)
 from ._files import atomic_write
 from ._models import paper_closed_loop
 from ._lyapunov import largest_lyapunov_exponent, open_loop_trajectory
@@ -83,7 +84,7 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
               dt: float = 1e-4, t_final: float = 10.0, lyapunov: bool = True,
               lyapunov_t_final: float = 2000.0, lyapunov_dt: float = 2e-3,
               open_loop_t_final: float = 200.0, open_loop_periods: int = 1000,
-              verbose: bool = True, cl=None, **options) -> dict:
+              verbose: bool = True, cl=None, settle_tol=None, dwell=None, **options) -> dict:
     """Reproduce the paper's example: Figs. 1-5 and ``summary.json`` in ``out_dir``.
 
     Parameters
@@ -115,6 +116,12 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
     cl : ClosedLoop, optional
         The closed loop to run in place of the paper's (the HPS plant under
         other controller options); ``switch`` and ``rho`` are then its own.
+    settle_tol : float or (float, float), optional
+        The settle tolerance on ``||x||`` or on ``x1`` and ``x2`` (default
+        :data:`SETTLE_TOL` = 1e-3 on ``||x||``, the paper's 2.4795 s).
+    dwell : float, optional
+        Minimum time below it (default :func:`~aftc_sym.default_dwell` of
+        ``t_final``: 0.5 s).
 
     Returns
     -------
@@ -183,7 +190,9 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
                                                            renorm_every=renorm, transient=transient))
 
     # Grid times are k * dt; rounding drops the last-digit noise of the product.
-    settle = round(tr.first_time_below(tr.x_norm, SETTLE_TOL), 12)
+    tol = resolve_settle_tol(settle_tol, cl.plant)
+    dwell = check_dwell(dwell, float(tr.t[-1] - tr.t[0]))
+    settle = round(float(settle_time(tr.t, tr.x, tol, dwell=dwell)), 12)
     reach = round(tr.first_time_below(tr.s_norm, REACH_TOL), 12)
 
     def figures():
@@ -203,7 +212,8 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
     after = tr.t >= settle if math.isfinite(settle) else np.zeros(tr.t.size, bool)
     summary = {
         "settle_time": _nan_to_none(settle),
-        "settle_tol": SETTLE_TOL,
+        "settle_tol": settle_tol_json(tol),
+        "settle_dwell": dwell,
         "reach_time": _nan_to_none(reach),
         "reach_tol": REACH_TOL,
         "b0_hat_final": float(tr.b_hat[-1, 0]),
@@ -247,7 +257,8 @@ def format_summary(summary: dict) -> str:
     rows = [
         ("switching law", f"{summary['switch']}" + (f" (rho = {summary['rho']:g})" if summary["switch"] == "boundary" else "")),
         ("integrator", f"{summary['integrator']}, dt = {summary['dt']:g} s, t_final = {summary['t_final']:g} s"),
-        (f"settle time (||x|| < {summary['settle_tol']:g})", num(summary["settle_time"], ".4f") + " s"),
+        (f"settle time ({describe_settle_tol(summary['settle_tol'])}, {summary.get('settle_dwell', 0):g} s dwell)",
+         num(summary["settle_time"], ".4f") + " s"),
         (f"reach time (|s| < {summary['reach_tol']:g})", num(summary["reach_time"], ".4f") + " s"),
         ("b0_hat, b1_hat final", f"{summary['b0_hat_final']:.4f}, {summary['b1_hat_final']:.4f}"
                                   f"  (true bounds {summary['disturbance_bound_true'][0]:g}, "

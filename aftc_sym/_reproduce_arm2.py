@@ -32,6 +32,7 @@ import numpy as np
 
 from ._closed_loop import ClosedLoop
 from ._files import atomic_write
+from ._metrics import check_dwell, check_settle_tol, describe_settle_tol, settle_time, settle_tol_json
 from ._models import build_model
 from ._reference import reference_from_json
 from ._sampled import discrete_closed_loop
@@ -87,19 +88,38 @@ def _tip(tr: Trajectory, p: dict, q=None):
     return x, y
 
 
-def scenario_summary(cl: ClosedLoop, tr: Trajectory, *, reference=None) -> dict:
+def _settle(tr: Trajectory, settle_tol, dwell) -> tuple:
+    """``(settle time, what it measures, tolerance, dwell)``: the example's own ``||E1|| < SETTLE_TOL``, or ``settle_tol`` on E.
+
+    The example has always reported the joint-angle error ``||E1||`` alone;
+    a tolerance given (one number on ``||E||``, two on ``||E1||`` and
+    ``||E2||``) measures the whole tracking error as every other command does.
+    Either way a settled run stays below for at least the dwell.
+    """
+    dwell = check_dwell(dwell, float(tr.t[-1] - tr.t[0]))
+    if settle_tol is None:
+        t = settle_time(tr.t, tr.e1_norm[:, None], SETTLE_TOL, dwell=dwell)
+        return round(float(t), 12), f"||E1|| < {SETTLE_TOL:g}", SETTLE_TOL, dwell
+    tol = check_settle_tol(settle_tol)
+    what = describe_settle_tol(tol).replace("||x1||", "||E1||").replace("||x2||", "||E2||").replace("||x||", "||E||")
+    return round(float(settle_time(tr.t, tr.e, tol, dwell=dwell)), 12), what, settle_tol_json(tol), dwell
+
+
+def scenario_summary(cl: ClosedLoop, tr: Trajectory, *, reference=None, settle_tol=None, dwell=None) -> dict:
     """The numbers of one scenario: settle time, errors, torques, estimates, options, parameters."""
     e = tr.e1_norm
     t_end = float(tr.t[-1])
     last = tr.t >= t_end - 1.0 - 1e-12
-    settle = round(tr.first_time_below(e, SETTLE_TOL), 12)
+    settle, measure, tol, dwell = _settle(tr, settle_tol, dwell)
     u_abs = np.abs(tr.u)
     return {
         "model": cl.name,
         "reference": reference,
         "x0": list(tr.info["x0"]),
         "settle_time": None if not math.isfinite(settle) else settle,
-        "settle_tol": SETTLE_TOL,
+        "settle_tol": tol,
+        "settle_dwell": dwell,
+        "settle_measure": measure,
         "e_max_last_1s": float(np.max(e[last])),
         "e_final": float(e[-1]),
         "e_max": float(np.max(e)),
@@ -122,14 +142,14 @@ def scenario_summary(cl: ClosedLoop, tr: Trajectory, *, reference=None) -> dict:
     }
 
 
-def _sampled_summary(cl: ClosedLoop, x0, t_final: float) -> dict:
+def _sampled_summary(cl: ClosedLoop, x0, t_final: float, settle_tol=None, dwell=None) -> dict:
     """The same scenario as the firmware runs it: controller step every 1 ms, torque held, plant RK4."""
     ts = SAMPLE_PERIOD
     if abs(round(t_final / ts) * ts - t_final) > 1e-9:
         return {"ts": ts, "note": f"horizon {t_final:g} s is not a whole number of samples"}
     tr = discrete_closed_loop(cl, x0=x0, t_final=t_final, ts=ts)
     e = tr.e1_norm
-    settle = round(tr.first_time_below(e, SETTLE_TOL), 12)
+    settle = _settle(tr, settle_tol, dwell)[0]
     last = tr.t >= tr.t[-1] - 1.0 - 1e-12
     return {"ts": ts, "settle_time": None if not math.isfinite(settle) else settle,
             "e_max_last_1s": float(np.max(e[last])), "u_max": float(np.max(np.abs(tr.u))),
@@ -157,7 +177,7 @@ def _figure(cl: ClosedLoop, tr: Trajectory, summary: dict, name: str, path) -> P
     b.semilogy(tr.t, np.maximum(tr.e1_norm, 1e-16), lw=0.8, color="black", label="||E1|| = ||q - R||")
     b.axhline(SETTLE_TOL, color="tab:red", lw=0.8, ls="--", label=f"{SETTLE_TOL:g}")
     if settle is not None:
-        b.axvline(settle, color="gray", lw=0.8, ls=":", label=f"below {SETTLE_TOL:g} from t = {settle:.3g} s")
+        b.axvline(settle, color="gray", lw=0.8, ls=":", label=f"{summary['settle_measure']} from t = {settle:.3g} s")
     b.set_ylabel("rad, log scale")
     b.set_title("(b) tracking error ||E1||")
     for i in range(cl.n):
@@ -202,7 +222,8 @@ def _figure(cl: ClosedLoop, tr: Trajectory, summary: dict, name: str, path) -> P
 
 
 def reproduce_arm2(out_dir="out/arm2", *, dt: float = 1e-4, method: str = "rk4", t_final=None,
-                   verbose: bool = True, cl: ClosedLoop | None = None, **options) -> dict:
+                   verbose: bool = True, cl: ClosedLoop | None = None, settle_tol=None, dwell=None,
+                   **options) -> dict:
     """Run both scenarios; write ``arm2_regulation.png``, ``arm2_tracking.png`` and ``summary.json``.
 
     Parameters
@@ -220,6 +241,13 @@ def reproduce_arm2(out_dir="out/arm2", *, dt: float = 1e-4, method: str = "rk4",
     cl : ClosedLoop, optional
         The manipulator's closed loop with other controller options
         (default: the built-in ``arm2``).
+    settle_tol : float or (float, float), optional
+        Measure the settle time on the tracking error ``||E||`` (one number)
+        or on ``||E1||`` and ``||E2||`` (two); default the example's own
+        ``||E1|| < 1e-3``.
+    dwell : float, optional
+        Minimum time below it of a settled run (default
+        :func:`~aftc_sym.default_dwell` of the horizon).
 
     Returns
     -------
@@ -253,8 +281,9 @@ def reproduce_arm2(out_dir="out/arm2", *, dt: float = 1e-4, method: str = "rk4",
             raise
         if verbose:
             print(f" {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
-        s = scenario_summary(cl_s, tr, reference=ARM2_SCENARIOS[name]["reference"])
-        s["sampled_data"] = _sampled_summary(cl_s, x0, horizon)
+        s = scenario_summary(cl_s, tr, reference=ARM2_SCENARIOS[name]["reference"], settle_tol=settle_tol,
+                             dwell=dwell)
+        s["sampled_data"] = _sampled_summary(cl_s, x0, horizon, settle_tol, dwell)
         fig = f"arm2_{name}.png"
         _figure(cl_s, tr, s, name, out / fig)
         summary["figures"].append(fig)
@@ -273,8 +302,8 @@ def format_arm2_summary(summary: dict) -> str:
         return tuple(fn(summary[k]) for k in ("regulation", "tracking"))
 
     rows += [
-        (f"settle time (||E1|| < {SETTLE_TOL:g})", *both(lambda s: "n/a" if s["settle_time"] is None
-                                                          else f"{s['settle_time']:.3f} s")),
+        (f"settle time ({summary['regulation'].get('settle_measure', 'n/a')})",
+         *both(lambda s: "n/a" if s["settle_time"] is None else f"{s['settle_time']:.3f} s")),
         ("max ||E1|| over the last 1 s", *both(lambda s: f"{s['e_max_last_1s']:.2e} rad")),
         ("max |tau| (joint 1, joint 2)", *both(lambda s: ", ".join(f"{v:.1f}" for v in s["u_max_per_joint"])
                                                + " N m")),

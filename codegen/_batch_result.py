@@ -11,7 +11,7 @@ import numpy as np
 # SETTLE_TOL (aftc_sym._metrics): ||x|| stays below it from the settle time to the end of the run
 from aftc_sym import SETTLE_TOL, ParameterError
 from aftc_sym._files import atomic_write
-from aftc_sym._metrics import check_dwell, resolve_settle_tol, settle_ratio, verdicts_from_entries
+from aftc_sym._metrics import check_dwell, check_settle_tol, resolve_settle_tol, settle_ratio, verdicts_from_entries
 
 __all__ = ["BatchResult", "SETTLE_TOL", "settle_options", "settle_fields", "marginal_message", "MARGINAL_WARN"]
 
@@ -44,7 +44,7 @@ def marginal_message(marginal, x_final, finite, tol, dt: float) -> str | None:
     marginal = np.asarray(marginal, dtype=bool)
     if not marginal.size or marginal.mean() <= MARGINAL_WARN:
         return None
-    tol = tuple(tol)
+    tol = check_settle_tol(tol)
     sel = marginal & np.asarray(finite, dtype=bool)
     q = settle_ratio(np.asarray(x_final)[sel], tol)
     q = q[np.isfinite(q)]
@@ -53,8 +53,8 @@ def marginal_message(marginal, x_final, finite, tol, dt: float) -> str | None:
     band = " and ".join(f"{b * t:.2g}" for t in tol)
     what = "||x||" if len(tol) == 1 else "||x1||, ||x2||"
     return (f"note: {100 * marginal.mean():.1f} % of the trajectories are marginal (settled or not depending on "
-            f"halving or doubling the settle tolerance): the sign law's band at dt = {dt:g} is about {band} in "
-            f"{what} (from the final states), against a tolerance of {' and '.join(f'{t:g}' for t in tol)}; "
+            f"halving or doubling the settle tolerance): their residual {what} at the end, the sign law's band "
+            f"at dt = {dt:g}, is about {band} (90th percentile), against a tolerance of {' and '.join(f'{t:g}' for t in tol)}; "
             f"--dt {dt / k:.2g} or --settle-tol {' '.join(f'{t * k:.2g}' for t in tol)} would resolve it")
 
 

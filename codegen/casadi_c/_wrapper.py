@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError, Trajectory
-from aftc_sym._metrics import check_dwell, check_settle_tol, settle_weights
+from aftc_sym._metrics import check_dwell, check_settle_tol, settle_tol_json, settle_weights
 from aftc_sym._simulate import time_grid
 
 from .._batch_result import SETTLE_TOL, BatchResult, settle_fields
@@ -565,7 +565,7 @@ class CompiledModel:
                     library=str(self.library.path), compiler=self.library.compiler, flags=list(self.flags),
                     openmp=self.openmp, threads=threads, block=int(block), t_final=float(t_final), dt=float(dt),
                     n_steps=n_steps, n_traj=n_traj, params=pp_kind, model_params=pm_kind, time_shared=shared_time,
-                    settle_tol=list(tol), settle_dwell=dwell, switch=self.layout["switch"], rho=self.layout["rho"], wall_s=wall)
+                    settle_tol=settle_tol_json(tol), settle_dwell=dwell, switch=self.layout["switch"], rho=self.layout["rho"], wall_s=wall)
         parts = self._split_blocks(xa)
         xc = {name: parts[name].copy() for name, _ in self.blocks if name not in ("x1", "x2")}
         return BatchResult(x0=x0.copy(), x_final=xa[:, : self._nx].copy(), xc_final=xc, finite=finite, info=info,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from aftc_sym import CONTROLLERS, METHODS, ParameterError
 
 from ._argtypes import finite_float, positive_float
-from ._options import add_model_options, spec_from_args
+from ._options import add_model_options, add_settle_options, settle_from_args, spec_from_args
 
 __all__ = ["register", "cmd_compare", "split_gains"]
 
@@ -52,8 +52,10 @@ def cmd_compare(args) -> int:
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
     base = spec_from_args(args).build()
     gains = split_gains(items, names, base)
+    tol, dwell = settle_from_args(args, base)
     data = compare(base, controllers=names, gains=gains, x0=args.x0, t_final=args.t_final, dt=args.dt,
-                   method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)
+                   method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet,
+                   settle_tol=tol, dwell=dwell)
     if not args.quiet:
         from aftc_sym._compare import format_comparison
 
@@ -96,4 +98,5 @@ def register(sub) -> None:
     p.add_argument("--out", default="out/compare", metavar="DIR",
                    help="output folder, created if missing (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress lines and no table on the terminal")
+    add_settle_options(p)
     p.set_defaults(func=cmd_compare)

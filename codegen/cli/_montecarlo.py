@@ -6,10 +6,12 @@ import argparse
 import time
 from pathlib import Path
 
+import numpy as np
+
 from aftc_sym import CONTROLLERS, ParameterError
 
 from ._argtypes import finite_float, nonnegative_float, path_with, positive_float, positive_int
-from ._options import add_model_options, spec_from_args
+from ._options import add_model_options, add_settle_options, settle_from_args, spec_from_args
 
 __all__ = ["register", "cmd_montecarlo", "parse_spread"]
 
@@ -38,7 +40,8 @@ def cmd_montecarlo(args) -> int:
     from aftc_sym._files import check_writable_dir
 
     from ..montecarlo import Study, format_statistics, run_study, write_results
-    from ._batch import _box
+    from .._batch_result import marginal_message
+    from ._batch import _box, model_dt
     from ._files import load_table
 
     names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
@@ -62,9 +65,11 @@ def cmd_montecarlo(args) -> int:
         n = args.n
         box = tuple(map(tuple, _box(cl, args.box).tolist()))
     t_final = cl.plant.horizon if args.t_final is None else args.t_final
+    tol, dwell = settle_from_args(args, cl)
     study = Study(spec, tuple(names), n, box=box, x0=x0, seed=args.seed,
                   disturbance_scales=tuple(args.disturbance_scale), param_spread=args.param_spread or {},
-                  t_final=t_final, dt=args.dt, precision=args.precision, chunk=args.chunk)
+                  t_final=t_final, dt=model_dt(cl, args.dt), precision=args.precision, chunk=args.chunk,
+                  settle_tol=tol, dwell=dwell)
     study.check()
     check_writable_dir(args.out / "montecarlo.json", what="--out")
     t0 = time.perf_counter()
@@ -80,9 +85,26 @@ def cmd_montecarlo(args) -> int:
               f"scales x {n:,}) x {steps:,} RK4 steps in {info['wall_s']:.2f} s ({info['runner']}, "
               f"{study.precision} precision; kernels {info['kernel_s']:.2f} s, "
               f"{1e9 * info['kernel_s'] / (n_traj * steps):.1f} ns per trajectory-step); {total:.2f} s with the files")
+        note = _marginal_note(study, doc, data, marginal_message)
+        if note:
+            print(note)
         print(f"wrote {args.out}/montecarlo.json, trajectories.npz"
               + ("" if args.no_figures else ", settle_map.png, histograms.png and success_vs_scale.png"))
     return 0
+
+
+def _marginal_note(study, doc, data, marginal_message) -> str | None:
+    """One line for the entries with more than 1 % marginal trajectories (their band pooled), or None."""
+    over = [(i, j) for i, c in enumerate(study.controllers) for j, sc in enumerate(study.disturbance_scales)
+            if doc["results"][c][f"{sc:g}"]["marginal_rate"] > 0.01]
+    if not over:
+        return None
+    marg = np.concatenate([data["marginal"][i, j] for i, j in over])
+    x_final = np.concatenate([data["x_final"][i, j] for i, j in over])
+    finite = np.concatenate([data["finite"][i, j] for i, j in over])
+    line = marginal_message(marg, x_final, finite, doc["settings"]["settle_tol"], study.dt)
+    where = ", ".join(f"{study.controllers[i]} at scale {study.disturbance_scales[j]:g}" for i, j in over)
+    return None if line is None else f"{line} ({where})"
 
 
 def register(sub) -> None:
@@ -96,8 +118,10 @@ def register(sub) -> None:
                     "SIMD kernel with per-trajectory metrics computed on the way. Writes DIR/montecarlo.json "
                     "(success rate, settle-time quantiles, energy, chattering, max |u|, estimates, singular "
                     "count per controller and scale), DIR/trajectories.npz (every trajectory's initial state, "
-                    "parameters, metrics and final state) and three figures. Success: a finite trajectory whose "
-                    "||x|| stays below 1e-3 from some time to the end.",
+                    "parameters, metrics and final state) and three figures. Success: a finite trajectory that "
+                    "stays below the settle tolerance (--settle-tol) from some time to the end, for at least the "
+                    "dwell (--settle-dwell); a marginal trajectory's verdict changes when the tolerance is halved "
+                    "or doubled.",
     )
     add_model_options(p, gain_help="not used by montecarlo: every controller runs with its defaults")
     p.add_argument("--controllers", default=None, metavar="NAME,...",
@@ -118,7 +142,8 @@ def register(sub) -> None:
                         "controllers keeping the nominal model, e.g. h=0.2,b=0.1 (default: none)")
     p.add_argument("--t-final", type=positive_float, default=None, metavar="T",
                    help="horizon in s (default: the model's, hps 10)")
-    p.add_argument("--dt", type=positive_float, default=1e-3, metavar="DT", help="RK4 step (default: %(default)s)")
+    p.add_argument("--dt", type=positive_float, default=None, metavar="DT",
+                   help="RK4 step (default: the model's, else 1e-3; see the README for why not simulate's 1e-4)")
     p.add_argument("--precision", choices=("double", "single"), default="double",
                    help="precision of the SIMD kernel; single runs twice the lanes per vector (default: %(default)s)")
     p.add_argument("--threads", type=positive_int, default=None, metavar="K",
@@ -133,4 +158,5 @@ def register(sub) -> None:
     p.add_argument("--no-figures", action="store_true", help="write the JSON and the npz only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", action="store_true", help="no table on the terminal")
+    add_settle_options(p)
     p.set_defaults(func=cmd_montecarlo)

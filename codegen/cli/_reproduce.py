@@ -8,9 +8,20 @@ from aftc_sym import METHODS
 from aftc_sym._files import check_writable_dir
 
 from ._argtypes import positive_float, positive_int
-from ._options import add_model_options, spec_from_args
+from ._options import add_model_options, add_settle_options, spec_from_args
 
 __all__ = ["register", "cmd_reproduce", "EXAMPLES"]
+
+def _tol(args):
+    """``--settle-tol`` as given (one or two numbers), or None for the example's own measure."""
+    from aftc_sym import ParameterError
+
+    tol = args.settle_tol
+    if tol is not None and len(tol) not in (1, 2):
+        raise ParameterError(f"--settle-tol takes one value (on ||x||) or two (on ||x1|| and ||x2||), got "
+                             f"{len(tol)} values {list(tol)}")
+    return tol
+
 
 def _run_hps(args, cl) -> str:
     from aftc_sym import reproduce
@@ -19,7 +30,7 @@ def _run_hps(args, cl) -> str:
               t_final=10.0 if args.t_final is None else args.t_final,
               lyapunov=not args.no_lyapunov, lyapunov_t_final=args.lyapunov_t_final, lyapunov_dt=args.lyapunov_dt,
               open_loop_t_final=args.open_loop_t_final, open_loop_periods=args.open_loop_periods,
-              verbose=not args.quiet)
+              verbose=not args.quiet, settle_tol=_tol(args), dwell=args.settle_dwell)
     return f"{args.out}/fig1..fig5 (*.png) and {args.out}/summary.json"
 
 
@@ -27,7 +38,7 @@ def _run_arm2(args, cl) -> str:
     from aftc_sym._reproduce_arm2 import reproduce_arm2
 
     s = reproduce_arm2(args.out, cl=cl, method=args.method, dt=args.dt, t_final=args.t_final,
-                       verbose=not args.quiet)
+                       verbose=not args.quiet, settle_tol=_tol(args), dwell=args.settle_dwell)
     return ", ".join(f"{args.out}/{f}" for f in s["figures"]) + f" and {args.out}/summary.json"
 
 
@@ -91,4 +102,5 @@ def register(sub) -> None:
                    help="forcing periods 2 pi / w sampled for the Poincare section of Fig. 1b "
                         "(default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="print nothing (default: progress and a summary table)")
+    add_settle_options(p)
     p.set_defaults(func=cmd_reproduce)

@@ -23,16 +23,35 @@ import numpy as np
 from aftc_sym import (EXIT_DIVERGED, METHODS, REACH_TOL, SETTLE_TOL, IntegrationError, ParameterError, Trajectory,
                       discrete_closed_loop, simulate)
 from aftc_sym._files import atomic_write, check_writable_dir
+from aftc_sym._metrics import check_dwell, describe_settle_tol, settle_tol_json, settle_verdicts
 from aftc_sym._simulate import time_grid
 
 from ._argtypes import finite_float, path_with, positive_float
-from ._options import add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
+from ._options import (add_model_options, add_sampled_options, add_settle_options, closed_loop_from_args,
+                       sampled_from_args, settle_from_args)
 
 __all__ = ["register", "cmd_simulate", "open_loop_run", "without_disturbance", "SETTLE_TOL", "REACH_TOL"]
 
 
 
-def _summary(tr) -> list:
+def _settle_summary(tr, tol, dwell) -> str:
+    """The settle verdict of a run: settled at t_s, late (below at the end for less than the dwell) or not."""
+    e = tr.e
+    v = settle_verdicts(tr.t, e, tol, dwell=dwell)
+    d = check_dwell(dwell, float(tr.t[-1] - tr.t[0]))
+    what = describe_settle_tol(tol)
+    if tr.ref is not None:
+        what = what.replace("||x1||", "||E1||").replace("||x2||", "||E2||").replace("||x||", "||E||")
+    if v["settled"]:
+        out = f"{what} from t = {float(v['settle_time']):.4g} s (settled: below for at least the dwell, {d:g} s)"
+    elif v["late"]:
+        out = f"{what} only in the last {d:g} s: late, not settled"
+    else:
+        out = f"not {what} at the end"
+    return out + ("; marginal (the verdict changes with half or twice the tolerance)" if v["marginal"] else "")
+
+
+def _summary(tr, tol=(SETTLE_TOL,), dwell=None) -> list:
     if not tr.finite:
         bad = np.nonzero(~np.isfinite(tr.as_table()).all(axis=1))[0]
         u_bad = np.nonzero(~np.isfinite(tr.u).all(axis=1))[0]
@@ -42,11 +61,8 @@ def _summary(tr) -> list:
                     f"{', '.join(f'{v:g}' for v in tr.x[u_bad[0]])}; the run diverged from there"]
         return [f"the run diverged: non-finite values from t = {tr.t[bad[0]]:.4g} s"]
     parts = []
-    settle = tr.first_time_below(tr.e1_norm if tr.ref is not None else tr.x_norm, SETTLE_TOL)
     reach = tr.first_time_below(tr.s_norm, REACH_TOL)
-    what = "||E1||" if tr.ref is not None else "||x||"
-    parts.append(f"{what} < {SETTLE_TOL:g} from t = {settle:.4g} s" if math.isfinite(settle) else
-                 f"{what} not below {SETTLE_TOL:g} at the end")
+    parts.append(_settle_summary(tr, tol, dwell))
     parts.append(f"|s| < {REACH_TOL:g} from t = {reach:.4g} s" if math.isfinite(reach) else
                  f"|s| not below {REACH_TOL:g} at the end")
     if tr.info.get("method") == "sampled-data":
@@ -114,6 +130,9 @@ def cmd_simulate(args) -> int:
     if args.no_disturbance:
         cl = without_disturbance(cl)
     sampled = sampled_from_args(args)
+    tol, dwell = settle_from_args(args, cl)
+    if args.open_loop and (args.settle_tol is not None or args.settle_dwell is not None):
+        raise ParameterError("--settle-tol / --settle-dwell: an open-loop run reports no settling; leave them out")
     if sampled and args.open_loop:
         raise ParameterError("--open-loop has no controller to sample; leave out --sampled or --open-loop")
     if args.open_loop:
@@ -138,6 +157,9 @@ def cmd_simulate(args) -> int:
 
         # rendered before anything is written: a failing plot leaves no trajectory file behind
         plot = render_trajectory(tr, args.plot.suffix[1:], title=f"{what}; {how}")
+    if not args.open_loop:
+        tr.info["settle_tol"] = settle_tol_json(tol)
+        tr.info["settle_dwell"] = check_dwell(dwell, float(tr.t[-1] - tr.t[0]))
     path = tr.save(args.out)
     if plot is not None:
         atomic_write(args.plot, plot)
@@ -151,7 +173,7 @@ def cmd_simulate(args) -> int:
         else:
             parts.append(f"||x|| from {tr.x_norm[0]:.4g} to {tr.x_norm[-1]:.4g}, largest {tr.x_norm.max():.4g}")
     else:
-        parts += _summary(tr)
+        parts += _summary(tr, tol, dwell)
     if args.plot is not None:
         parts.append(f"plot {args.plot}")
     print("; ".join(parts))
@@ -189,4 +211,5 @@ def register(sub) -> None:
     p.add_argument("--no-disturbance", action="store_true",
                    help="take the disturbance D out of the plant, open or closed loop (default: the plant's "
                         "disturbance)")
+    add_settle_options(p)
     p.set_defaults(func=cmd_simulate)

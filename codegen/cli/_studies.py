@@ -10,7 +10,7 @@ from __future__ import annotations
 from aftc_sym._files import check_writable_dir
 
 from ._argtypes import finite_float, nonnegative_float, positive_float
-from ._options import add_model_options, closed_loop_from_args
+from ._options import add_model_options, add_settle_options, closed_loop_from_args, settle_from_args
 
 __all__ = ["register", "cmd_sampling", "cmd_drift"]
 
@@ -20,8 +20,10 @@ def cmd_sampling(args) -> int:
 
     check_writable_dir(args.out, what="--out")
     cl = closed_loop_from_args(args)
+    tol, dwell = settle_from_args(args, cl)
     data = sampling_study(cl, args.out, ts_values=args.ts, noise=args.noise, t_final=args.t_final, x0=args.x0,
-                          seed=args.noise_seed, threads=args.threads, verbose=not args.quiet)
+                          seed=args.noise_seed, threads=args.threads, verbose=not args.quiet, settle_tol=tol,
+                          dwell=dwell)
     if not args.quiet:
         print(sampling_table(data))
     print(f"wrote {args.out}/sampling.json, sampling.md and sampling.png ({data['wall_s']:.1f} s)")
@@ -68,6 +70,7 @@ def register(sub) -> None:
                    help="horizon in s, a whole multiple of every --ts (default: %(default)s)")
     p.add_argument("--out", default="out/sampling", metavar="DIR", help="output folder (default: %(default)s)")
     _common(p, "standard deviation of the measurement noise, one value or one per state")
+    add_settle_options(p)
     p.set_defaults(func=cmd_sampling)
 
     p = sub.add_parser(

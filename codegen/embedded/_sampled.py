@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
-from aftc_sym._metrics import settle_weights
+from aftc_sym._metrics import settle_tol_json, settle_weights
 from aftc_sym._simulate import time_grid
 from aftc_sym._validate import as_vector, check_finite_scalar, check_int
 
@@ -288,7 +288,7 @@ class SampledLoop:
                     switch=cl.controller.switch, ts=ts, dt=ts, t_final=float(t_final), n_steps=n_samples,
                     n_traj=n_traj, substeps=substeps, delay=delay, noise=None if std is None else std.tolist(),
                     seed=int(seed), threads=threads, flags=list(self.library.flags), compiler=self.library.compiler,
-                    library=str(self.library.path), settle_tol=list(tol), settle_dwell=dwell, band_window=band_window, wall_s=wall,
+                    library=str(self.library.path), settle_tol=settle_tol_json(tol), settle_dwell=dwell, band_window=band_window, wall_s=wall,
                     wall_total_s=time.perf_counter() - t_wall0)
         verdicts = settle_fields(settle, n_samples * ts, dwell, finite.astype(bool))
         res = BatchResult(x0=x0.copy(), x_final=x_final, xc_final=xc, finite=finite.astype(bool), **verdicts,

@@ -24,8 +24,10 @@ import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
 from aftc_sym._files import atomic_write
+from aftc_sym._metrics import describe_settle_tol, settle_tol_json
 from aftc_sym._simulate import time_grid
 
+from .._batch_result import settle_options
 from ._sampled import SampledLoop
 
 __all__ = ["sampling_study", "drift_study", "DEFAULT_TS", "REALISTIC_NOISE"]
@@ -43,10 +45,13 @@ def _fmt(v, spec=".3g"):
 
 
 def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=REALISTIC_NOISE, t_final: float = 10.0,
-                   x0=None, seed: int = 0, threads=None, verbose: bool = True) -> dict:
+                   x0=None, seed: int = 0, threads=None, verbose: bool = True, settle_tol=None,
+                   dwell=None) -> dict:
     """Run the loop at every ``Ts`` without noise, with noise, and with noise and a one-sample delay.
 
-    Writes ``sampling.json``, ``sampling.md`` and ``sampling.png`` into ``out_dir``.
+    Writes ``sampling.json``, ``sampling.md`` and ``sampling.png`` into ``out_dir``. ``settle_tol``
+    (one number on ``||x||``, two on ``||x1||`` and ``||x2||``; default the plant's, else 1e-3)
+    and ``dwell`` (default :func:`aftc_sym.default_dwell` of ``t_final``) define the settle time.
     """
     out = Path(out_dir)
     ts_values = [float(v) for v in ts_values]
@@ -56,16 +61,18 @@ def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=REALI
         time_grid(t_final, ts, dt_name="ts")
     x0 = np.asarray(cl.plant.x0 if x0 is None else x0, dtype=float)[None, :]
     loop = SampledLoop(cl)
+    tol, dwell = settle_options(cl, settle_tol, dwell, t_final)
     variants = [("no noise", None, False), ("noise", list(noise), False), ("noise, delay", list(noise), True)]
     rows = []
     t_wall = time.perf_counter()
     for ts in ts_values:
         for label, nz, delay in variants:
             res = loop.run(x0, t_final=t_final, ts=ts, noise=nz, seed=seed, delay=delay, threads=threads,
-                           progress=False)
+                           progress=False, settle_tol=tol, dwell=dwell)
             finite = bool(res.finite[0])
             rows.append({"ts": ts, "variant": label, "noise": nz, "delay": delay, "finite": finite,
                          "settle_time": float(res.settle_time[0]) if finite else None,
+                         "late": bool(res.late[0]), "marginal": bool(res.marginal[0]),
                          "band": float(res.metrics["band"][0]) if finite else None,
                          "chatter": float(res.metrics["chatter"][0]) if finite else None,
                          "b_hat_final": res.b_hat_final[0].tolist() if finite else None,
@@ -75,7 +82,8 @@ def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=REALI
                 print(f"  Ts = {ts:g} s, {label}: settle {_fmt(r['settle_time'], '.3f')} s, band {_fmt(r['band'])}",
                       flush=True)
     data = {"model": cl.name, "controller": cl.controller.describe(), "t_final": t_final, "x0": x0[0].tolist(),
-            "noise": list(noise), "seed": seed, "settle_tol": 1e-3, "band_window_s": 1.0, "rows": rows,
+            "noise": list(noise), "seed": seed, "settle_tol": settle_tol_json(tol), "settle_dwell": dwell,
+            "band_window_s": 1.0, "rows": rows,
             "loop": loop.describe(), "wall_s": round(time.perf_counter() - t_wall, 2)}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "sampling.json", (json.dumps(data, indent=2) + "\n").encode())
@@ -113,7 +121,7 @@ def _sampling_figure(data: dict) -> bytes:
         axes[1, 1].semilogx(ts, [r["b_hat_final"][0] for r in rs], "o-", label=f"b0_hat, {label}")
     axes[0, 0].axhline(1e-3, color="k", lw=0.6, ls=":")
     axes[0, 0].set_ylabel("max ||x|| over the last 1 s")
-    axes[0, 1].set_ylabel(f"settle time (||x|| < 1e-3 to {data['t_final']:g} s), s")
+    axes[0, 1].set_ylabel(f"settle time ({describe_settle_tol(data['settle_tol'])} to {data['t_final']:g} s), s")
     axes[1, 0].set_ylabel("chattering: sum |u_k - u_(k-1)| / T")
     axes[1, 1].set_ylabel(f"b0_hat at {data['t_final']:g} s")
     for ax in axes.ravel():

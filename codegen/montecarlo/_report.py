@@ -33,8 +33,9 @@ def _quantile(v, q):
 def success(study: Study, data: dict) -> tuple:
     """``(success, success with 1 s margin, singular)``, each ``(C, S, N)`` bool.
 
-    Success: a finite trajectory whose ``||x||`` stays below 1e-3 from some
-    time to the end; with the margin, that time is at least 1 s before the end.
+    Success: a finite settled trajectory (below the settle tolerance from its
+    settle time to the end, for at least the study's dwell); with the margin,
+    that time is at least 1 s before the end.
     Singular: a non-finite control anywhere, or ``|u| > 1e6``.
     """
     settle = data["settle_time"]
@@ -66,6 +67,8 @@ def statistics(study: Study, data: dict) -> dict:
                 "u_max_p95": _quantile(np.where(np.isinf(data["u_max"][i, j]), np.nan, data["u_max"][i, j]), 0.95),
                 "b_hat_final_max": [_num(v) for v in np.nanmax(np.where(fin[:, None], b, np.nan), axis=0)]
                 if b.ndim == 2 and b.shape[1] and fin.any() else [],
+                "marginal_rate": float(np.mean(data["marginal"][i, j])),
+                "late_count": int(np.sum(data["late"][i, j])),
                 "singular_count": int(singular[i, j].sum()),
                 "diverged_count": int((~fin).sum()),
             }
@@ -77,7 +80,10 @@ def write_results(study: Study, data: dict, x0: np.ndarray, spread: dict, info: 
     """Write :data:`FILES` into ``out_dir``; returns the content of ``montecarlo.json``."""
     out_dir = Path(out_dir)
     stats = statistics(study, data)
-    doc = {"settings": study.settings(), "results": stats, "run": info}
+    settings = study.settings()
+    if info.get("settle_tol") is not None:
+        settings["settle_tol"] = info["settle_tol"]      # the tolerance the kernels ran with
+    doc = {"settings": settings, "results": stats, "run": info}
     atomic_write(out_dir / "montecarlo.json", (json.dumps(doc, indent=2) + "\n").encode())
     buf = io.BytesIO()
     arrays = {"x0": x0, "controllers": np.array(study.controllers), "scales": np.array(study.disturbance_scales)}
@@ -93,8 +99,8 @@ def write_results(study: Study, data: dict, x0: np.ndarray, spread: dict, info: 
 def format_statistics(doc: dict) -> str:
     """A table of the statistics (one row per controller and scale)."""
     lines = ["| controller | disturbance scale | success | success (1 s margin) | settle median (s) | settle p95 (s) | "
-             "energy median | chatter median | max \\|u\\| p95 | singular |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "energy median | chatter median | max \\|u\\| p95 | singular | marginal |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def f(v, fmt):
         return "--" if v is None else format(v, fmt)
@@ -104,7 +110,8 @@ def format_statistics(doc: dict) -> str:
             lines.append(f"| `{ctrl}` | {scale} | {100 * r['success_rate']:.1f} % | "
                          f"{100 * r['success_rate_1s_margin']:.1f} % | {f(r['settle_median'], '.3f')} | "
                          f"{f(r['settle_p95'], '.3f')} | {f(r['energy_median'], '.4g')} | "
-                         f"{f(r['chatter_median'], '.4g')} | {f(r['u_max_p95'], '.4g')} | {r['singular_count']} |")
+                         f"{f(r['chatter_median'], '.4g')} | {f(r['u_max_p95'], '.4g')} | {r['singular_count']} | "
+                         f"{100 * r['marginal_rate']:.1f} % |")
     return "\n".join(lines)
 
 

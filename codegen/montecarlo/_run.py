@@ -24,7 +24,7 @@ def assemble(study: Study, results: list) -> dict:
     """Per-trajectory arrays of every (controller, scale), from the task results in any order.
 
     Returns ``{"<quantity>": (C, S, N[, k])}`` (controllers, scales, trajectories): settle time, finite,
-    energy, chatter, u_max, nonfinite_at, x_final and b_hat_final (NaN columns for a controller with fewer
+    late, marginal, energy, chatter, u_max, nonfinite_at, x_final and b_hat_final (NaN columns for a controller with fewer
     estimates than the most).
     """
     ci = {c: i for i, c in enumerate(study.controllers)}
@@ -36,7 +36,7 @@ def assemble(study: Study, results: list) -> dict:
     for r in results:
         rows = study.chunk_rows(r["chunk"])
         i, j = ci[r["controller"]], si[r["scale"]]
-        for key in ("settle_time", "finite", "energy", "chatter", "u_max", "nonfinite_at", "x_final"):
+        for key in ("settle_time", "finite", "late", "marginal", "energy", "chatter", "u_max", "nonfinite_at", "x_final"):
             v = np.asarray(r[key])
             if key not in out:
                 out[key] = np.full((C, S, N) + v.shape[1:], np.nan if v.dtype.kind == "f" else False, dtype=v.dtype)
@@ -101,5 +101,6 @@ def run_study(study: Study, *, threads: int | None = None, scheduler: str | None
     wall = time.perf_counter() - t0
     data = assemble(study, results)
     x0, spread = _draws(study, cl)
-    info = {"wall_s": wall, "kernel_s": kernel_s, "tasks": len(tasks), "runner": where, "trajectories": total}
+    info = {"wall_s": wall, "kernel_s": kernel_s, "tasks": len(tasks), "runner": where, "trajectories": total,
+            "settle_tol": results[0]["settle_tol"] if results else None}
     return data, x0, spread, info

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aftc_sym import CONTROLLERS, ModelSpec, ParameterError
-from aftc_sym._metrics import SINGULAR_U
+from aftc_sym._metrics import SINGULAR_U, check_dwell, check_settle_tol, settle_tol_json
 
 __all__ = ["Study", "Task", "run_task", "PRECISIONS"]
 
@@ -62,6 +62,12 @@ class Study:
         ``{name: rel}``: the plant parameter ``name`` drawn per trajectory
         uniformly in ``nominal * (1 +- rel)``; the controllers keep ``p_model``.
     t_final, dt : float
+    settle_tol : float or (float, float), optional
+        The settle tolerance on ``||x||`` or on ``||x1||`` and ``||x2||``
+        (default: the plant's, else :data:`aftc_sym.SETTLE_TOL`).
+    dwell : float, optional
+        Minimum time below it of a settled trajectory (default:
+        :func:`aftc_sym.default_dwell` of ``t_final``).
     precision : {"double", "single"}
     chunk : int
         Trajectories per chunk (a multiple of 16, the kernel's block).
@@ -79,6 +85,8 @@ class Study:
     dt: float = 1e-3
     precision: str = "double"
     chunk: int = 4096
+    settle_tol: tuple | None = None
+    dwell: float | None = None
 
     def __post_init__(self):
         if not isinstance(self.spec, ModelSpec):
@@ -109,6 +117,9 @@ class Study:
         object.__setattr__(self, "param_spread", {k: float(v) for k, v in dict(self.param_spread).items()})
         object.__setattr__(self, "t_final", _check_positive("t_final", self.t_final))
         object.__setattr__(self, "dt", _check_positive("dt", self.dt))
+        if self.settle_tol is not None:
+            object.__setattr__(self, "settle_tol", check_settle_tol(self.settle_tol))
+        object.__setattr__(self, "dwell", check_dwell(self.dwell, self.t_final))
         if self.precision not in PRECISIONS:
             raise ParameterError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if isinstance(self.chunk, bool) or not isinstance(self.chunk, (int, np.integer)) or self.chunk < 16 \
@@ -186,7 +197,8 @@ class Study:
                 "x0_from_file": self.x0 is not None, "seed": self.seed,
                 "disturbance_scales": list(self.disturbance_scales), "param_spread": dict(self.param_spread),
                 "t_final": self.t_final, "dt": self.dt, "precision": self.precision, "chunk": self.chunk,
-                "singular_u": SINGULAR_U}
+                "singular_u": SINGULAR_U, "settle_tol": None if self.settle_tol is None else settle_tol_json(self.settle_tol),
+                "settle_dwell": self.dwell}
 
 
 @dataclass(frozen=True)
@@ -233,11 +245,13 @@ def run_task(task: Task, *, threads: int | None = None) -> dict:
         # diverged trajectories are counted in the statistics, not warned about chunk by chunk
         warnings.simplefilter("ignore", RuntimeWarning)
         res = kernel.batch(x0, t_final=study.t_final, dt=study.dt, params=params, model_params=cl.p_model,
-                           threads=threads, progress=False, metrics=True)
+                           threads=threads, progress=False, metrics=True, settle_tol=study.settle_tol,
+                           dwell=study.dwell)
     b_hat = res.b_hat_final
     return {
         "controller": task.controller, "scale": task.scale, "chunk": task.chunk,
-        "settle_time": res.settle_time, "finite": res.finite, "x_final": res.x_final, "b_hat_final": b_hat,
+        "settle_time": res.settle_time, "finite": res.finite, "late": res.late, "marginal": res.marginal,
+        "settle_tol": res.info["settle_tol"], "x_final": res.x_final, "b_hat_final": b_hat,
         "energy": res.metrics["energy"], "chatter": res.metrics["chatter"], "u_max": res.metrics["u_max"],
         "nonfinite_at": res.metrics["nonfinite_at"], "wall_s": res.info["wall_s"],
     }

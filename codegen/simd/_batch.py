@@ -33,7 +33,7 @@ import numpy as np
 
 from aftc_sym import ParameterError, paper_closed_loop
 
-from aftc_sym._metrics import settle_weights
+from aftc_sym._metrics import settle_tol_json, settle_weights
 
 from .._batch_result import BatchResult, settle_fields, settle_options
 from .._progress import progress_bar
@@ -522,7 +522,7 @@ class SimdBatch:
             vector_source=kern.vector.source,
             library=str(kern.library.path), vector_math=kern.vector_math, notes=list(kern.notes),
             varying=list(src.varying), shared=list(src.shared), varying_model=list(src.varying_model), tied=src.tied,
-            generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest, settle_tol=list(tol), settle_dwell=dwell,
+            generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest, settle_tol=settle_tol_json(tol), settle_dwell=dwell,
             n_nonfinite=n_bad, wall_s=wall,
             params={nm: (float(row_p[i]) if nm not in vp else "per trajectory") for i, nm in enumerate(names)},
             model_params={nm: (float(row_m[i]) if nm not in vm else "per trajectory") for i, nm in enumerate(names)},
