@@ -54,7 +54,8 @@ def marginal_message(marginal, x_final, finite, tol, dt: float) -> str | None:
     what = "||x||" if len(tol) == 1 else "||x1||, ||x2||"
     return (f"note: {100 * marginal.mean():.1f} % of the trajectories are marginal (settled or not depending on "
             f"halving or doubling the settle tolerance): their residual {what} at the end, the sign law's band "
-            f"at dt = {dt:g}, is about {band} (90th percentile), against a tolerance of {' and '.join(f'{t:g}' for t in tol)}; "
+            f"at dt = {dt:g}, is about {band} (90th percentile), against a tolerance of "
+            f"{' and '.join(f'{t:g}' for t in tol)}; "
             f"--dt {dt / k:.2g} or --settle-tol {' '.join(f'{t * k:.2g}' for t in tol)} would resolve it")
 
 

@@ -17,13 +17,14 @@ def test_settle_and_reach_time_by_hand():
     x = np.array([[2.0, 0], [0.5e-3, 0], [2e-3, 0], [0, 5e-4], [3e-4, 4e-4], [0, 0]])    # norms 2, 5e-4, 2e-3, ...
     assert settle_time(t, x) == 3.0                  # below 1e-3 from t = 3 to the end (t = 1 does not count)
     assert settle_time(t, x, 1e-2) == 1.0
-    assert settle_time(t, x, 1e-5) == 5.0            # only the last sample (0) is below
-    assert math.isnan(settle_time(t[:-1], x[:-1], 1e-5))   # not below at the end: never settled
+    assert settle_time(t, x, 1e-5, dwell=0) == 5.0   # only the last sample (0) is below ...
+    assert math.isnan(settle_time(t, x, 1e-5))       # ... for 0 s, less than the dwell min(0.5, 10 % of 5 s): late
+    assert math.isnan(settle_time(t[:-1], x[:-1], 1e-5, dwell=0))   # not below at the end: never settled
     assert reach_time(t, np.array([[1.0], [0.0], [0.02], [0.005], [-0.001], [0.0]])) == 3.0
     # a non-finite sample is never below the tolerance
     x_bad = x.copy()
     x_bad[4] = np.nan
-    assert settle_time(t, x_bad) == 5.0
+    assert settle_time(t, x_bad, dwell=0) == 5.0
     x_bad[5] = np.inf
     assert math.isnan(settle_time(t, x_bad))
     assert time_below(t, np.zeros(6), 1.0) == 0.0
@@ -91,7 +92,7 @@ def test_trajectory_metrics_json_values():
 @pytest.mark.parametrize("call, message", [
     (lambda: settle_time(np.arange(3.0), np.zeros((4, 2))), "shape (..., 3, k)"),
     (lambda: settle_time(np.array([0.0, 2.0, 1.0]), np.zeros((3, 2))), "strictly increasing"),
-    (lambda: settle_time(np.arange(3.0), np.zeros((3, 2)), 0.0), "tol must be a finite number > 0"),
+    (lambda: settle_time(np.arange(3.0), np.zeros((3, 2)), 0.0), "settle_tol must be finite numbers > 0, got 0.0"),
     (lambda: singular(np.zeros((3, 1)), threshold=-1), "threshold must be"),
 ])
 def test_bad_metric_inputs(call, message):

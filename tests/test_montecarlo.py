@@ -52,31 +52,35 @@ def test_same_seed_same_result_and_threads_do_not_matter():
 
 def test_statistics_against_symbolic_runs():
     """Every trajectory of a small study, run again by aftc_sym.simulate with its drawn x0 and parameters."""
-    st = small_study(n=24, controllers=("aftc", "ntsm"), disturbance_scales=(1.0, 3.0), chunk=16)
+    # 1e-2: most runs settle within the 3 s (with the dwell of 0.3 s), so the medians are of something
+    st = small_study(n=24, controllers=("aftc", "ntsm"), disturbance_scales=(1.0, 3.0), chunk=16, settle_tol=1e-2)
     data, x0, spread, _ = run_study(st, threads=2, progress=False)
     base = st.spec.build()
     names = base.param_names
     for i, ctrl in enumerate(st.controllers):
         cl = base.with_controller(ctrl).with_disturbance_scale()
         for j, scale in enumerate(st.disturbance_scales):
-            settle, energy, chatter, umax = [], [], [], []
+            settle, energy, chatter, umax, marginal = [], [], [], [], []
             for k in range(st.n):
                 p = dict(zip(names, base.p_plant.tolist()), h=spread["h"][k], a=spread["a"][k], d_scale=scale)
                 tr = A.simulate(cl, x0=x0[k], t_final=st.t_final, dt=st.dt, params=p)
-                m = A.trajectory_metrics(tr)
+                m = A.trajectory_metrics(tr, settle_tol=1e-2)
+                marginal.append(bool(A.settle_verdicts(tr.t, tr.x, 1e-2)["marginal"]))
                 np.testing.assert_allclose(data["x_final"][i, j, k], tr.x[-1], rtol=1e-9, atol=1e-12)
                 settle.append(np.nan if m["settle_time"] is None else m["settle_time"])
                 energy.append(m["energy"])
                 chatter.append(m["chatter"])
                 umax.append(m["u_max"])
             np.testing.assert_array_equal(data["settle_time"][i, j], settle)
+            np.testing.assert_array_equal(data["marginal"][i, j], marginal)
             np.testing.assert_allclose(data["energy"][i, j], energy, rtol=1e-9)
             np.testing.assert_allclose(data["chatter"][i, j], chatter, rtol=1e-6)
             np.testing.assert_allclose(data["u_max"][i, j], umax, rtol=1e-9)
             s = statistics(st, data)[ctrl][f"{scale:g}"]
             ok = np.isfinite(settle)
             assert s["success_rate"] == pytest.approx(ok.mean())
-            assert s["settle_median"] == pytest.approx(np.median(np.array(settle)[ok]))
+            assert s["marginal_rate"] == pytest.approx(np.mean(marginal))
+            assert ok.any() and s["settle_median"] == pytest.approx(np.median(np.array(settle)[ok]))
             assert s["energy_median"] == pytest.approx(np.median(energy), rel=1e-9)
 
 

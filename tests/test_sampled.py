@@ -106,8 +106,8 @@ def test_firmware_loop_equals_the_symbolic_loop_with_the_same_noise(loop, ts, su
         np.testing.assert_allclose(res.history["x"][j], tr.x, rtol=0, atol=1e-12)
         np.testing.assert_allclose(res.history["u"][j], tr.u, rtol=0, atol=1e-10)
         np.testing.assert_allclose(res.history["xc"][j], np.hstack([tr.z, tr.b_hat]), rtol=0, atol=1e-12)
-        assert res.settle_time[j] == pytest.approx(tr.first_time_below(tr.x_norm, 1e-3), abs=1e-12) or \
-            (np.isnan(res.settle_time[j]) and np.isnan(tr.first_time_below(tr.x_norm, 1e-3)))
+        want = A.settle_verdicts(tr.t, tr.x, 1e-3)["settle_time"]      # below 1e-3 to the end, for 0.5 s
+        assert res.settle_time[j] == pytest.approx(want, abs=1e-12) or (np.isnan(res.settle_time[j]) and np.isnan(want))
         last = tr.t >= 9.0
         assert res.metrics["band"][j] == pytest.approx(tr.x_norm[last].max(), rel=1e-12)
         assert res.metrics["chatter"][j] == pytest.approx(np.abs(np.diff(tr.u[:, 0])).sum() / 10, rel=1e-9)

@@ -163,7 +163,8 @@ def test_time_and_time_only_terms_stay_in_double():
     block = c[c.index("_simd_f32_block(long long lo"):]
     step_part = block[block.index("const int mark"):]
     inner = step_part.index("for (j = lo; j < hi; ++j) {")
-    step, loop = step_part[:inner], step_part[inner:step_part.index("settle[j] = n2 < tol2 ? settle[j] : mark;")]
+    end = step_part.index("settle[j] = (q1 < 0.25f) & (q2 < 0.25f) ? settle[j] : mark;")
+    step, loop = step_part[:inner], step_part[inner:end]
     # h cos(w t) and the disturbance's time functions at t, t + dt/2, t + dt: double, then rounded
     assert len(re.findall(r"const double h\d+ = (?:sin|cos)\(", step)) == 9
     assert re.search(r"const float fh\d+ = \(float\)h\d+;", step)

@@ -108,7 +108,7 @@ def test_reference_options_on_the_command_line(tmp_path, capsys):
     out = tmp_path / "run.csv"
     assert aftc_main(["simulate", "--reference", "sine", "--ref-param", "amplitude=0.5", "--ref-param",
                       "frequency=0.25", "--t-final", "1", "--dt", "1e-3", "--out", str(out)]) == 0
-    assert "||E1||" in capsys.readouterr().out      # the settle line speaks of the tracking error
+    assert "||E||" in capsys.readouterr().out       # the settle line speaks of the tracking error
     tr = A.Trajectory.load(out)
     assert tr.info["model"] == "hps_aftc_track"
     np.testing.assert_allclose(tr.ref[:, 0], 0.5 * np.sin(2 * math.pi * 0.25 * tr.t), rtol=0, atol=1e-15)

@@ -565,7 +565,8 @@ class CompiledModel:
                     library=str(self.library.path), compiler=self.library.compiler, flags=list(self.flags),
                     openmp=self.openmp, threads=threads, block=int(block), t_final=float(t_final), dt=float(dt),
                     n_steps=n_steps, n_traj=n_traj, params=pp_kind, model_params=pm_kind, time_shared=shared_time,
-                    settle_tol=settle_tol_json(tol), settle_dwell=dwell, switch=self.layout["switch"], rho=self.layout["rho"], wall_s=wall)
+                    settle_tol=settle_tol_json(tol), settle_dwell=dwell, switch=self.layout["switch"],
+                    rho=self.layout["rho"], wall_s=wall)
         parts = self._split_blocks(xa)
         xc = {name: parts[name].copy() for name, _ in self.blocks if name not in ("x1", "x2")}
         return BatchResult(x0=x0.copy(), x_final=xa[:, : self._nx].copy(), xc_final=xc, finite=finite, info=info,

@@ -214,12 +214,22 @@ def sampled_from_args(args) -> dict:
             "delay": args.delay}
 
 
+class _OneOrTwo(argparse.Action):
+    """``nargs="+"`` limited to one or two values, refused while parsing (before any folder is made)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if len(values) not in (1, 2):
+            raise argparse.ArgumentError(self, f"takes one value (on ||x||) or two (on ||x1|| and ||x2||), got "
+                                               f"{len(values)} values {list(values)}")
+        setattr(namespace, self.dest, list(values))
+
+
 def add_settle_options(p: argparse.ArgumentParser) -> None:
     """``--settle-tol`` and ``--settle-dwell``: what a settled verdict means."""
     g = p.add_argument_group("settling", "a trajectory is settled when it stays below the tolerance from its settle "
                                          "time to the end, for at least the dwell; below at the end for less is "
                                          "'late' (not settled)")
-    g.add_argument("--settle-tol", type=positive_float, nargs="+", default=None, metavar="TOL",
+    g.add_argument("--settle-tol", type=positive_float, nargs="+", action=_OneOrTwo, default=None, metavar="TOL",
                    help="TOL: ||x|| < TOL; TOL1 TOL2: ||x1|| < TOL1 and ||x2|| < TOL2 (positions and rates in "
                         "their own units) (default: the model's, else 1e-3 on ||x||)")
     g.add_argument("--settle-dwell", type=nonnegative_float, default=None, metavar="S",
