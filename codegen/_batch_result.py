@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,32 +32,47 @@ def settle_fields(entries, t_end: float, dwell: float, finite) -> dict:
     return {"settle_time": v["settle_time"], "late": v["late"], "marginal": v["marginal"]}
 
 
-def marginal_message(marginal, x_final, finite, tol, dt: float) -> str | None:
+def _nice_step(target: float, t_final: float | None) -> float:
+    """The largest of 1, 2, 5 x 10^k at most ``target`` (and dividing ``t_final``, when given)."""
+    e = math.floor(math.log10(target))
+    for k in range(e, e - 12, -1):
+        for m in (5, 2, 1):
+            c = m * 10.0 ** k
+            if c <= target * (1 + 1e-12) and (t_final is None or abs(t_final / c - round(t_final / c)) < 1e-9):
+                return float(f"{c:.12g}")
+    return target
+
+
+def marginal_message(marginal, settled, x_final, finite, tol, dt: float, t_final: float | None = None) -> str | None:
     """One line when more than :data:`MARGINAL_WARN` of the trajectories are marginal, else None.
 
     The sign law keeps the state in a band whose width grows with the step;
-    the band is estimated from the runs as the 90th percentile, over the
-    marginal trajectories, of the final state in units of the tolerance
-    (``B``, :func:`aftc_sym._metrics.settle_ratio`). A tolerance ``k = max(4 B, 2)``
+    the band is estimated from the runs that reached it (settled or
+    marginal) as the 99th percentile of their final state in units of the
+    tolerance (``B``, :func:`aftc_sym._metrics.settle_ratio`): a final sample
+    falls anywhere in the band, so over many runs the upper percentile is
+    close to its edge (runs still converging at the end put it lower: hence at
+    least a factor 4). A tolerance ``k = max(4 B, 4)``
     times larger, or (the band being proportional to ``dt`` for the sign law) a
-    step ``k`` times smaller, puts half the tolerance above the band.
+    step ``k`` times smaller, puts half the tolerance above the band; the step
+    proposed is the next 1, 2 or 5 x 10^k below that (dividing ``t_final``).
     """
     marginal = np.asarray(marginal, dtype=bool)
     if not marginal.size or marginal.mean() <= MARGINAL_WARN:
         return None
     tol = check_settle_tol(tol)
-    sel = marginal & np.asarray(finite, dtype=bool)
+    sel = (marginal | np.asarray(settled, dtype=bool)) & np.asarray(finite, dtype=bool)
     q = settle_ratio(np.asarray(x_final)[sel], tol)
     q = q[np.isfinite(q)]
-    b = float(np.quantile(q, 0.9)) if q.size else 1.0
-    k = max(4.0 * b, 2.0)
+    b = float(np.quantile(q, 0.99)) if q.size else 1.0
+    k = max(4.0 * b, 4.0)
     band = " and ".join(f"{b * t:.2g}" for t in tol)
     what = "||x||" if len(tol) == 1 else "||x1||, ||x2||"
     return (f"note: {100 * marginal.mean():.1f} % of the trajectories are marginal (settled or not depending on "
             f"halving or doubling the settle tolerance): their residual {what} at the end, the sign law's band "
-            f"at dt = {dt:g}, is about {band} (90th percentile), against a tolerance of "
-            f"{' and '.join(f'{t:g}' for t in tol)}; "
-            f"--dt {dt / k:.2g} or --settle-tol {' '.join(f'{t * k:.2g}' for t in tol)} would resolve it")
+            f"at dt = {dt:g}, is about {band} (99th percentile of the final states), against a tolerance of "
+            f"{' and '.join(f'{t:g}' for t in tol)}; to resolve it try --dt {_nice_step(dt / k, t_final):g} or "
+            f"--settle-tol {' '.join(f'{t * k:.2g}' for t in tol)}")
 
 
 @dataclass(eq=False)

@@ -207,20 +207,28 @@ def test_the_marginal_line_names_the_band_and_what_resolves_it():
     t, x, tol = _constructed_batch()
     v = settle_verdicts(t, x, tol)
     finite = np.ones(100, bool)
-    line = marginal_message(v["marginal"], x[:, -1], finite, tol, 1e-3)
-    # the band: the 90th percentile of the marginal runs' final ||x|| / tol = 0.8 -> k = max(4 * 0.8, 2) = 3.2
+    line = marginal_message(v["marginal"], v["settled"], x[:, -1], finite, tol, 1e-3)
+    # the band: the 99th percentile of the final ||x|| / tol of the settled (0) and marginal (0.8) runs: 0.8,
+    # then k = max(4 * 0.8, 4) = 4
     assert "7.0 % of the trajectories are marginal" in line
     assert "about 0.0008" in line
-    assert "--dt 0.00031" in line and "--settle-tol 0.0032" in line
+    # 1e-3 / 4 = 2.5e-4: the next of 1, 2, 5 x 10^k below is 2e-4 (and it divides 10 s)
+    assert "try --dt 0.0002 or --settle-tol 0.004" in line
+    assert "--dt 0.0001 " in marginal_message(v["marginal"], v["settled"], x[:, -1], finite, tol, 1e-3,
+                                              t_final=0.0003)
+    # a wider band: final states at 2.5 tol among the marginal runs -> k = 10
+    xf = x[:, -1].copy()
+    xf[90:97, 1] = 2.5 * tol
+    assert "--settle-tol 0.01" in marginal_message(v["marginal"], v["settled"], xf, finite, tol, 1e-3)
     # at or under 1 %: no line
     one = np.zeros(100, bool)
     one[0] = True
-    assert marginal_message(one, x[:, -1], finite, tol, 1e-3) is None
+    assert marginal_message(one, v["settled"], x[:, -1], finite, tol, 1e-3) is None
     two = one.copy()
     two[1] = True
-    assert marginal_message(two, x[:, -1], finite, tol, 1e-3) is not None
+    assert marginal_message(two, v["settled"], x[:, -1], finite, tol, 1e-3) is not None
     # two tolerances: a band and a suggestion per block
-    line2 = marginal_message(v["marginal"], x[:, -1], finite, (1e-3, 2e-3), 1e-3)
+    line2 = marginal_message(v["marginal"], v["settled"], x[:, -1], finite, (1e-3, 2e-3), 1e-3)
     assert "--settle-tol" in line2 and "||x1||, ||x2||" in line2
 
 

@@ -102,7 +102,8 @@ def _marginal_note(study, doc, data, marginal_message) -> str | None:
     marg = np.concatenate([data["marginal"][i, j] for i, j in over])
     x_final = np.concatenate([data["x_final"][i, j] for i, j in over])
     finite = np.concatenate([data["finite"][i, j] for i, j in over])
-    line = marginal_message(marg, x_final, finite, doc["settings"]["settle_tol"], study.dt)
+    settled = np.concatenate([np.isfinite(data["settle_time"][i, j]) for i, j in over])
+    line = marginal_message(marg, settled, x_final, finite, doc["settings"]["settle_tol"], study.dt, study.t_final)
     where = ", ".join(f"{study.controllers[i]} at scale {study.disturbance_scales[j]:g}" for i, j in over)
     return None if line is None else f"{line} ({where})"
 
