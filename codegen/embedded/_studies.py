@@ -99,7 +99,8 @@ def sampling_table(data: dict) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in data["rows"]:
         b = r["b_hat_final"] or [None] * nb
-        lines.append("| " + " | ".join([f"{r['ts']:g}", r["variant"], _fmt(r["settle_time"], ".3f"), _fmt(r["band"]),
+        settle = "late" if r.get("late") else _fmt(r["settle_time"], ".3f")     # below at the end, too briefly
+        lines.append("| " + " | ".join([f"{r['ts']:g}", r["variant"], settle, _fmt(r["band"]),
                                           _fmt(r["chatter"])] + [_fmt(v, ".4f") for v in b]) + " |")
     return "\n".join(lines) + "\n"
 
