@@ -145,10 +145,10 @@ class Plant:
         object.__setattr__(self, "units", units)
         object.__setattr__(self, "box", _box(self.box, 2 * self.n))
         object.__setattr__(self, "horizon", check_finite_scalar("horizon", self.horizon, low=0))
-        if self.settle_tol is not None and not (isinstance(self.settle_tol, (tuple, list)) and not self.settle_tol):
-            object.__setattr__(self, "settle_tol", check_settle_tol(self.settle_tol, name="plant settle_tol"))
-        else:
-            object.__setattr__(self, "settle_tol", ())
+        # () or None: no tolerance of its own (the toolkit's SETTLE_TOL applies)
+        unset = self.settle_tol is None or (isinstance(self.settle_tol, (tuple, list)) and len(self.settle_tol) == 0)
+        object.__setattr__(self, "settle_tol",
+                           () if unset else check_settle_tol(self.settle_tol, name="plant settle_tol"))
         if self.dt is not None:
             dt = check_finite_scalar("dt", self.dt, low=0)
             if not dt > 0 or dt > self.horizon:
