@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import argparse
 
-from aftc_sym import CONTROLLERS, MODELS, REFERENCES, REGRESSORS, SWITCHES, ModelSpec, ParameterError
+from aftc_sym import CONTROLLERS, MODELS, REFERENCES, REGRESSORS, SWITCHES, ModelSpec, ParameterError, resolve_settle_tol
 
 from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int
 
-__all__ = ["add_settle_options", "settle_from_args", "add_model_options", "add_reference_options",
-           "add_sampled_options", "sampled_from_args", "spec_from_args", "closed_loop_from_args", "CONTROLLER_OPTIONS", "model_options_given", "reject_model_options"]
+__all__ = ["add_model_options", "add_reference_options", "add_sampled_options", "sampled_from_args", "spec_from_args",
+           "closed_loop_from_args", "CONTROLLER_OPTIONS", "model_options_given", "reject_model_options",
+           "add_settle_options", "settle_from_args"]
 
 #: option name -> (argparse kwargs, help); nargs="+" options take one value or one per axis/regressor
 CONTROLLER_OPTIONS = {
@@ -242,8 +243,6 @@ def settle_from_args(args, cl) -> tuple:
 
     ``tol`` is a tuple of one or two numbers; ``dwell`` None means the default of the horizon.
     """
-    from aftc_sym._metrics import resolve_settle_tol
-
     tol = getattr(args, "settle_tol", None)
     if tol is not None and len(tol) not in (1, 2):
         raise ParameterError(f"--settle-tol takes one value (on ||x||) or two (on ||x1|| and ||x2||), got "
