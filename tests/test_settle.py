@@ -406,3 +406,15 @@ def test_a_model_declares_the_default_tolerance_and_step_of_batch(tmp_path, caps
     assert res.info["dt"] == 5e-4 and res.info["n_steps"] == 4000
     assert res.info["settle_tol"] == [2e-3, 2e-2]
     assert "||x1|| < 0.002 and ||x2|| < 0.02" in capsys.readouterr().out
+
+
+def test_a_study_checks_and_records_its_settle_options():
+    from codegen.montecarlo import Study
+
+    st = Study(A.ModelSpec("hps"), ("aftc",), 16, t_final=3.0, settle_tol=[1e-3, 1e-2])
+    assert st.settle_tol == (1e-3, 1e-2) and st.dwell == pytest.approx(0.3)
+    assert st.settings()["settle_tol"] == [1e-3, 1e-2] and st.settings()["settle_dwell"] == pytest.approx(0.3)
+    with pytest.raises(ParameterError, match="settle_tol must be finite numbers > 0, got -0.001"):
+        Study(A.ModelSpec("hps"), ("aftc",), 16, settle_tol=-1e-3)
+    with pytest.raises(ParameterError, match=r"dwell must be a finite number >= 0 \(s\), got -1"):
+        Study(A.ModelSpec("hps"), ("aftc",), 16, dwell=-1)
