@@ -13,30 +13,32 @@ paper's example. A library: no command line here
 (the ``aftc`` commands live in ``codegen.cli``).
 """
 
-from ._arm2 import arm2
-from ._baselines import (CONTROLLERS, FastTerminalSMC, FixedBoundAFTC, LinearSMC, LQRFeedback, NonsingularTSM,
-                         SlidingModeBaseline, TerminalSMC, lqr_gains, make_controller)
-from ._closed_loop import ClosedLoop
-from ._compare import compare
-from ._controller import ControlInputs, Controller, SWITCHES
-from ._controller_step import controller_step_function
-from ._errors import EXIT_DIVERGED, EXIT_FAILED, EXIT_TOOL, EXIT_USAGE, AftcError, ModelError, ModelTypeError, ParameterError
-from ._plot import plot_trajectory
-from ._files import atomic_write
-from ._law import AFTCLaw, REGRESSORS
-from ._layout import Block, StateLayout
-from ._lyapunov import LyapunovEstimate, largest_lyapunov_exponent, lyapunov_spectrum, open_loop_trajectory
-from ._metrics import METRICS, REACH_TOL, SETTLE_TOL, SINGULAR_U, trajectory_metrics
-from ._models import MODELS, ModelSpec, build_model, load_model, paper_closed_loop, paper_law, parse_model, register_model
-from ._pycontrol import closed_loop_system, controller_system, plant_system
-from ._plants import PLANTS, Plant, hps, pendulum
-from ._power import safe_norm, signed_power
-from ._reference import REFERENCES, Quintic, Reference, SetPoint, Sinusoid, make_reference
-from ._reproduce import reproduce
-from ._sampled import discrete_closed_loop
-from ._simulate import METHODS, IntegrationError, SignLawNotSupported, simulate
-from ._surface import NTSMSurface
-from ._trajectory import Trajectory, first_time_below
+from .models._arm2 import arm2
+from .controllers._baselines import (CONTROLLERS, FastTerminalSMC, FixedBoundAFTC, LinearSMC, LQRFeedback,
+                                     NonsingularTSM, SlidingModeBaseline, TerminalSMC, lqr_gains, make_controller)
+from .loop._closed_loop import ClosedLoop
+from .studies._compare import compare
+from .controllers._controller import ControlInputs, Controller, SWITCHES
+from .loop._controller_step import controller_step_function
+from .core._errors import (EXIT_DIVERGED, EXIT_FAILED, EXIT_TOOL, EXIT_USAGE, AftcError, ModelError, ModelTypeError,
+                          ParameterError)
+from .studies._plot import plot_trajectory
+from .core._files import atomic_write
+from .controllers._law import AFTCLaw, REGRESSORS
+from .core._layout import Block, StateLayout
+from .studies._lyapunov import LyapunovEstimate, largest_lyapunov_exponent, lyapunov_spectrum, open_loop_trajectory
+from .simulation._metrics import METRICS, REACH_TOL, SETTLE_TOL, SINGULAR_U, trajectory_metrics
+from .models._models import (MODELS, ModelSpec, build_model, load_model, paper_closed_loop, paper_law, parse_model,
+                             register_model)
+from .loop._pycontrol import closed_loop_system, controller_system, plant_system
+from .plants._plants import PLANTS, Plant, hps, pendulum
+from .controllers._power import safe_norm, signed_power
+from .plants._reference import REFERENCES, Quintic, Reference, SetPoint, Sinusoid, make_reference
+from .studies._reproduce import reproduce
+from .simulation._sampled import discrete_closed_loop
+from .simulation._simulate import METHODS, IntegrationError, SignLawNotSupported, simulate
+from .controllers._surface import NTSMSurface
+from .simulation._trajectory import Trajectory, first_time_below
 
 __version__ = "0.3.0"
 

@@ -10,7 +10,7 @@ import numpy as np
 
 # SETTLE_TOL (aftc_sym._metrics): ||x|| stays below it from the settle time to the end of the run
 from aftc_sym import SETTLE_TOL, ParameterError
-from aftc_sym._files import atomic_write
+from aftc_sym.core._files import atomic_write
 
 __all__ = ["BatchResult", "SETTLE_TOL"]
 

@@ -50,7 +50,7 @@ import casadi as ca
 
 import aftc_sym
 from aftc_sym import AftcError, ClosedLoop, ModelSpec, ParameterError
-from aftc_sym._files import atomic_write
+from aftc_sym.core._files import atomic_write
 
 __all__ = ["GENERATORS", "GeneratedFile", "GenerationContext", "Difference", "StaleGenerated", "generate",
            "check_generated", "model_hash", "model_info", "read_manifest", "spec_of_folder", "model_folders",

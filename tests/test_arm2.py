@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 import aftc_sym as A
-from aftc_sym._arm2 import ARM2_PARAMS, arm2_coriolis, arm2_mass_matrix
-from aftc_sym._reproduce_arm2 import ARM2_PLANT_PARAMS, ARM2_SCENARIOS, arm2_scenario
+from aftc_sym.models._arm2 import ARM2_PARAMS, arm2_coriolis, arm2_mass_matrix
+from aftc_sym.studies._reproduce_arm2 import ARM2_PLANT_PARAMS, ARM2_SCENARIOS, arm2_scenario
 from codegen.cli import main as aftc_main
 from codegen.cli._simulate import open_loop_run, without_disturbance
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from aftc_sym import Trajectory, paper_closed_loop, simulate
-from aftc_sym._reproduce import FIGURES
+from aftc_sym.studies._reproduce import FIGURES
 from codegen.cli import build_parser, main
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from aftc_sym import ParameterError, Trajectory, trajectory_metrics
-from aftc_sym._metrics import (chatter, energy, iae, ise, nonfinite_at, reach_time, settle_time, singular, time_below,
+from aftc_sym.simulation._metrics import (chatter, energy, iae, ise, nonfinite_at, reach_time, settle_time, singular, time_below,
                                u_max)
 
 

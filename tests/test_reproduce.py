@@ -19,7 +19,7 @@ import pytest
 
 from aftc_sym import (ParameterError, SignLawNotSupported, hps, largest_lyapunov_exponent, lyapunov_spectrum,
                       open_loop_trajectory, pendulum, reproduce)
-from aftc_sym._reproduce import FIGURES
+from aftc_sym.studies._reproduce import FIGURES
 
 A_HPS = 4 / 3                  # damping a of Eq. (50): trace of the Jacobian is -a + 0.2 sin(3t)
 OFF = {"h": 0.0, "d_x2": 0.0, "d_0": 0.0}   # no forcing, no disturbance: a linearly damped pendulum

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError, Trajectory
-from aftc_sym._simulate import time_grid
+from aftc_sym.simulation._simulate import time_grid
 
 from .._batch_result import SETTLE_TOL, BatchResult
 from .._build import DEFAULT_CFLAGS, Library, compile_shared, openmp_flags

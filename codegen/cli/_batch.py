@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from aftc_sym import ParameterError
-from aftc_sym._files import check_writable_dir
+from aftc_sym.core._files import check_writable_dir
 
 from ._argtypes import finite_float, path_with, positive_float, positive_int
 from ._files import load_table

@@ -55,7 +55,7 @@ def cmd_compare(args) -> int:
     data = compare(base, controllers=names, gains=gains, x0=args.x0, t_final=args.t_final, dt=args.dt,
                    method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)
     if not args.quiet:
-        from aftc_sym._compare import format_comparison
+        from aftc_sym.studies._compare import format_comparison
 
         print(format_comparison(data))
         print(f"\nwrote {args.out}/comparison.json, comparison.md, comparison_states.png, comparison_control.png "

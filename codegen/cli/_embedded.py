@@ -98,7 +98,7 @@ def cmd_memcheck(args) -> int:
     import json
     import sys
 
-    from aftc_sym._files import atomic_write
+    from aftc_sym.core._files import atomic_write
 
     from ..embedded._memcheck import memcheck
 

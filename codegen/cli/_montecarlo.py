@@ -35,7 +35,7 @@ def parse_spread(text: str) -> dict:
 
 
 def cmd_montecarlo(args) -> int:
-    from aftc_sym._files import check_writable_dir
+    from aftc_sym.core._files import check_writable_dir
 
     from ..montecarlo import Study, format_statistics, run_study, write_results
     from ._batch import _box

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from aftc_sym import METHODS
-from aftc_sym._files import check_writable_dir
+from aftc_sym.core._files import check_writable_dir
 
 from ._argtypes import positive_float, positive_int
 from ._options import add_model_options, spec_from_args
@@ -24,7 +24,7 @@ def _run_hps(args, cl) -> str:
 
 
 def _run_arm2(args, cl) -> str:
-    from aftc_sym._reproduce_arm2 import reproduce_arm2
+    from aftc_sym.studies._reproduce_arm2 import reproduce_arm2
 
     s = reproduce_arm2(args.out, cl=cl, method=args.method, dt=args.dt, t_final=args.t_final,
                        verbose=not args.quiet)

@@ -22,8 +22,8 @@ import numpy as np
 
 from aftc_sym import (EXIT_DIVERGED, METHODS, REACH_TOL, SETTLE_TOL, IntegrationError, ParameterError, Trajectory,
                       discrete_closed_loop, simulate)
-from aftc_sym._files import atomic_write, check_writable_dir
-from aftc_sym._simulate import time_grid
+from aftc_sym.core._files import atomic_write, check_writable_dir
+from aftc_sym.simulation._simulate import time_grid
 
 from ._argtypes import finite_float, path_with, positive_float
 from ._options import add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
@@ -134,7 +134,7 @@ def cmd_simulate(args) -> int:
         + ("; no disturbance" if args.no_disturbance else "")
     plot = None
     if args.plot is not None:
-        from aftc_sym._figures import render_trajectory
+        from aftc_sym.studies._figures import render_trajectory
 
         # rendered before anything is written: a failing plot leaves no trajectory file behind
         plot = render_trajectory(tr, args.plot.suffix[1:], title=f"{what}; {how}")

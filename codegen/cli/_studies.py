@@ -7,7 +7,7 @@ and write a JSON file, a Markdown table and a figure into ``--out``; see
 
 from __future__ import annotations
 
-from aftc_sym._files import check_writable_dir
+from aftc_sym.core._files import check_writable_dir
 
 from ._argtypes import finite_float, nonnegative_float, positive_float
 from ._options import add_model_options, closed_loop_from_args

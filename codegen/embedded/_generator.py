@@ -233,7 +233,7 @@ def firmware_generator(ctx: GenerationContext) -> list:
                           generator="firmware")
 
     n = cl.n
-    from aftc_sym._trajectory import Trajectory
+    from aftc_sym.simulation._trajectory import Trajectory
     cols = Trajectory(t=np.zeros(1), x=np.zeros((1, 2 * n)), u=np.zeros((1, n)), s=np.zeros((1, n)),
                       xc={b.name: np.zeros((1, b.size)) for b in cl.controller.state_blocks()},
                       ref=np.zeros((1, 3 * n)) if tracking else None).columns()

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from aftc_sym._files import atomic_write
+from aftc_sym.core._files import atomic_write
 
 __all__ = ["write_report"]
 

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
-from aftc_sym._simulate import time_grid
-from aftc_sym._validate import as_vector, check_finite_scalar, check_int
+from aftc_sym.simulation._simulate import time_grid
+from aftc_sym.core._validate import as_vector, check_finite_scalar, check_int
 
 from .._batch_result import SETTLE_TOL, BatchResult
 from .._build import compile_shared, openmp_flags

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
-from aftc_sym._files import atomic_write
-from aftc_sym._simulate import time_grid
+from aftc_sym.core._files import atomic_write
+from aftc_sym.simulation._simulate import time_grid
 
 from ._sampled import SampledLoop
 

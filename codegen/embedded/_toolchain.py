@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from aftc_sym import ParameterError
-from aftc_sym._validate import check_int
+from aftc_sym.core._validate import check_int
 
 from .._build import BuildError, CompilerNotFound, find_compiler
 from .._generation import StaleGenerated

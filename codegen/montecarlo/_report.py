@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from aftc_sym._compare import _COLORS    # one colour per controller in every figure
-from aftc_sym._files import atomic_write
-from aftc_sym._metrics import SINGULAR_U
+from aftc_sym.studies._compare import _COLORS    # one colour per controller in every figure
+from aftc_sym.core._files import atomic_write
+from aftc_sym.simulation._metrics import SINGULAR_U
 
 from ._study import Study
 
@@ -111,7 +111,7 @@ def format_statistics(doc: dict) -> str:
 def _figures(study: Study, data: dict, x0: np.ndarray, stats: dict, out_dir: Path) -> None:
     from matplotlib.figure import Figure
 
-    from aftc_sym._figures import _save
+    from aftc_sym.studies._figures import _save
 
     ok, _, singular = success(study, data)
     C = len(study.controllers)

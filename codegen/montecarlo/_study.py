@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aftc_sym import CONTROLLERS, ModelSpec, ParameterError
-from aftc_sym._metrics import SINGULAR_U
+from aftc_sym.simulation._metrics import SINGULAR_U
 
 __all__ = ["Study", "Task", "run_task", "PRECISIONS"]
 

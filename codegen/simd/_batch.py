@@ -286,7 +286,7 @@ class SimdBatch:
 
     @staticmethod
     def _steps(t_final, dt) -> int:
-        from aftc_sym._simulate import time_grid
+        from aftc_sym.simulation._simulate import time_grid
 
         for name, v in (("t_final", t_final), ("dt", dt)):
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):

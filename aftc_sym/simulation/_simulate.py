@@ -18,10 +18,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ._closed_loop import ClosedLoop
+from ..loop._closed_loop import ClosedLoop
 from ._trajectory import Trajectory
-from ._errors import AftcError, ModelTypeError
-from ._validate import ParameterError, check_finite_scalar, reject_unknown
+from ..core._errors import AftcError, ModelTypeError
+from ..core._validate import ParameterError, check_finite_scalar, reject_unknown
 
 __all__ = ["simulate", "SignLawNotSupported", "METHODS", "time_grid", "trajectory_from_states"]
 

@@ -24,8 +24,8 @@ from __future__ import annotations
 import numpy as np
 
 from ._closed_loop import ClosedLoop
-from ._errors import ModelTypeError, ParameterError
-from ._layout import axis_names
+from ..core._errors import ModelTypeError, ParameterError
+from ..core._layout import axis_names
 
 __all__ = ["plant_system", "controller_system", "closed_loop_system"]
 

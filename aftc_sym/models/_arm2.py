@@ -35,10 +35,10 @@ import math
 import casadi as ca
 import numpy as np
 
-from ._closed_loop import ClosedLoop
-from ._law import AFTCLaw
-from ._plants import Plant
-from ._surface import NTSMSurface
+from ..loop._closed_loop import ClosedLoop
+from ..controllers._law import AFTCLaw
+from ..plants._plants import Plant
+from ..controllers._surface import NTSMSurface
 
 __all__ = ["ARM2_PARAMS", "arm2", "arm2_law", "arm2_model", "arm2_mass_matrix", "arm2_coriolis", "arm2_gravity",
            "arm2_energy", "arm2_min_mass_eigenvalue"]

@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from ._power import signed_power
-from ._validate import ParameterError, _fmt, as_vector, check_open_unit, check_positive
+from ..core._validate import ParameterError, _fmt, as_vector, check_open_unit, check_positive
 
 __all__ = ["NTSMSurface"]
 

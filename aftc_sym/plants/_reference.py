@@ -39,8 +39,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ._errors import ModelTypeError, ParameterError
-from ._validate import reject_unknown
+from ..core._errors import ModelTypeError, ParameterError
+from ..core._validate import reject_unknown
 
 __all__ = ["REFERENCES", "Quintic", "Reference", "SetPoint", "Sinusoid", "make_reference", "reference_from_json"]
 

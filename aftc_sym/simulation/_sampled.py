@@ -30,11 +30,11 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ._closed_loop import ClosedLoop
-from ._controller_step import controller_step_function
+from ..loop._closed_loop import ClosedLoop
+from ..loop._controller_step import controller_step_function
 from ._simulate import time_grid, _reference_values
 from ._trajectory import Trajectory
-from ._validate import ParameterError, as_vector, check_int
+from ..core._validate import ParameterError, as_vector, check_int
 
 __all__ = ["discrete_closed_loop"]
 

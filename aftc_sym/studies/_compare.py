@@ -25,13 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ._baselines import CONTROLLERS
-from ._closed_loop import ClosedLoop
-from ._errors import ModelTypeError, ParameterError
-from ._files import atomic_write, check_writable_dir
-from ._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, settle_time, trajectory_metrics
-from ._simulate import METHODS, simulate
-from ._validate import as_vector, check_finite_scalar
+from ..controllers._baselines import CONTROLLERS
+from ..loop._closed_loop import ClosedLoop
+from ..core._errors import ModelTypeError, ParameterError
+from ..core._files import atomic_write, check_writable_dir
+from ..simulation._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, settle_time, trajectory_metrics
+from ..simulation._simulate import METHODS, simulate
+from ..core._validate import as_vector, check_finite_scalar
 
 __all__ = ["compare", "format_comparison", "DECADES", "FILES"]
 
@@ -199,7 +199,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
                   + _fmt_u(singularity[name]["u_at_t0"]) + f"  ({time.perf_counter() - t0:.1f} s)",
                   file=sys.stderr, flush=True)
 
-    from . import __version__
+    from .. import __version__
 
     settings = {
         "model": base.spec.model if base.spec is not None else base.name,

@@ -27,11 +27,11 @@ import casadi as ca
 import numpy as np
 
 from ._controller import SWITCHES, ControlInputs, Controller, estimate_block, sym
-from ._layout import Block, axis_names
+from ..core._layout import Block, axis_names
 from ._power import safe_norm
 from ._surface import GAIN_NAMES as SURFACE_GAINS
 from ._surface import NTSMSurface
-from ._validate import ModelTypeError, ParameterError, as_vector, check_finite_scalar, check_nonnegative, check_positive
+from ..core._validate import ModelTypeError, ParameterError, as_vector, check_finite_scalar, check_nonnegative, check_positive
 
 __all__ = ["AFTCLaw", "REGRESSORS", "SWITCHES"]
 

@@ -22,11 +22,11 @@ from typing import Mapping
 import casadi as ca
 import numpy as np
 
-from ._controller import ControlInputs, Controller
-from ._errors import ModelTypeError
-from ._layout import Block, StateLayout, axis_names
-from ._plants import Plant
-from ._validate import ParameterError, as_vector, check_finite_scalar
+from ..controllers._controller import ControlInputs, Controller
+from ..core._errors import ModelTypeError
+from ..core._layout import Block, StateLayout, axis_names
+from ..plants._plants import Plant
+from ..core._validate import ParameterError, as_vector, check_finite_scalar
 
 __all__ = ["ClosedLoop"]
 
@@ -221,7 +221,7 @@ class ClosedLoop:
         :func:`~aftc_sym.make_controller`); the spec records the name. A
         controller object has no spec (it cannot be rebuilt from plain data).
         """
-        from ._baselines import make_controller
+        from ..controllers._baselines import make_controller
 
         if isinstance(controller, str):
             ctrl = make_controller(controller, self.controller, self.plant)

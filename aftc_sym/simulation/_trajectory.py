@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._errors import ParameterError
-from ._files import atomic_write
-from ._layout import axis_names
+from ..core._errors import ParameterError
+from ..core._files import atomic_write
+from ..core._layout import axis_names
 
 __all__ = ["Trajectory", "first_time_below"]
 

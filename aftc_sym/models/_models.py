@@ -26,14 +26,14 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
-from ._baselines import CONTROLLERS
+from ..controllers._baselines import CONTROLLERS
 from ._arm2 import arm2_model
-from ._closed_loop import ClosedLoop
-from ._errors import ModelError
-from ._law import AFTCLaw
-from ._plants import hps, pendulum
-from ._reference import reference_from_json
-from ._surface import NTSMSurface
+from ..loop._closed_loop import ClosedLoop
+from ..core._errors import ModelError
+from ..controllers._law import AFTCLaw
+from ..plants._plants import hps, pendulum
+from ..plants._reference import reference_from_json
+from ..controllers._surface import NTSMSurface
 
 __all__ = ["MODELS", "ModelEntry", "ModelSpec", "build_model", "load_model", "paper_closed_loop",
            "register_model", "parse_model"]

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ._files import atomic_write
-from ._trajectory import Trajectory
+from ..core._files import atomic_write
+from ..simulation._trajectory import Trajectory
 
 __all__ = [
     "fig1_open_loop_phase",

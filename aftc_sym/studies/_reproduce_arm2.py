@@ -30,14 +30,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ._closed_loop import ClosedLoop
-from ._files import atomic_write
-from ._models import build_model
-from ._reference import reference_from_json
-from ._sampled import discrete_closed_loop
-from ._simulate import simulate
-from ._trajectory import Trajectory
-from ._validate import ParameterError, reject_unknown
+from ..loop._closed_loop import ClosedLoop
+from ..core._files import atomic_write
+from ..models._models import build_model
+from ..plants._reference import reference_from_json
+from ..simulation._sampled import discrete_closed_loop
+from ..simulation._simulate import simulate
+from ..simulation._trajectory import Trajectory
+from ..core._validate import ParameterError, reject_unknown
 
 __all__ = ["ARM2_PLANT_PARAMS", "ARM2_SCENARIOS", "SETTLE_TOL", "arm2_scenario", "reproduce_arm2",
            "scenario_summary"]

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ._plants import Plant
-from ._validate import ParameterError, as_vector, check_finite_scalar, reject_unknown
+from ..plants._plants import Plant
+from ..core._validate import ParameterError, as_vector, check_finite_scalar, reject_unknown
 
 __all__ = ["LyapunovEstimate", "largest_lyapunov_exponent", "lyapunov_spectrum", "open_loop_trajectory"]
 

@@ -22,7 +22,7 @@ from fractions import Fraction
 
 import casadi as ca
 
-from ._validate import ParameterError
+from ..core._validate import ParameterError
 
 __all__ = ["signed_power", "safe_norm"]
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._errors import ParameterError
+from ..core._errors import ParameterError
 
 __all__ = ["SETTLE_TOL", "REACH_TOL", "SINGULAR_U", "METRICS", "settle_time", "reach_time", "iae", "ise", "energy",
            "u_max", "chatter", "singular", "nonfinite_at", "time_below", "trajectory_metrics"]

@@ -18,13 +18,13 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ._metrics import REACH_TOL, SETTLE_TOL
-from ._files import atomic_write
-from ._models import paper_closed_loop
+from ..simulation._metrics import REACH_TOL, SETTLE_TOL
+from ..core._files import atomic_write
+from ..models._models import paper_closed_loop
 from ._lyapunov import largest_lyapunov_exponent, open_loop_trajectory
-from ._simulate import simulate
-from ._trajectory import Trajectory
-from ._validate import ParameterError, check_finite_scalar, reject_unknown
+from ..simulation._simulate import simulate
+from ..simulation._trajectory import Trajectory
+from ..core._validate import ParameterError, check_finite_scalar, reject_unknown
 
 __all__ = ["reproduce", "FIGURES", "SETTLE_TOL", "REACH_TOL"]
 

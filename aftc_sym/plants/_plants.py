@@ -18,7 +18,7 @@ from typing import Callable, Mapping
 import casadi as ca
 import numpy as np
 
-from ._validate import ModelTypeError, ParameterError, check_finite_scalar
+from ..core._validate import ModelTypeError, ParameterError, check_finite_scalar
 
 __all__ = ["Plant", "hps", "pendulum", "PLANTS"]
 
@@ -196,7 +196,7 @@ class Plant:
         >>> pendulum().check_values("m", -1.0)
         Traceback (most recent call last):
         ...
-        aftc_sym._errors.ParameterError: plant 'pendulum': parameter m must be > 0, got -1.0
+        aftc_sym.core._errors.ParameterError: plant 'pendulum': parameter m must be > 0, got -1.0
         """
         b = self.bounds.get(name)
         if b is None:

@@ -43,12 +43,12 @@ import casadi as ca
 import numpy as np
 
 from ._controller import SWITCHES, ControlInputs, Controller, sym
-from ._errors import ParameterError
-from ._layout import Block, axis_names
+from ..core._errors import ParameterError
+from ..core._layout import Block, axis_names
 from ._law import REGRESSORS, AFTCLaw
 from ._power import signed_power
 from ._surface import GAIN_NAMES as SURFACE_GAINS
-from ._validate import ModelTypeError, _fmt, as_vector, check_finite_scalar, check_int, check_nonnegative, \
+from ..core._validate import ModelTypeError, _fmt, as_vector, check_finite_scalar, check_int, check_nonnegative, \
     check_positive
 
 __all__ = ["SlidingModeBaseline", "LinearSMC", "TerminalSMC", "FastTerminalSMC", "NonsingularTSM",
@@ -500,7 +500,7 @@ def _sliding(cls):
 def _aftc(base, plant):
     if isinstance(base, AFTCLaw) and not isinstance(base, FixedBoundAFTC):
         return base
-    from ._models import paper_law
+    from ..models._models import paper_law
 
     return paper_law(plant.n).replace(**_shared(base, plant.n))
 

@@ -26,8 +26,8 @@ from dataclasses import dataclass, replace
 import casadi as ca
 import numpy as np
 
-from ._layout import Block, StateLayout
-from ._validate import ParameterError, as_vector, reject_unknown
+from ..core._layout import Block, StateLayout
+from ..core._validate import ParameterError, as_vector, reject_unknown
 
 __all__ = ["Controller", "ControlInputs", "SWITCHES"]
 
