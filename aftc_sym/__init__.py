@@ -11,6 +11,11 @@ closed loops, reference simulations (RK4, CVODES, the sampled-data loop of a
 microcontroller), python-control systems of plant and controller, and the
 paper's example. A library: no command line here
 (the ``aftc`` commands live in ``codegen.cli``).
+
+The modules sit in subpackages by role, each importing only those before it:
+``core``, ``plants``, ``controllers``, ``loop``, ``simulation``, ``models``,
+``studies`` (each one's docstring says what it holds). The public API is this
+package's ``__all__``.
 """
 
 from .models._arm2 import arm2
@@ -24,12 +29,12 @@ from .core._errors import (EXIT_DIVERGED, EXIT_FAILED, EXIT_TOOL, EXIT_USAGE, Af
                           ParameterError)
 from .studies._plot import plot_trajectory
 from .core._files import atomic_write
-from .controllers._law import AFTCLaw, REGRESSORS
+from .controllers._law import AFTCLaw, REGRESSORS, paper_law
 from .core._layout import Block, StateLayout
 from .studies._lyapunov import LyapunovEstimate, largest_lyapunov_exponent, lyapunov_spectrum, open_loop_trajectory
 from .simulation._metrics import METRICS, REACH_TOL, SETTLE_TOL, SINGULAR_U, trajectory_metrics
-from .models._models import (MODELS, ModelSpec, build_model, load_model, paper_closed_loop, paper_law, parse_model,
-                             register_model)
+from .models._models import (MODELS, ModelSpec, build_model, load_model, paper_closed_loop, parse_model, register_model,
+                             replace_controller)
 from .loop._pycontrol import closed_loop_system, controller_system, plant_system
 from .plants._plants import PLANTS, Plant, hps, pendulum
 from .controllers._power import safe_norm, signed_power
@@ -39,8 +44,7 @@ from .simulation._sampled import discrete_closed_loop
 from .simulation._simulate import METHODS, IntegrationError, SignLawNotSupported, simulate
 from .controllers._surface import NTSMSurface
 from .simulation._trajectory import Trajectory, first_time_below
-
-__version__ = "0.3.0"
+from .core._version import __version__
 
 __all__ = [
     "AftcError",
@@ -99,6 +103,7 @@ __all__ = [
     "Reference",
     "REFERENCES",
     "register_model",
+    "replace_controller",
     "REGRESSORS",
     "reproduce",
     "safe_norm",

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-# SETTLE_TOL (aftc_sym._metrics): ||x|| stays below it from the settle time to the end of the run
+# SETTLE_TOL (aftc_sym.simulation._metrics): ||x|| stays below it from the settle time to the end of the run
 from aftc_sym import SETTLE_TOL, ParameterError
 from aftc_sym.core._files import atomic_write
 

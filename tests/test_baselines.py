@@ -187,7 +187,7 @@ def test_baselines_share_the_models_options():
     # the spec rebuilds it
     assert cl.spec.build().controller.c.tolist() == [3.0]
     # a shared option carried over from the AFTC model when switching
-    assert build_model("hps", eta=20).with_controller("tsm").spec.build().controller.eta.tolist() == [20.0]
+    assert A.replace_controller(build_model("hps", eta=20), "tsm").spec.build().controller.eta.tolist() == [20.0]
     # an n = 2 plant: the element-wise forms
     arm = build_model("arm2", controller="ntsm")
     assert arm.controller.n == 2 and arm.controller.gain_labels() == ("beta0", "beta1", "eta0", "eta1", "k_sw0",

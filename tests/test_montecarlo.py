@@ -57,7 +57,7 @@ def test_statistics_against_symbolic_runs():
     base = st.spec.build()
     names = base.param_names
     for i, ctrl in enumerate(st.controllers):
-        cl = base.with_controller(ctrl).with_disturbance_scale()
+        cl = A.replace_controller(base, ctrl).with_disturbance_scale()
         for j, scale in enumerate(st.disturbance_scales):
             settle, energy, chatter, umax = [], [], [], []
             for k in range(st.n):

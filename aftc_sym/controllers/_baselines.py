@@ -26,7 +26,7 @@ ntsm      ``E1 + (1/beta) E2^[p/q]``            ``beta (q/p) E2^[2-p/q]`` (Feng,
 The TSM and FTSM term is infinite at ``E1 = 0`` with ``E2 != 0`` (the
 singularity of Remark 1). It is written as it is, ``|E1|^(q/p-1)`` with no
 regularisation, so that its non-finite control shows in every back end and is
-reported (:mod:`aftc_sym._metrics`), never hidden.
+reported (:mod:`aftc_sym.simulation._metrics`), never hidden.
 
 ``aftc_fixed`` is the AFTC surface and law with the estimates frozen at given
 bounds (what the adaptation brings, isolated), and ``lqr`` is state feedback on
@@ -45,7 +45,7 @@ import numpy as np
 from ._controller import SWITCHES, ControlInputs, Controller, sym
 from ..core._errors import ParameterError
 from ..core._layout import Block, axis_names
-from ._law import REGRESSORS, AFTCLaw
+from ._law import REGRESSORS, AFTCLaw, paper_law
 from ._power import signed_power
 from ._surface import GAIN_NAMES as SURFACE_GAINS
 from ..core._validate import ModelTypeError, _fmt, as_vector, check_finite_scalar, check_int, check_nonnegative, \
@@ -500,8 +500,6 @@ def _sliding(cls):
 def _aftc(base, plant):
     if isinstance(base, AFTCLaw) and not isinstance(base, FixedBoundAFTC):
         return base
-    from ..models._models import paper_law
-
     return paper_law(plant.n).replace(**_shared(base, plant.n))
 
 

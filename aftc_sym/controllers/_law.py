@@ -33,7 +33,7 @@ from ._surface import GAIN_NAMES as SURFACE_GAINS
 from ._surface import NTSMSurface
 from ..core._validate import ModelTypeError, ParameterError, as_vector, check_finite_scalar, check_nonnegative, check_positive
 
-__all__ = ["AFTCLaw", "REGRESSORS", "SWITCHES"]
+__all__ = ["AFTCLaw", "REGRESSORS", "SWITCHES", "paper_law"]
 
 REGRESSORS = {
     # name: (labels, builder(x1, x2) -> list of SX scalars)
@@ -274,3 +274,12 @@ class AFTCLaw(Controller):
                 raise ParameterError("adaptation with leakage needs the estimates b_hat")
             rate = rate - sym(gn["sigma"]) * b_hat
         return rate
+
+
+def paper_law(n: int = 1) -> AFTCLaw:
+    """The AFTC law with the gains of Section 4, for ``n`` axes (Remark 4: the same gains on each)."""
+    # Section 4: k1 = 5, k2 = 10, k3 = 10, k4 = 5, alpha1 = 1/2 (so alpha2 = 2/3), eta = 15,
+    # kappa0 = 1, kappa1 = 0.05 (printed "alpha1 = 0.05", a typo), b_hat(0) = 0.
+    # The paper gives no rho; 0.01 is ours.
+    surface = NTSMSurface(k1=5, k2=10, k3=10, k4=5, alpha1=0.5, n=n)
+    return AFTCLaw(surface, eta=15, kappa=(1.0, 0.05), b_hat0=(0.0, 0.0), switch="sign", rho=0.01)

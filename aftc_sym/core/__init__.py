@@ -1,1 +1,1 @@
-"""Foundation: the error root, argument validation, atomic file writing and the named-block state layout; imports nothing else of aftc_sym."""
+"""Foundation: the error root, argument validation, atomic file writing, the named-block state layout and the version; imports nothing else of aftc_sym."""

@@ -26,6 +26,7 @@ from ..controllers._controller import ControlInputs, Controller
 from ..core._errors import ModelTypeError
 from ..core._layout import Block, StateLayout, axis_names
 from ..plants._plants import Plant
+from . import _controller_step
 from ..core._validate import ParameterError, as_vector, check_finite_scalar
 
 __all__ = ["ClosedLoop"]
@@ -64,7 +65,7 @@ class ClosedLoop:
         Defaults of ``p_plant`` (the simulated truth) and ``p_model`` (what the
         controller believes), as overrides of the plant's nominal values.
     reference : Reference, optional
-        The reference ``R(t)`` to track (:mod:`aftc_sym._reference`); None
+        The reference ``R(t)`` to track (:mod:`aftc_sym.plants._reference`); None
         (default) is regulation to 0, the paper's case. A tracking model's
         default name ends in ``_track`` (its controller step also takes ``r``).
     spec : ModelSpec, optional
@@ -212,23 +213,17 @@ class ClosedLoop:
             return self
         return self._derive({"options": options}, controller=self.controller.replace(**options))
 
-    def with_controller(self, controller) -> "ClosedLoop":
-        """The same plant under another controller: a name of :data:`~aftc_sym.CONTROLLERS` or a
-        :class:`~aftc_sym.Controller`.
+    def with_controller(self, controller: Controller) -> "ClosedLoop":
+        """The same plant under another :class:`~aftc_sym.Controller` object (no spec: it cannot be
+        rebuilt from plain data).
 
-        A name builds that controller for this plant with the current
-        controller's reaching gain, switch and limits (see
-        :func:`~aftc_sym.make_controller`); the spec records the name. A
-        controller object has no spec (it cannot be rebuilt from plain data).
+        The closed loop knows no controller by name; for one of
+        :data:`~aftc_sym.CONTROLLERS` use :func:`~aftc_sym.replace_controller`
+        (``replace_controller(cl, "tsm")``), which keeps the spec.
         """
-        from ..controllers._baselines import make_controller
-
         if isinstance(controller, str):
-            ctrl = make_controller(controller, self.controller, self.plant)
-            # the options the new controller shares with the old (eta, switch, limits) came along
-            kept = {k: v for k, v in (self.spec.options if self.spec is not None else {}).items()
-                    if k in ctrl.option_names}
-            return self._derive({"controller": controller, "options": kept}, controller=ctrl)
+            raise ModelTypeError(f"controller must be a Controller, got the name {controller!r}; "
+                                 f"aftc_sym.replace_controller(cl, {controller!r}) builds it by name")
         return replace(self, controller=controller, spec=None, **({"name": None} if self._default_name else {}))
 
     def with_disturbance_scale(self) -> "ClosedLoop":
@@ -423,9 +418,7 @@ class ClosedLoop:
 
     def controller_step_function(self) -> ca.Function:
         """The discrete controller of the firmware; see :func:`aftc_sym.controller_step_function`."""
-        from ._controller_step import controller_step_function
-
-        return controller_step_function(self)
+        return _controller_step.controller_step_function(self)
 
     def describe(self) -> str:
         """One line: model name, plant and controller."""

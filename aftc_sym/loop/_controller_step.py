@@ -24,17 +24,21 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ._closed_loop import ClosedLoop
-
 __all__ = ["controller_step_function"]
 
 
-def controller_step_function(cl: ClosedLoop) -> ca.Function:
+def controller_step_function(cl) -> ca.Function:
     """``(u, s, xc_next) = step(x, t, xc, Ts, k, p_model)``: one controller sample.
 
     Named ``<model>_step`` (``hps_aftc_step`` for the paper's example). With a
     reference, the inputs are ``(x, r, t, xc, Ts, k, p_model)``, ``r`` holding
     ``R, R', R''`` (3n values) of the sample.
+
+    Parameters
+    ----------
+    cl : ClosedLoop
+        The model (read through its controller, layout and sizes; this module
+        sits below the closed loop, which calls it).
 
     Examples
     --------

@@ -26,17 +26,16 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
-from ..controllers._baselines import CONTROLLERS
+from ..controllers._baselines import CONTROLLERS, make_controller
 from ._arm2 import arm2_model
 from ..loop._closed_loop import ClosedLoop
 from ..core._errors import ModelError
-from ..controllers._law import AFTCLaw
+from ..controllers._law import paper_law
 from ..plants._plants import hps, pendulum
 from ..plants._reference import reference_from_json
-from ..controllers._surface import NTSMSurface
 
 __all__ = ["MODELS", "ModelEntry", "ModelSpec", "build_model", "load_model", "paper_closed_loop",
-           "register_model", "parse_model"]
+           "register_model", "parse_model", "replace_controller"]
 
 
 @dataclass(frozen=True)
@@ -47,13 +46,29 @@ class ModelEntry:
     description: str
 
 
-def paper_law(n: int = 1) -> AFTCLaw:
-    """The AFTC law with the gains of Section 4, for ``n`` axes (Remark 4: the same gains on each)."""
-    # Section 4: k1 = 5, k2 = 10, k3 = 10, k4 = 5, alpha1 = 1/2 (so alpha2 = 2/3), eta = 15,
-    # kappa0 = 1, kappa1 = 0.05 (printed "alpha1 = 0.05", a typo), b_hat(0) = 0.
-    # The paper gives no rho; 0.01 is ours.
-    surface = NTSMSurface(k1=5, k2=10, k3=10, k4=5, alpha1=0.5, n=n)
-    return AFTCLaw(surface, eta=15, kappa=(1.0, 0.05), b_hat0=(0.0, 0.0), switch="sign", rho=0.01)
+def replace_controller(cl: ClosedLoop, name: str) -> ClosedLoop:
+    """The same plant under the controller ``name`` of :data:`~aftc_sym.CONTROLLERS`.
+
+    The controller is built for ``cl``'s plant with the current controller's
+    reaching gain, switch and limits (:func:`~aftc_sym.make_controller`); the
+    options of ``cl``'s spec that the new controller shares come along, and the
+    spec records the name, so that the result still rebuilds from plain data.
+    The registry lives here, above the closed loop:
+    :meth:`ClosedLoop.with_controller` takes a controller object only.
+
+    Examples
+    --------
+    >>> cl = replace_controller(build_model("hps", eta=20), "tsm")
+    >>> cl.name, cl.spec.controller, cl.controller.eta.tolist()
+    ('hps_tsm', 'tsm', [20.0])
+    """
+    if not isinstance(name, str):
+        raise ModelError(f"controller name must be a str (one of {', '.join(CONTROLLERS)}), got "
+                         f"{type(name).__name__}; a Controller object goes to ClosedLoop.with_controller")
+    ctrl = make_controller(name, cl.controller, cl.plant)
+    # the options the new controller shares with the old (eta, switch, limits) come along
+    kept = {k: v for k, v in (cl.spec.options if cl.spec is not None else {}).items() if k in ctrl.option_names}
+    return cl._derive({"controller": name, "options": kept}, controller=ctrl)
 
 
 def _hps_model() -> ClosedLoop:
@@ -209,7 +224,7 @@ class ModelSpec:
             builder, where = _load_file(*rest)
             cl = _call(builder, where)
         if self.controller is not None:
-            cl = cl.with_controller(self.controller)
+            cl = replace_controller(cl, self.controller)
         if self.options:
             cl = cl.with_options(**self.options)
         if self.plant_params or self.model_params:

@@ -30,6 +30,7 @@ from ..loop._closed_loop import ClosedLoop
 from ..core._errors import ModelTypeError, ParameterError
 from ..core._files import atomic_write, check_writable_dir
 from ..simulation._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, settle_time, trajectory_metrics
+from ..models._models import replace_controller
 from ..simulation._simulate import METHODS, simulate
 from ..core._validate import as_vector, check_finite_scalar
 
@@ -154,7 +155,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
     # build every controller first: a bad gain is an error before any run (and before the folder is made)
     loops = {}
     for name in names:
-        cl = base.with_controller(name)
+        cl = replace_controller(base, name)
         if gains.get(name):
             cl = cl.with_options(**gains[name])
         loops[name] = cl
@@ -199,7 +200,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
                   + _fmt_u(singularity[name]["u_at_t0"]) + f"  ({time.perf_counter() - t0:.1f} s)",
                   file=sys.stderr, flush=True)
 
-    from .. import __version__
+    from ..core._version import __version__
 
     settings = {
         "model": base.spec.model if base.spec is not None else base.name,

@@ -8,7 +8,7 @@ __all__ = ["plot_trajectory"]
 def plot_trajectory(tr, path, *, title: str = "closed loop", units=None):
     """Four panels of one closed-loop run (states, control, ``|s|``, controller state) to ``path``.
 
-    See :func:`aftc_sym._figures.plot_trajectory`; ``units`` are those of
+    See :func:`aftc_sym.studies._figures.plot_trajectory`; ``units`` are those of
     ``X1``, ``X2`` and ``U`` (default: what the simulation recorded).
 
     Examples

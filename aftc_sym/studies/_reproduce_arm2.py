@@ -1,6 +1,6 @@
 """The manipulator of Remark 4 as a worked example: one regulation and one tracking scenario.
 
-Both scenarios run the built-in model ``arm2`` (:mod:`aftc_sym._arm2`: the
+Both scenarios run the built-in model ``arm2`` (:mod:`aftc_sym.models._arm2`: the
 two-link planar arm under the AFTC law of Eqs. (44)-(49) with the exact
 ``sign`` switch) against a plant whose links are heavier than the
 controller believes -- link 1 by 10 %, link 2 by 30 %, masses and inertias

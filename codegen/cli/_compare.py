@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from aftc_sym import CONTROLLERS, METHODS, ParameterError
+from aftc_sym import CONTROLLERS, METHODS, ParameterError, replace_controller
 
 from ._argtypes import finite_float, positive_float
 from ._options import add_model_options, spec_from_args
@@ -28,7 +28,7 @@ def split_gains(items, names, base) -> dict:
             targets = [ctrl]
         else:
             if probe is None:           # option names of every controller, built once
-                probe = {n: set(base.with_controller(n).controller.option_names) for n in names}
+                probe = {n: set(replace_controller(base, n).controller.option_names) for n in names}
             targets = [n for n in names if opt in probe[n]]
             if not targets:
                 raise ParameterError(f"--gain {key}: no compared controller has an option {opt!r}; prefix it with "

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aftc_sym import CONTROLLERS, ModelSpec, ParameterError
+from aftc_sym import CONTROLLERS, ModelSpec, ParameterError, replace_controller
 from aftc_sym.simulation._metrics import SINGULAR_U
 
 __all__ = ["Study", "Task", "run_task", "PRECISIONS"]
@@ -140,7 +140,7 @@ class Study:
             if len(box) != m:
                 raise ParameterError(f"box must have {m} (lo, hi) pairs, one per state, got {len(box)}")
         for c in self.controllers:
-            cl.with_controller(c)
+            replace_controller(cl, c)
         return cl
 
     def state_box(self, cl) -> tuple:
@@ -217,7 +217,7 @@ def _kernel(study: Study, controller: str):
            study.precision)
     if key not in _KERNELS:
         base = study.spec.build()
-        cl = base.with_controller(controller).with_disturbance_scale()
+        cl = replace_controller(base, controller).with_disturbance_scale()
         varying = tuple(sorted(study.param_spread)) + ("d_scale",)
         _KERNELS[key] = (cl, SimdBatch(cl, varying=varying, tie=False, precision=study.precision, metrics=True))
     return _KERNELS[key]

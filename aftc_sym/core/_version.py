@@ -1,0 +1,3 @@
+"""The toolkit's version, a leaf module so that any layer can read it without importing the package."""
+
+__version__ = "0.3.0"
