@@ -41,6 +41,7 @@ from .controllers._power import safe_norm, signed_power
 from .plants._reference import REFERENCES, Quintic, Reference, SetPoint, Sinusoid, make_reference
 from .studies._reproduce import reproduce
 from .simulation._sampled import discrete_closed_loop
+from .simulation._open_loop import simulate_open_loop
 from .simulation._simulate import METHODS, IntegrationError, SignLawNotSupported, simulate
 from .controllers._surface import NTSMSurface
 from .simulation._trajectory import Trajectory, first_time_below
@@ -112,6 +113,7 @@ __all__ = [
     "signed_power",
     "SignLawNotSupported",
     "simulate",
+    "simulate_open_loop",
     "SINGULAR_U",
     "Sinusoid",
     "SlidingModeBaseline",

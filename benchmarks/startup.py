@@ -52,7 +52,8 @@ def _child(argv) -> int:
     t = [time.perf_counter()]
     import numpy as np  # noqa: F401  (imported by the command too; counted under imports)
     from codegen.cli import build_parser
-    from codegen.cli._batch import initial_states, make_backend
+    from codegen._batch_inputs import initial_states
+    from codegen.cli._batch import make_backend
     from codegen.cli._options import closed_loop_from_args
     t.append(time.perf_counter())
     args = build_parser().parse_args(argv)

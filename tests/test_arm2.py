@@ -22,7 +22,6 @@ import aftc_sym as A
 from aftc_sym.models._arm2 import ARM2_PARAMS, arm2_coriolis, arm2_mass_matrix
 from aftc_sym.studies._reproduce_arm2 import ARM2_PLANT_PARAMS, ARM2_SCENARIOS, arm2_scenario
 from codegen.cli import main as aftc_main
-from codegen.cli._simulate import open_loop_run, without_disturbance
 
 P = dict(ARM2_PARAMS)
 NAMES = tuple(P)
@@ -187,17 +186,17 @@ def test_energy_is_conserved_without_input_friction_and_disturbance(tmp_path, ca
     kinetic = max(0.5 * x[2:] @ mass_np(x[:2]) @ x[2:] for x in tr.x)
     assert kinetic > 10          # the arm falls and swings: the check is not of a resting arm
     assert drift < 1e-5 * kinetic
-    cl = without_disturbance(A.build_model("arm2"))
-    drift_half, _ = _energy_drift(open_loop_run(cl, t_final=3.0, dt=5e-4, disturbance=False))
+    cl = A.build_model("arm2").without_disturbance()
+    drift_half, _ = _energy_drift(A.simulate_open_loop(cl, t_final=3.0, dt=5e-4, disturbance=False))
     assert 8 < drift / drift_half < 32
     # with the disturbance torque the energy is not conserved (the switch does something)
-    drift_d, _ = _energy_drift(open_loop_run(A.build_model("arm2"), t_final=3.0, dt=1e-3))
+    drift_d, _ = _energy_drift(A.simulate_open_loop(A.build_model("arm2"), t_final=3.0, dt=1e-3))
     assert drift_d > 1e3 * drift
 
 
 def test_viscous_friction_only_dissipates():
-    cl = without_disturbance(A.build_model("arm2", plant_params={"fv1": 0.3, "fv2": 0.2}))
-    tr = open_loop_run(cl, t_final=3.0, dt=1e-3, disturbance=False)
+    cl = A.build_model("arm2", plant_params={"fv1": 0.3, "fv2": 0.2}).without_disturbance()
+    tr = A.simulate_open_loop(cl, t_final=3.0, dt=1e-3, disturbance=False)
     p = {**P, "fv1": 0.3, "fv2": 0.2}
     e = np.array([energy_np(x[:2], x[2:], p) for x in tr.x])
     assert np.all(np.diff(e) < 1e-9)                     # dE/dt = -fv1 q1'^2 - fv2 q2'^2 <= 0

@@ -187,10 +187,13 @@ def _api_cases(tmp):
          ("substeps", ">= 1")),
         ("sampled noise values", lambda: A.discrete_closed_loop(cl, t_final=0.01, ts=1e-3, noise_values=np.zeros(3)),
          ("noise_values", "(11, 2)")),
+        ("open-loop method", lambda: A.simulate_open_loop(cl, t_final=0.01, dt=1e-3, method="euler"),
+         ("method", "'rk4'", "'euler'")),
+        ("controller by name", lambda: A.replace_controller(cl, A.TerminalSMC()), ("str", "TerminalSMC")),
     ]
 
 
-@pytest.mark.parametrize("case", range(12))
+@pytest.mark.parametrize("case", range(14))
 def test_bad_api_input(case, tmp_path):
     label, call, words = _api_cases(tmp_path)[case]
     with pytest.raises(A.AftcError) as err:

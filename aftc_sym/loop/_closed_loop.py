@@ -226,6 +226,26 @@ class ClosedLoop:
                                  f"aftc_sym.replace_controller(cl, {controller!r}) builds it by name")
         return replace(self, controller=controller, spec=None, **({"name": None} if self._default_name else {}))
 
+    def without_disturbance(self) -> "ClosedLoop":
+        """The same loop with the plant's disturbance ``D`` replaced by 0 (and no bound on it).
+
+        A physics check of a plant (an undisturbed, frictionless mechanism
+        conserves its energy) and the nominal case of a study. The name stays;
+        there is no spec (the loop is not a model by name).
+
+        Examples
+        --------
+        >>> from aftc_sym import load_model
+        >>> cl = load_model("hps")
+        >>> full, calm = cl.open_loop_function(), cl.without_disturbance().open_loop_function()
+        >>> # hps at t = 0, x2 = 1: D = 0.2 sin(0) x2 + 0.1 cos(0) = 0.1 (Eq. 50's disturbance)
+        >>> round(float((full(0.0, [0.0, 1.0], cl.p_plant) - calm(0.0, [0.0, 1.0], cl.p_plant))[1]), 12)
+        0.1
+        """
+        n = self.n
+        plant = replace(self.plant, d=lambda x1, x2, t, p: ca.SX.zeros(n, 1), d_bound=())
+        return replace(self, plant=plant, spec=None)
+
     def with_disturbance_scale(self) -> "ClosedLoop":
         """The same loop with one more plant parameter, ``d_scale`` (default 1), multiplying the disturbance.
 

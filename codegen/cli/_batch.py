@@ -17,12 +17,11 @@ import numpy as np
 from aftc_sym import ParameterError
 from aftc_sym.core._files import check_writable_dir
 
+from .._batch_inputs import initial_states, param_table
 from ._argtypes import finite_float, path_with, positive_float, positive_int
-from ._files import load_table
 from ._options import add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
 
-__all__ = ["register", "cmd_batch", "BACKENDS", "DEFAULT_BACKEND", "make_backend", "initial_states",
-           "param_table", "memory_needed"]
+__all__ = ["register", "cmd_batch", "BACKENDS", "DEFAULT_BACKEND", "make_backend"]
 
 #: Batch back ends of ``--backend``: name -> ``"module:callable"``; the callable takes the closed
 #: loop (and back-end options) and returns an object whose ``batch(x0, *, t_final, dt, params,
@@ -32,8 +31,6 @@ BACKENDS = {
     "simd": "codegen.simd._batch:SimdBatch",
 }
 DEFAULT_BACKEND = "simd"
-#: Bytes per trajectory a batch holds at once, besides the state: parameters, results, padding.
-_BYTES_PER_VALUE = 8
 
 
 def _resolve(spec: str):
@@ -51,61 +48,6 @@ def make_backend(name: str, cl, **options):
     if name not in BACKENDS:
         raise ParameterError(f"backend must be one of {sorted(BACKENDS)}, got {name!r}")
     return _resolve(BACKENDS[name])(cl, **options)
-
-
-def _box(cl, box) -> np.ndarray:
-    if box is None:
-        return np.asarray(cl.plant.box, dtype=float)
-    vals = np.asarray(box, dtype=float)
-    if vals.size == 2:
-        vals = np.tile(vals, cl.nx)
-    if vals.size != 2 * cl.nx:
-        raise ParameterError(f"--box takes LO HI for every state, or one LO HI pair per state ({cl.nx} pairs: "
-                             f"{', '.join(cl.layout.labels('x'))}), got {vals.size} numbers")
-    bx = vals.reshape(cl.nx, 2)
-    if not np.all(bx[:, 0] < bx[:, 1]):
-        raise ParameterError(f"--box needs LO < HI for every state, got {bx.tolist()}")
-    return bx
-
-
-def memory_needed(cl, n_traj: int) -> int:
-    """Bytes a batch of ``n_traj`` trajectories holds (states in and out, parameters, settle times)."""
-    per = (3 * cl.nxa + 4 * cl.n_params + 4) * _BYTES_PER_VALUE
-    return int(n_traj) * per
-
-
-def _check_memory(cl, n_traj: int) -> None:
-    need = memory_needed(cl, n_traj)
-    try:
-        import os
-
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return
-    if need > 0.8 * avail:
-        raise ParameterError(f"a batch of {n_traj:,} trajectories needs about {need / 2**30:.1f} GiB, more than "
-                             f"this machine has free ({avail / 2**30:.1f} GiB); run fewer trajectories per call")
-
-
-def initial_states(cl, *, x0_file=None, n=None, seed=0, box=None):
-    """``(x0 (N, 2n), description)`` from a file or drawn uniformly from a box."""
-    if x0_file is not None:
-        _, x0 = load_table(x0_file, columns=list(cl.layout.labels("x")), what="initial-state")
-        return x0, {"x0_file": str(x0_file)}
-    bx = _box(cl, box)
-    _check_memory(cl, n)
-    rng = np.random.default_rng(seed)
-    return rng.uniform(bx[:, 0], bx[:, 1], (n, cl.nx)), {"n": n, "seed": seed, "box": bx.tolist()}
-
-
-def param_table(cl, path, n_traj: int, what: str):
-    """Per-trajectory parameters from a file: a full (N, n_params) array or ``{name: (N,) array}``."""
-    if path is None:
-        return None
-    names, rows = load_table(path, columns=list(cl.param_names), what=f"{what}-parameter", subset=True)
-    if rows.shape[0] != n_traj:
-        raise ParameterError(f"{path}: expected {n_traj} rows (one per trajectory), got {rows.shape[0]}")
-    return {h: rows[:, j] for j, h in enumerate(names)}
 
 
 def _median(values: np.ndarray) -> float:

@@ -37,9 +37,9 @@ def parse_spread(text: str) -> dict:
 def cmd_montecarlo(args) -> int:
     from aftc_sym.core._files import check_writable_dir
 
+    from .._batch_inputs import state_box
+    from .._tables import load_table
     from ..montecarlo import Study, format_statistics, run_study, write_results
-    from ._batch import _box
-    from ._files import load_table
 
     names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
     if args.controller is not None:
@@ -60,7 +60,7 @@ def cmd_montecarlo(args) -> int:
         n = x0.shape[0]
     else:
         n = args.n
-        box = tuple(map(tuple, _box(cl, args.box).tolist()))
+        box = tuple(map(tuple, state_box(cl, args.box).tolist()))
     t_final = cl.plant.horizon if args.t_final is None else args.t_final
     study = Study(spec, tuple(names), n, box=box, x0=x0, seed=args.seed,
                   disturbance_scales=tuple(args.disturbance_scale), param_spread=args.param_spread or {},

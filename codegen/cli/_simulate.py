@@ -14,22 +14,18 @@ controller is up against.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
-import casadi as ca
 import numpy as np
 
-from aftc_sym import (EXIT_DIVERGED, METHODS, REACH_TOL, SETTLE_TOL, IntegrationError, ParameterError, Trajectory,
-                      discrete_closed_loop, simulate)
+from aftc_sym import (EXIT_DIVERGED, METHODS, REACH_TOL, SETTLE_TOL, ParameterError, discrete_closed_loop, simulate,
+                      simulate_open_loop)
 from aftc_sym.core._files import atomic_write, check_writable_dir
-from aftc_sym.simulation._simulate import time_grid
 
 from ._argtypes import finite_float, path_with, positive_float
 from ._options import add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
 
-__all__ = ["register", "cmd_simulate", "open_loop_run", "without_disturbance", "SETTLE_TOL", "REACH_TOL"]
-
+__all__ = ["register", "cmd_simulate", "SETTLE_TOL", "REACH_TOL"]
 
 
 def _summary(tr) -> list:
@@ -57,54 +53,6 @@ def _summary(tr) -> list:
     return parts
 
 
-def without_disturbance(cl):
-    """The closed loop with the plant's disturbance ``D`` replaced by 0 (no spec: it is not a model by name)."""
-    n = cl.n
-    plant = dataclasses.replace(cl.plant, d=lambda x1, x2, t, p: ca.SX.zeros(n, 1), d_bound=())
-    return dataclasses.replace(cl, plant=plant, spec=None)
-
-
-def open_loop_run(cl, *, x0=None, t_final: float, dt: float, method: str = "rk4", disturbance: bool = True,
-                  params=None) -> Trajectory:
-    """The plant of ``cl`` alone with ``U = 0`` (``cl.open_loop_function``), by RK4 or CVODES.
-
-    The trajectory has ``u = 0``, no controller state, and ``s`` NaN (there
-    is no sliding variable without a controller).
-    """
-    t = time_grid(t_final, dt)
-    x0 = np.asarray(cl.initial_state(x0)[cl.layout.slice("x")], dtype=float)
-    pp = cl.plant_vector(params)
-    f = cl.open_loop_function(disturbance=disturbance)
-    nx = cl.nx
-    if method == "rk4":
-        ts, xs, ps, h = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("p", pp.size), ca.SX.sym("dt")
-        k1 = f(ts, xs, ps)
-        k2 = f(ts + h / 2, xs + h / 2 * k1, ps)
-        k3 = f(ts + h / 2, xs + h / 2 * k2, ps)
-        k4 = f(ts + h, xs + h * k3, ps)
-        step = ca.Function("ol_rk4", [xs, ts, ps, h], [xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
-        traj = step.mapaccum(t.size - 1)(ca.DM(x0), ca.DM(t[:-1]).T, ca.DM(pp), float(dt))
-        x = np.vstack([x0, np.asarray(traj).T])
-        integrator = "casadi rk4 (mapaccum)"
-    else:
-        ts, xs, ps = ca.SX.sym("t"), ca.SX.sym("x", nx), ca.SX.sym("p", pp.size)
-        opts = {"reltol": 1e-10, "abstol": 1e-12, "max_num_steps": 100000}
-        integ = ca.integrator(f"{cl.plant.name}_open_loop_cvodes", "cvodes",
-                              {"t": ts, "x": xs, "p": ps, "ode": f(ts, xs, ps)}, 0.0, t[1:], opts)
-        try:
-            res = integ(x0=x0, p=pp)
-        except RuntimeError as exc:
-            raise IntegrationError(f"CVODES failed on the open loop of {cl.plant.name}: "
-                                   f"{str(exc).splitlines()[-1][:300]}") from None
-        x = np.vstack([x0, np.asarray(res["xf"]).T])
-        integrator = f"cvodes reltol={opts['reltol']:g} abstol={opts['abstol']:g}"
-    n = cl.n
-    info = dict(model=cl.name, plant=cl.plant.name, method=method, integrator=integrator, open_loop=True,
-                disturbance=bool(disturbance), dt=float(dt), t_final=float(t_final), x0=x0.tolist(),
-                params=dict(zip(cl.param_names, pp.tolist())), units=list(cl.plant.units))
-    return Trajectory(t=t, x=x, u=np.zeros((t.size, n)), s=np.full((t.size, n), np.nan), xc={}, info=info)
-
-
 def cmd_simulate(args) -> int:
     """One closed-loop simulation written to ``--out`` (and plotted to ``--plot``); return the exit code."""
     check_writable_dir(args.out, what="--out")          # before the run, not after it
@@ -112,13 +60,13 @@ def cmd_simulate(args) -> int:
         check_writable_dir(args.plot, what="--plot")
     cl = closed_loop_from_args(args)
     if args.no_disturbance:
-        cl = without_disturbance(cl)
+        cl = cl.without_disturbance()
     sampled = sampled_from_args(args)
     if sampled and args.open_loop:
         raise ParameterError("--open-loop has no controller to sample; leave out --sampled or --open-loop")
     if args.open_loop:
-        tr = open_loop_run(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method,
-                           disturbance=not args.no_disturbance)
+        tr = simulate_open_loop(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method,
+                                disturbance=not args.no_disturbance)
         how = f"{args.method} dt = {args.dt:g} s"
     elif sampled:
         if args.method != "rk4":

@@ -1,0 +1,84 @@
+"""What a batch starts from: initial states from a file or a box, per-trajectory parameter tables, memory.
+
+The command line's ``aftc batch`` and ``aftc montecarlo`` read their inputs
+here; tables are read strictly by :func:`codegen._tables.load_table`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aftc_sym import ParameterError
+
+from ._tables import load_table
+
+__all__ = ["state_box", "memory_needed", "check_memory", "initial_states", "param_table"]
+
+#: Bytes per trajectory a batch holds at once, besides the state: parameters, results, padding.
+_BYTES_PER_VALUE = 8
+
+
+def state_box(cl, box) -> np.ndarray:
+    """The ``(2n, 2)`` box ``[lo, hi]`` per state: ``box`` as ``LO HI`` for every state or one pair per state.
+
+    None is the plant's own box. Every ``LO`` must be below its ``HI``.
+
+    Examples
+    --------
+    >>> from aftc_sym import load_model
+    >>> state_box(load_model("hps"), [-1, 2]).tolist()
+    [[-1.0, 2.0], [-1.0, 2.0]]
+    """
+    if box is None:
+        return np.asarray(cl.plant.box, dtype=float)
+    vals = np.asarray(box, dtype=float)
+    if vals.size == 2:
+        vals = np.tile(vals, cl.nx)
+    if vals.size != 2 * cl.nx:
+        raise ParameterError(f"--box takes LO HI for every state, or one LO HI pair per state ({cl.nx} pairs: "
+                             f"{', '.join(cl.layout.labels('x'))}), got {vals.size} numbers")
+    bx = vals.reshape(cl.nx, 2)
+    if not np.all(bx[:, 0] < bx[:, 1]):
+        raise ParameterError(f"--box needs LO < HI for every state, got {bx.tolist()}")
+    return bx
+
+
+def memory_needed(cl, n_traj: int) -> int:
+    """Bytes a batch of ``n_traj`` trajectories holds (states in and out, parameters, settle times)."""
+    per = (3 * cl.nxa + 4 * cl.n_params + 4) * _BYTES_PER_VALUE
+    return int(n_traj) * per
+
+
+def check_memory(cl, n_traj: int) -> None:
+    """Refuse a batch that would need more than 80 % of the memory this machine has free."""
+    need = memory_needed(cl, n_traj)
+    try:
+        import os
+
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return
+    if need > 0.8 * avail:
+        raise ParameterError(f"a batch of {n_traj:,} trajectories needs about {need / 2**30:.1f} GiB, more than "
+                             f"this machine has free ({avail / 2**30:.1f} GiB); run fewer trajectories per call")
+
+
+def initial_states(cl, *, x0_file=None, n=None, seed=0, box=None):
+    """``(x0 (N, 2n), description)`` from a file or drawn uniformly from a box."""
+    if x0_file is not None:
+        _, x0 = load_table(x0_file, columns=list(cl.layout.labels("x")), what="initial-state")
+        return x0, {"x0_file": str(x0_file)}
+    bx = state_box(cl, box)
+    check_memory(cl, n)
+    rng = np.random.default_rng(seed)
+    return rng.uniform(bx[:, 0], bx[:, 1], (n, cl.nx)), {"n": n, "seed": seed, "box": bx.tolist()}
+
+
+def param_table(cl, path, n_traj: int, what: str):
+    """Per-trajectory parameters from a file: a full (N, n_params) array or ``{name: (N,) array}``."""
+    if path is None:
+        return None
+    names, rows = load_table(path, columns=list(cl.param_names), what=f"{what}-parameter", subset=True)
+    if rows.shape[0] != n_traj:
+        raise ParameterError(f"{path}: expected {n_traj} rows (one per trajectory), got {rows.shape[0]}")
+    return {h: rows[:, j] for j, h in enumerate(names)}
