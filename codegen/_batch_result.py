@@ -11,8 +11,12 @@ import numpy as np
 # SETTLE_TOL (aftc_sym.simulation._metrics): ||x|| stays below it from the settle time to the end of the run
 from aftc_sym import SETTLE_TOL, ParameterError
 from aftc_sym.core._files import atomic_write
+from aftc_sym.core._schema import check_schema, schema_meta
 
-__all__ = ["BatchResult", "SETTLE_TOL"]
+__all__ = ["BatchResult", "SETTLE_TOL", "SCHEMA"]
+
+#: The kind of file :meth:`BatchResult.save` writes; its keys are listed in the README's "Result files".
+SCHEMA = "aftc.batch"
 
 
 @dataclass(eq=False)
@@ -69,7 +73,13 @@ class BatchResult:
         return 1e9 * self.info["wall_s"] / (self.n_traj * steps)
 
     def save(self, path) -> Path:
-        """Write an ``.npz`` file (arrays plus ``options`` as JSON), atomically."""
+        """Write an ``.npz`` file, atomically: the arrays, ``options`` (the run's ``info`` as JSON) and
+        ``meta`` (JSON: the schema ``aftc.batch`` and its version).
+
+        Keys: ``x0``, ``x_final``, ``settle_time``, ``finite``, ``b_hat_final``,
+        one ``xc_final_<block>`` per controller block, ``history_<name>`` and
+        ``metric_<name>`` where the run recorded them.
+        """
         path = Path(path)
         if path.suffix != ".npz":
             raise ParameterError(f"batch result file must end in .npz (lower case), got {path.name!r}")
@@ -78,11 +88,13 @@ class BatchResult:
         arrays = dict(x0=self.x0, x_final=self.x_final, settle_time=self.settle_time, finite=self.finite,
                       b_hat_final=self.b_hat_final, **{f"xc_final_{k}": v for k, v in self.xc_final.items()})
         options = json.dumps({**self.info, "blocks": list(self.xc_final)}, sort_keys=True, default=str)
-        return atomic_write(path, lambda fh: np.savez(fh, options=options, **arrays, **extra))
+        meta = json.dumps(schema_meta(SCHEMA), sort_keys=True)
+        return atomic_write(path, lambda fh: np.savez(fh, meta=meta, options=options, **arrays, **extra))
 
     @classmethod
     def load(cls, path) -> "BatchResult":
         with np.load(Path(path)) as d:
+            check_schema(json.loads(str(d["meta"])) if "meta" in d.files else {}, SCHEMA, path)
             info = json.loads(str(d["options"]))
             blocks = info.pop("blocks", [])
             history = {k[len("history_"):]: d[k] for k in d.files if k.startswith("history_")}

@@ -1,4 +1,17 @@
-"""A simulated trajectory: numpy arrays plus the options that produced it."""
+"""A simulated trajectory: numpy arrays plus the options that produced it, and its files.
+
+The files (schema ``aftc.trajectory``, version in ``meta``; the README's
+"Result files" lists the keys):
+
+* ``.npz``: ``t``, ``x``, ``u``, ``s``, one ``xc_<block>`` per controller
+  block (``xc_z``, ``xc_b_hat``), ``ref`` when tracking, and ``meta`` (JSON).
+* ``.csv``: the header row of column names first, then two ``#`` lines (what
+  the file is, and ``meta`` as JSON), then one row per sample. The header comes
+  first because ``numpy.genfromtxt(names=True)`` takes the first line for the
+  names even when it is a comment; ``pandas.read_csv(comment="#")`` and
+  ``numpy.genfromtxt(delimiter=",", comments="#", names=True)`` both read it
+  as the header and skip the ``#`` lines.
+"""
 
 from __future__ import annotations
 
@@ -14,8 +27,12 @@ import numpy as np
 from ..core._errors import ParameterError
 from ..core._files import atomic_write
 from ..core._layout import axis_names
+from ..core._schema import check_schema, schema_meta
 
-__all__ = ["Trajectory", "first_time_below"]
+__all__ = ["Trajectory", "first_time_below", "SCHEMA"]
+
+#: The kind of file :meth:`Trajectory.save` writes (:data:`aftc_sym.core._schema.SCHEMAS` has its version).
+SCHEMA = "aftc.trajectory"
 
 
 def block_labels(name: str, size: int, n: int | None = None) -> tuple:
@@ -166,15 +183,43 @@ class Trajectory:
         return first_time_below(self.t, signal, tol)
 
     def _meta(self) -> dict:
-        return {"info": self.info, "blocks": [[k, int(v.shape[1])] for k, v in self.xc.items()],
+        return {**schema_meta(SCHEMA), "info": self.info,
+                "blocks": [[k, int(v.shape[1])] for k, v in self.xc.items()],
                 "n": self.n, "tracking": self.ref is not None}
 
-    def save(self, path) -> Path:
-        """Write ``.csv`` (a JSON comment line, a header row of column names) or ``.npz``.
+    def to_pandas(self):
+        """The trajectory as a ``pandas.DataFrame``: one row per sample, the columns of :meth:`columns`.
 
-        The file is written to a temporary name in the same folder and renamed
-        into place, so an interrupted or failed save leaves any earlier file of
-        that name as it was.
+        The same table as the CSV file (``pandas.read_csv(path, comment="#")``
+        reads it back equal); ``df.attrs["meta"]`` holds the metadata (the
+        ``info`` of the run, the controller blocks). pandas is optional:
+        ``pip install pandas`` (or the ``aftc[pandas]`` extra).
+
+        Examples
+        --------
+        >>> from aftc_sym import paper_closed_loop, simulate
+        >>> df = simulate(paper_closed_loop(), t_final=0.01, dt=1e-3).to_pandas()
+        >>> list(df.columns)
+        ['t', 'x1', 'x2', 's', 'u', 'z', 'b0_hat', 'b1_hat']
+        >>> len(df), df.attrs["meta"]["info"]["method"]
+        (11, 'rk4')
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("Trajectory.to_pandas needs pandas, which is not installed: pip install pandas "
+                              "(or the aftc[pandas] extra)") from None
+        df = pd.DataFrame(self.as_table(), columns=self.columns())
+        df.attrs["meta"] = json.loads(json.dumps(self._meta(), default=_json_default))
+        return df
+
+    def save(self, path) -> Path:
+        """Write ``.csv`` (a header row of column names, ``#`` lines with the metadata, the rows) or ``.npz``.
+
+        See the module's docstring for the layout of both. The file is written
+        to a temporary name in the same folder and renamed into place, so an
+        interrupted or failed save leaves any earlier file of that name as it
+        was.
         """
         path = Path(path)
         suffix = path.suffix
@@ -182,9 +227,10 @@ class Trajectory:
             raise ParameterError(f"path must end in .csv or .npz (lower case), got {path.name!r}")
         if suffix == ".csv":
             buf = io.StringIO(newline="")
-            buf.write("# " + json.dumps(self._meta(), sort_keys=True, default=_json_default) + "\n")
             w = csv.writer(buf, lineterminator="\n")
             w.writerow(self.columns())
+            buf.write(f"{_CSV_NOTE}\n")
+            buf.write("# " + json.dumps(self._meta(), sort_keys=True, default=_json_default) + "\n")
             for row in self.as_table():
                 w.writerow([repr(float(v)) for v in row])
             return atomic_write(path, buf.getvalue().encode())
@@ -202,17 +248,13 @@ class Trajectory:
         if path.suffix == ".npz":
             with np.load(path) as data:
                 meta = json.loads(str(data["meta"]))
+                check_schema(meta, SCHEMA, path)
                 xc = {k: data[f"xc_{k}"] for k, _ in meta["blocks"]}
                 ref = data["ref"] if "ref" in data.files else None
                 return cls(t=data["t"], x=data["x"], u=data["u"], s=data["s"], xc=xc, info=meta["info"], ref=ref)
         if path.suffix == ".csv":
-            with path.open() as fh:
-                first = fh.readline()
-                if not first.startswith("# "):
-                    raise ParameterError(f"{path}: not a trajectory written by Trajectory.save (no JSON line)")
-                meta = json.loads(first[2:])
-                header = fh.readline().strip().split(",")
-                table = np.loadtxt(fh, delimiter=",", ndmin=2)
+            meta, header, table = _read_csv(path)
+            check_schema(meta, SCHEMA, path)
             n = int(meta["n"])
             if table.shape[1] != len(header):
                 raise ParameterError(f"{path}: {len(header)} column names but rows of {table.shape[1]} values")
@@ -227,6 +269,30 @@ class Trajectory:
             return cls(t=table[:, col["t"]], x=take([*axis_names("x1", n), *axis_names("x2", n)]),
                        u=take(axis_names("u", n)), s=take(axis_names("s", n)), xc=xc, info=meta["info"], ref=ref)
         raise ParameterError(f"path must end in .csv or .npz, got {path.name!r}")
+
+
+_CSV_NOTE = ("# aftc trajectory: the line above names the columns, the next line is the metadata as JSON; read with "
+             "pandas.read_csv(path, comment='#') or numpy.genfromtxt(path, delimiter=',', comments='#', names=True)")
+
+
+def _read_csv(path: Path) -> tuple:
+    """``(meta, header, table)`` of a trajectory CSV: the header first and ``#`` lines after it, or (as
+    written before the schema was versioned) the JSON line first and the header after it."""
+    with path.open() as fh:
+        lines = fh.read().splitlines()
+    if lines and lines[0].startswith("# "):          # the earlier layout: JSON line, header, rows
+        meta_lines, header_line, rows = [lines[0]], lines[1] if len(lines) > 1 else "", lines[2:]
+    else:
+        header_line = lines[0] if lines else ""
+        rest = lines[1:]
+        meta_lines = [ln for ln in rest if ln.startswith("# {")]
+        rows = [ln for ln in rest if not ln.startswith("#")]
+    if not meta_lines:
+        raise ParameterError(f"{path}: not a trajectory written by Trajectory.save (no '# {{...}}' metadata line)")
+    meta = json.loads(meta_lines[0][2:])
+    header = header_line.strip().split(",")
+    table = np.loadtxt(rows, delimiter=",", ndmin=2) if rows else np.zeros((0, len(header)))
+    return meta, header, table
 
 
 def _json_default(v):

@@ -127,7 +127,8 @@ def register(sub) -> None:
     p.add_argument("--x0", type=finite_float, nargs="+", default=None, metavar="X",
                    help="initial plant state X1(0) X2(0), 2n numbers (default: the model's, hps -2 1)")
     p.add_argument("--out", type=path_with(".csv", ".npz"), required=True, metavar="FILE",
-                   help="trajectory file, .csv (header row, options as a JSON comment) or .npz (required)")
+                   help="trajectory file, .csv (the header row, then the metadata in # lines) or .npz (keys in "
+                        "the README's \"Result files\") (required)")
     p.add_argument("--plot", type=path_with(".png", ".pdf", ".svg"), default=None, metavar="FILE",
                    help="also plot states, u, |s| and the controller state to FILE.png/.pdf/.svg (default: no plot)")
     add_sampled_options(p)

@@ -10,14 +10,16 @@ import numpy as np
 
 from aftc_sym.studies._compare import _COLORS    # one colour per controller in every figure
 from aftc_sym.core._files import atomic_write
+from aftc_sym.core._schema import schema_meta
 from aftc_sym.simulation._metrics import SINGULAR_U
 
 from ._study import Study
 
-__all__ = ["statistics", "write_results", "FILES"]
+__all__ = ["statistics", "write_results", "FILES", "SCHEMA"]
 
 FILES = ("montecarlo.json", "trajectories.npz", "settle_map.png", "histograms.png", "success_vs_scale.png")
-
+#: The kind of ``trajectories.npz``; its keys are listed in the README's "Result files".
+SCHEMA = "aftc.montecarlo"
 
 
 def _num(v):
@@ -80,7 +82,11 @@ def write_results(study: Study, data: dict, x0: np.ndarray, spread: dict, info: 
     doc = {"settings": study.settings(), "results": stats, "run": info}
     atomic_write(out_dir / "montecarlo.json", (json.dumps(doc, indent=2) + "\n").encode())
     buf = io.BytesIO()
-    arrays = {"x0": x0, "controllers": np.array(study.controllers), "scales": np.array(study.disturbance_scales)}
+    # meta: the schema (the README's "Result files" lists the keys) and the settings, so that the file says
+    # what it holds without montecarlo.json beside it
+    meta = json.dumps({**schema_meta(SCHEMA), "settings": study.settings()}, sort_keys=True)
+    arrays = {"meta": meta, "x0": x0, "controllers": np.array(study.controllers),
+              "scales": np.array(study.disturbance_scales)}
     arrays.update({f"param_{k}": v for k, v in spread.items()})
     arrays.update({k: v for k, v in data.items()})
     np.savez_compressed(buf, **arrays)
