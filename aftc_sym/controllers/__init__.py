@@ -1,1 +1,1 @@
-"""Controllers: the interface, the signed power, the sliding surface (Eq. 16), the AFTC law (Eqs. 29-31), the baselines and their registry by name; may import core and plants."""
+"""Layer 3: signed power, surface (Eq. 16), AFTC law (Eqs. 29-31), baselines, their registry; may import 1-2."""

@@ -1,1 +1,1 @@
-"""Foundation: the error root, argument validation, atomic file writing, the named-block state layout, the result files' schema versions and the version; imports nothing else of aftc_sym."""
+"""Layer 1, the foundation: errors, validation, atomic files, the state layout, schema versions; imports no layer."""

@@ -40,7 +40,7 @@ def check_schema(meta: dict, kind: str, where) -> int:
     >>> check_schema({"schema": "aftc.batch", "schema_version": 9}, "aftc.batch", "r.npz")
     Traceback (most recent call last):
     ...
-    aftc_sym.core._errors.ParameterError: r.npz: schema_version of an aftc.batch file must be <= 1 (what this aftc reads; a newer aftc wrote it), got 9
+    aftc_sym.core._errors.ParameterError: r.npz: schema_version of an aftc.batch file must be <= 1 (...), got 9
     """
     got = meta.get("schema", kind)
     if got != kind:

@@ -1,1 +1,1 @@
-"""The closed loop of a plant under a controller object, its state layout, the discrete controller step and python-control systems; may import core, plants and controllers."""
+"""Layer 4: the closed loop of a plant under a controller object, the discrete step, python-control; may import 1-3."""

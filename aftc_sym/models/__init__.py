@@ -1,1 +1,1 @@
-"""Models by name: the built-in models (hps, pendulum, arm2), a user's PATH.py:FUNCTION and the picklable spec; may import every library layer below (core to simulation)."""
+"""Layer 6: models by name (hps, pendulum, arm2) or PATH.py:FUNCTION and their spec; may import layers 1-5."""

@@ -1,1 +1,1 @@
-"""Plants (Eq. 14 / 43: F, G, disturbance, parameters and their bounds) and references R(t) to track; may import core."""
+"""Layer 2: plants (Eqs. 14 / 43: F, G, disturbance, parameters, bounds) and references R(t); may import core."""

@@ -1,1 +1,1 @@
-"""Simulation: RK4 / CVODES and the sampled-data loop, trajectories and their metrics; may import core, plants, controllers and loop."""
+"""Layer 5: RK4, CVODES, the open and the sampled-data loop, trajectories, metrics; may import layers 1-4."""

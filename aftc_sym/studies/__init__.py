@@ -1,1 +1,1 @@
-"""Studies and figures on top of the library: the paper's reproduction, the manipulator's scenarios, the comparison, the Lyapunov study and the plots; may import every layer, never codegen."""
+"""Layer 7: reproduction, manipulator scenarios, comparison, Lyapunov study, figures; any layer, never codegen."""
