@@ -9,12 +9,18 @@ from pathlib import Path
 
 import numpy as np
 
-# SETTLE_TOL (aftc_sym._metrics): ||x|| stays below it from the settle time to the end of the run
+# SETTLE_TOL (aftc_sym.simulation._metrics): ||x|| stays below it from the settle time to the end of the run
 from aftc_sym import SETTLE_TOL, ParameterError
-from aftc_sym._files import atomic_write
-from aftc_sym._metrics import check_dwell, check_settle_tol, resolve_settle_tol, settle_ratio, verdicts_from_entries
+from aftc_sym.core._files import atomic_write
+from aftc_sym.core._schema import check_schema, schema_meta
+from aftc_sym.simulation._metrics import (check_dwell, check_settle_tol, resolve_settle_tol, settle_ratio,
+                                         verdicts_from_entries)
 
-__all__ = ["BatchResult", "SETTLE_TOL", "settle_options", "settle_fields", "marginal_message", "MARGINAL_WARN"]
+__all__ = ["BatchResult", "SETTLE_TOL", "SCHEMA", "settle_options", "settle_fields", "marginal_message",
+           "MARGINAL_WARN"]
+
+#: The kind of file :meth:`BatchResult.save` writes; its keys are listed in the README's "Result files".
+SCHEMA = "aftc.batch"
 
 #: The fraction of marginal trajectories above which the batch commands say so.
 MARGINAL_WARN = 0.01
@@ -49,7 +55,7 @@ def marginal_message(marginal, settled, x_final, finite, tol, dt: float, t_final
     The sign law keeps the state in a band whose width grows with the step;
     the band is estimated from the runs that reached it (settled or
     marginal) as the 99th percentile of their final state in units of the
-    tolerance (``B``, :func:`aftc_sym._metrics.settle_ratio`): a final sample
+    tolerance (``B``, :func:`aftc_sym.simulation._metrics.settle_ratio`): a final sample
     falls anywhere in the band, so over many runs the upper percentile is
     close to its edge (runs still converging at the end put it lower: hence at
     least a factor 4). A tolerance ``k = max(4 B, 4)``
@@ -148,7 +154,13 @@ class BatchResult:
         return 1e9 * self.info["wall_s"] / (self.n_traj * steps)
 
     def save(self, path) -> Path:
-        """Write an ``.npz`` file (arrays plus ``options`` as JSON), atomically."""
+        """Write an ``.npz`` file, atomically: the arrays, ``options`` (the run's ``info`` as JSON) and
+        ``meta`` (JSON: the schema ``aftc.batch`` and its version).
+
+        Keys: ``x0``, ``x_final``, ``settle_time``, ``finite``, ``b_hat_final``,
+        one ``xc_final_<block>`` per controller block, ``history_<name>`` and
+        ``metric_<name>`` where the run recorded them.
+        """
         path = Path(path)
         if path.suffix != ".npz":
             raise ParameterError(f"batch result file must end in .npz (lower case), got {path.name!r}")
@@ -158,11 +170,13 @@ class BatchResult:
                       late=self.late, marginal=self.marginal,
                       b_hat_final=self.b_hat_final, **{f"xc_final_{k}": v for k, v in self.xc_final.items()})
         options = json.dumps({**self.info, "blocks": list(self.xc_final)}, sort_keys=True, default=str)
-        return atomic_write(path, lambda fh: np.savez(fh, options=options, **arrays, **extra))
+        meta = json.dumps(schema_meta(SCHEMA), sort_keys=True)
+        return atomic_write(path, lambda fh: np.savez(fh, meta=meta, options=options, **arrays, **extra))
 
     @classmethod
     def load(cls, path) -> "BatchResult":
         with np.load(Path(path)) as d:
+            check_schema(json.loads(str(d["meta"])) if "meta" in d.files else {}, SCHEMA, path)
             info = json.loads(str(d["options"]))
             blocks = info.pop("blocks", [])
             history = {k[len("history_"):]: d[k] for k in d.files if k.startswith("history_")}

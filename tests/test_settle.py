@@ -1,7 +1,7 @@
 """Settle verdicts: the tolerance (one on ||x||, or one per block), the minimum dwell, late and marginal runs.
 
 The expectations are analytic (hand-made signals whose crossings are known in
-closed form) or the numpy definition of :mod:`aftc_sym._metrics` applied to
+closed form) or the numpy definition of :mod:`aftc_sym.simulation._metrics` applied to
 the states the compiled kernels themselves record step by step, so each
 kernel's in-loop bookkeeping is checked against an independent evaluation of
 the same definition.
@@ -19,7 +19,7 @@ import pytest
 
 import aftc_sym as A
 from aftc_sym import ParameterError
-from aftc_sym._metrics import (check_settle_tol, default_dwell, settle_entries, settle_ratio, settle_time,
+from aftc_sym.simulation._metrics import (check_settle_tol, default_dwell, settle_entries, settle_ratio, settle_time,
                                settle_verdicts, settle_weights, verdicts_from_entries)
 from codegen._batch_result import marginal_message
 from codegen.cli import main

@@ -21,7 +21,7 @@ plant parameters, through ``n_steps`` RK4 steps of the generated
 * The entry times (the first grid time after which the state stays below
   half, one and two times the settle tolerance to the end) are tracked in the
   loop, on ``||x||`` or on ``||x1||`` and ``||x2||`` as four weights say
-  (:func:`aftc_sym._metrics.settle_weights`); a NaN state is never below.
+  (:func:`aftc_sym.simulation._metrics.settle_weights`); a NaN state is never below.
   The minimum dwell and the marginal verdicts are applied to them afterwards.
 """
 

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError, Trajectory
-from aftc_sym._metrics import check_dwell, check_settle_tol, settle_tol_json, settle_weights
-from aftc_sym._simulate import time_grid
+from aftc_sym.simulation._metrics import check_dwell, check_settle_tol, settle_tol_json, settle_weights
+from aftc_sym.simulation._simulate import time_grid
 
 from .._batch_result import SETTLE_TOL, BatchResult, settle_fields
 from .._build import DEFAULT_CFLAGS, Library, compile_shared, openmp_flags

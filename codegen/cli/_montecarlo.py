@@ -37,12 +37,13 @@ def parse_spread(text: str) -> dict:
 
 
 def cmd_montecarlo(args) -> int:
-    from aftc_sym._files import check_writable_dir
+    from aftc_sym.core._files import check_writable_dir
 
-    from ..montecarlo import Study, format_statistics, run_study, write_results
+    from .._batch_inputs import state_box
     from .._batch_result import marginal_message
-    from ._batch import _box, model_dt
-    from ._files import load_table
+    from .._tables import load_table
+    from ..montecarlo import Study, format_statistics, run_study, write_results
+    from ._batch import model_dt
 
     names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
     if args.controller is not None:
@@ -63,7 +64,7 @@ def cmd_montecarlo(args) -> int:
         n = x0.shape[0]
     else:
         n = args.n
-        box = tuple(map(tuple, _box(cl, args.box).tolist()))
+        box = tuple(map(tuple, state_box(cl, args.box).tolist()))
     t_final = cl.plant.horizon if args.t_final is None else args.t_final
     tol, dwell = settle_from_args(args, cl)
     study = Study(spec, tuple(names), n, box=box, x0=x0, seed=args.seed,

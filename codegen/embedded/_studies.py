@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
-from aftc_sym._files import atomic_write
-from aftc_sym._metrics import describe_settle_tol, settle_tol_json
-from aftc_sym._simulate import time_grid
+from aftc_sym.core._files import atomic_write
+from aftc_sym.simulation._simulate import time_grid
+from aftc_sym.simulation._metrics import describe_settle_tol, settle_tol_json
 
 from .._batch_result import settle_options
 from ._sampled import SampledLoop

@@ -36,7 +36,8 @@ def assemble(study: Study, results: list) -> dict:
     for r in results:
         rows = study.chunk_rows(r["chunk"])
         i, j = ci[r["controller"]], si[r["scale"]]
-        for key in ("settle_time", "finite", "late", "marginal", "energy", "chatter", "u_max", "nonfinite_at", "x_final"):
+        for key in ("settle_time", "finite", "late", "marginal", "energy", "chatter", "u_max", "nonfinite_at",
+                    "x_final"):
             v = np.asarray(r[key])
             if key not in out:
                 out[key] = np.full((C, S, N) + v.shape[1:], np.nan if v.dtype.kind == "f" else False, dtype=v.dtype)

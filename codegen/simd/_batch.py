@@ -33,7 +33,7 @@ import numpy as np
 
 from aftc_sym import ParameterError, paper_closed_loop
 
-from aftc_sym._metrics import settle_tol_json, settle_weights
+from aftc_sym.simulation._metrics import settle_tol_json, settle_weights
 
 from .._batch_result import BatchResult, settle_fields, settle_options
 from .._progress import progress_bar
@@ -288,7 +288,7 @@ class SimdBatch:
 
     @staticmethod
     def _steps(t_final, dt) -> int:
-        from aftc_sym._simulate import time_grid
+        from aftc_sym.simulation._simulate import time_grid
 
         for name, v in (("t_final", t_final), ("dt", dt)):
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
@@ -476,7 +476,8 @@ class SimdBatch:
 
         def call():
             status.append(kern.run(n_pad, n_steps, float(dt), xa.ctypes.data, p_traj.ctypes.data,
-                                   p_shared.ctypes.data, pm_traj.ctypes.data, pm_shared.ctypes.data, weights.ctypes.data,
+                                   p_shared.ctypes.data, pm_traj.ctypes.data, pm_shared.ctypes.data,
+                                   weights.ctypes.data,
                                    settle.ctypes.data, *m_ptrs, h_every, hist_idx.size,
                                    hist_idx.ctypes.data if hist_idx.size else None, hist.ctypes.data, threads, block,
                                    ctypes.addressof(counter), ctypes.addressof(cancel)))
@@ -522,7 +523,8 @@ class SimdBatch:
             vector_source=kern.vector.source,
             library=str(kern.library.path), vector_math=kern.vector_math, notes=list(kern.notes),
             varying=list(src.varying), shared=list(src.shared), varying_model=list(src.varying_model), tied=src.tied,
-            generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest, settle_tol=settle_tol_json(tol), settle_dwell=dwell,
+            generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest,
+            settle_tol=settle_tol_json(tol), settle_dwell=dwell,
             n_nonfinite=n_bad, wall_s=wall,
             params={nm: (float(row_p[i]) if nm not in vp else "per trajectory") for i, nm in enumerate(names)},
             model_params={nm: (float(row_m[i]) if nm not in vm else "per trajectory") for i, nm in enumerate(names)},

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from aftc_sym import ParameterError, paper_closed_loop
-from aftc_sym._metrics import default_dwell, settle_weights
+from aftc_sym.simulation._metrics import default_dwell, settle_weights
 
 from .._batch_result import SETTLE_TOL
 from .._build import DEFAULT_CFLAGS, cache_root, compile_shared

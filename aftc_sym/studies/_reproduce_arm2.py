@@ -1,6 +1,6 @@
 """The manipulator of Remark 4 as a worked example: one regulation and one tracking scenario.
 
-Both scenarios run the built-in model ``arm2`` (:mod:`aftc_sym._arm2`: the
+Both scenarios run the built-in model ``arm2`` (:mod:`aftc_sym.models._arm2`: the
 two-link planar arm under the AFTC law of Eqs. (44)-(49) with the exact
 ``sign`` switch) against a plant whose links are heavier than the
 controller believes -- link 1 by 10 %, link 2 by 30 %, masses and inertias
@@ -30,15 +30,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ._closed_loop import ClosedLoop
-from ._files import atomic_write
-from ._metrics import check_dwell, check_settle_tol, describe_settle_tol, settle_time, settle_tol_json
-from ._models import build_model
-from ._reference import reference_from_json
-from ._sampled import discrete_closed_loop
-from ._simulate import simulate
-from ._trajectory import Trajectory
-from ._validate import ParameterError, reject_unknown
+from ..loop._closed_loop import ClosedLoop
+from ..core._files import atomic_write
+from ..simulation._metrics import check_dwell, check_settle_tol, describe_settle_tol, settle_time, settle_tol_json
+from ..models._models import build_model
+from ..plants._reference import reference_from_json
+from ..simulation._sampled import discrete_closed_loop
+from ..simulation._simulate import simulate
+from ..simulation._trajectory import Trajectory
+from ..core._validate import ParameterError, reject_unknown
 
 __all__ = ["ARM2_PLANT_PARAMS", "ARM2_SCENARIOS", "SETTLE_TOL", "arm2_scenario", "reproduce_arm2",
            "scenario_summary"]
@@ -89,7 +89,7 @@ def _tip(tr: Trajectory, p: dict, q=None):
 
 
 def _settle(tr: Trajectory, settle_tol, dwell) -> tuple:
-    """``(settle time, what it measures, tolerance, dwell)``: the example's own ``||E1|| < SETTLE_TOL``, or ``settle_tol`` on E.
+    """``(settle time, what it measures, tolerance, dwell)``: the example's ``||E1|| < SETTLE_TOL``, or ``settle_tol``.
 
     The example has always reported the joint-angle error ``||E1||`` alone;
     a tolerance given (one number on ``||E||``, two on ``||E1||`` and

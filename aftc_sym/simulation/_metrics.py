@@ -39,16 +39,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._errors import ParameterError
+from ..core._errors import ParameterError
+# the tolerance itself and its checks sit in core: a plant declares its own default
+from ..core._settle import SETTLE_TOL, check_settle_tol, describe_settle_tol, settle_tol_json
 
-__all__ = ["SETTLE_TOL", "SETTLE_DWELL", "SETTLE_DWELL_FRACTION", "MARGINAL_FACTORS", "REACH_TOL", "SINGULAR_U", "METRICS", "settle_time", "reach_time", "iae", "ise", "energy",
-           "u_max", "chatter", "singular", "nonfinite_at", "time_below", "trajectory_metrics",
-           "check_settle_tol", "default_dwell", "settle_ratio", "settle_entries", "settle_verdicts",
-           "verdicts_from_entries", "settle_weights", "describe_settle_tol", "resolve_settle_tol", "check_dwell",
-           "settle_tol_json"]
+__all__ = ["SETTLE_TOL", "SETTLE_DWELL", "SETTLE_DWELL_FRACTION", "MARGINAL_FACTORS", "REACH_TOL", "SINGULAR_U",
+           "METRICS", "settle_time", "reach_time", "iae", "ise", "energy", "u_max", "chatter", "singular",
+           "nonfinite_at", "time_below", "trajectory_metrics", "check_settle_tol", "default_dwell", "settle_ratio",
+           "settle_entries", "settle_verdicts", "verdicts_from_entries", "settle_weights", "describe_settle_tol",
+           "resolve_settle_tol", "check_dwell", "settle_tol_json"]
 
-#: ``||x||`` threshold of the settle time.
-SETTLE_TOL = 1e-3
 #: Longest minimum dwell below the tolerance of a settled trajectory, in s.
 SETTLE_DWELL = 0.5
 #: The minimum dwell as a fraction of the horizon, where that is shorter than :data:`SETTLE_DWELL`.
@@ -104,50 +104,12 @@ def time_below(t, signal, tol: float):
     return out if out.ndim else float(out)
 
 
-def check_settle_tol(tol, *, name: str = "settle_tol") -> tuple:
-    """The settle tolerance as a tuple: ``(TOL,)`` on ``||x||`` or ``(TOL1, TOL2)`` on ``||x1||``, ``||x2||``.
-
-    Accepts a number or a sequence of one or two numbers, each finite and > 0.
-
-    Examples
-    --------
-    >>> check_settle_tol(1e-3), check_settle_tol([1e-3, 5e-3])
-    ((0.001,), (0.001, 0.005))
-    """
-    vals = tol if isinstance(tol, (tuple, list, np.ndarray)) else (tol,)
-    vals = tuple(np.ravel(np.asarray(vals, dtype=object)))
-    if len(vals) not in (1, 2):
-        raise ParameterError(f"{name} must be one value (on ||x||) or two (on ||x1|| and ||x2||), got "
-                             f"{len(vals)} values {list(vals)!r}")
-    out = []
-    for v in vals:
-        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) \
-                or not np.isfinite(v) or v <= 0:
-            raise ParameterError(f"{name} must be finite numbers > 0, got {v!r}")
-        out.append(float(v))
-    return tuple(out)
-
-
 def resolve_settle_tol(tol=None, plant=None) -> tuple:
     """``tol`` checked, else the plant's declared ``settle_tol``, else ``(SETTLE_TOL,)``."""
     if tol is not None:
         return check_settle_tol(tol)
     declared = getattr(plant, "settle_tol", ()) if plant is not None else ()
     return tuple(declared) if declared else (SETTLE_TOL,)
-
-
-def settle_tol_json(tol):
-    """The tolerance as outputs record it: a number on ``||x||``, or ``[TOL1, TOL2]``."""
-    tol = check_settle_tol(tol)
-    return tol[0] if len(tol) == 1 else list(tol)
-
-
-def describe_settle_tol(tol) -> str:
-    """``"||x|| < 0.001"`` or ``"||x1|| < 0.001 and ||x2|| < 0.005"``, for messages and tables."""
-    tol = check_settle_tol(tol)
-    if len(tol) == 1:
-        return f"||x|| < {tol[0]:g}"
-    return f"||x1|| < {tol[0]:g} and ||x2|| < {tol[1]:g}"
 
 
 def default_dwell(horizon: float) -> float:

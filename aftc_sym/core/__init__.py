@@ -1,0 +1,1 @@
+"""Layer 1, the foundation: errors, validation, files, the state layout, schemas, settle tolerance; imports no layer."""
