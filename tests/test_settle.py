@@ -418,3 +418,20 @@ def test_a_study_checks_and_records_its_settle_options():
         Study(A.ModelSpec("hps"), ("aftc",), 16, settle_tol=-1e-3)
     with pytest.raises(ParameterError, match=r"dwell must be a finite number >= 0 \(s\), got -1"):
         Study(A.ModelSpec("hps"), ("aftc",), 16, dwell=-1)
+
+
+@needs_cc
+def test_single_precision_kernel_follows_the_definition_on_its_own_states(paper, cache):
+    from codegen.simd import SimdBatch
+
+    tol = (1e-3, 2e-3)
+    res = SimdBatch(paper, cache_dir=cache, precision="single").batch(
+        X0, t_final=4.0, dt=1e-3, progress=False, settle_tol=tol, history={"index": list(range(40)), "every": 1})
+    h = res.history
+    v = settle_verdicts(h["t"], np.asarray(h["x"], dtype=np.float64), tol)
+    # the kernel tests q < f^2 in float, numpy ||x|| / tol < f in double on the same float states: a sample
+    # within a float rounding of a threshold could go either way, so one trajectory in 40 may differ
+    differ = ~((res.settle_time == v["settle_time"]) | (np.isnan(res.settle_time) & np.isnan(v["settle_time"])))
+    assert int(differ.sum()) <= 1
+    assert int((res.marginal != v["marginal"]).sum()) <= 1 and int((res.late != v["late"]).sum()) <= 1
+    assert v["settled"].sum() >= 5 and v["marginal"].sum() >= 5          # every class is there to be told apart
