@@ -52,7 +52,8 @@ from ._validate import ModelTypeError, _fmt, as_vector, check_finite_scalar, che
     check_positive
 
 __all__ = ["SlidingModeBaseline", "LinearSMC", "TerminalSMC", "FastTerminalSMC", "NonsingularTSM",
-           "FixedBoundAFTC", "LQRFeedback", "CONTROLLERS", "make_controller", "lqr_gains"]
+           "FixedBoundAFTC", "LQRFeedback", "CONTROLLERS", "make_controller", "needs_bounds", "default_controllers",
+           "controller_option_names", "lqr_gains"]
 
 
 def _apply_g_inverse(ci: ControlInputs, bracket, n: int):
@@ -336,7 +337,8 @@ class FixedBoundAFTC(AFTCLaw):
         nb = len(REGRESSORS[self.regressors][0])
         if self.bounds is None:
             raise ParameterError(f"aftc_fixed needs bounds (one per regressor {REGRESSORS[self.regressors][0]}, "
-                                 "each >= 0): the plant declares no d_bound")
+                                 f"each >= 0): the plant declares no d_bound of {nb} values; give them as "
+                                 f"--gain aftc_fixed.bounds={','.join(['B'] * nb)} (bounds=... in Python)")
         b = as_vector("bounds", self.bounds, nb)
         check_nonnegative("bounds", b)
         object.__setattr__(self, "bounds", b)
@@ -505,13 +507,50 @@ def _aftc(base, plant):
     return paper_law(plant.n).replace(**_shared(base, plant.n))
 
 
-def _aftc_fixed(base, plant):
+def _aftc_fixed(base, plant, bounds=None):
     law = _aftc(base, plant)
     nb = law.n_estimates
-    bounds = tuple(plant.d_bound) if len(plant.d_bound) == nb else None
+    if bounds is None:
+        bounds = tuple(plant.d_bound) if len(plant.d_bound) == nb else None
     fields = {k: getattr(law, k) for k in ("surface", "eta", "kappa", "switch", "rho", "regressors", "u_min",
                                            "u_max")}
     return FixedBoundAFTC(bounds=bounds, **fields)
+
+
+def needs_bounds(name: str, base: Controller, plant) -> bool:
+    """True when ``name`` is ``aftc_fixed`` and ``plant`` declares no ``d_bound`` it could freeze the estimates at.
+
+    Such a controller can only be built with ``bounds`` given; the default
+    controller sets of ``compare`` and ``montecarlo`` skip it with a note.
+    """
+    if name != "aftc_fixed":
+        return False
+    return len(plant.d_bound) != _aftc(base, plant).n_estimates
+
+
+def default_controllers(base: Controller, plant, gains=None) -> tuple:
+    """``(names, notes)``: every controller of :data:`CONTROLLERS` that can be built for ``plant``.
+
+    ``aftc_fixed`` needs bounds: on a plant without ``d_bound`` it is left out
+    (with a note saying how to include it) unless ``gains["aftc_fixed"]`` gives
+    ``bounds``.
+    """
+    names, notes = [], []
+    for name in CONTROLLERS:
+        if needs_bounds(name, base, plant) and "bounds" not in dict((gains or {}).get(name) or {}):
+            nb = _aftc(base, plant).n_estimates
+            notes.append(f"aftc_fixed left out: plant {plant.name!r} declares no d_bound to freeze its {nb} "
+                         f"estimates at; to include it give --gain aftc_fixed.bounds={','.join(['B'] * nb)}")
+            continue
+        names.append(name)
+    return names, notes
+
+
+def controller_option_names(name: str, base: Controller, plant) -> tuple:
+    """The options controller ``name`` takes, as built for ``plant`` (without building one that cannot be)."""
+    if needs_bounds(name, base, plant):
+        return FixedBoundAFTC.option_names
+    return make_controller(name, base, plant).option_names
 
 
 def _lqr(base, plant):
@@ -534,8 +573,12 @@ CONTROLLERS = {
 }
 
 
-def make_controller(name: str, base: Controller, plant) -> Controller:
+def make_controller(name: str, base: Controller, plant, *, options=None) -> Controller:
     """The controller ``name`` (:data:`CONTROLLERS`) for ``plant``, sharing the model controller's options.
+
+    ``options`` are that controller's own (``{"c": 3}`` for ``smc``, ``{"bounds": (...)}``
+    for ``aftc_fixed``), applied as it is built: ``aftc_fixed`` on a plant
+    without ``d_bound`` can be built only with ``bounds`` given.
 
     ``base`` is the model's own controller: a baseline takes over its reaching
     gain ``eta``, switch, ``rho`` and actuator limits, so that a comparison
@@ -555,4 +598,10 @@ def make_controller(name: str, base: Controller, plant) -> Controller:
         raise ModelTypeError(f"base must be a Controller, got {type(base).__name__}")
     if name not in CONTROLLERS:
         raise ParameterError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
-    return CONTROLLERS[name][0](base, plant)
+    options = dict(options or {})
+    if name == "aftc_fixed" and "bounds" in options:
+        # the bounds are needed to build it at all (a plant without d_bound), so they go in first
+        ctrl = _aftc_fixed(base, plant, bounds=options.pop("bounds"))
+    else:
+        ctrl = CONTROLLERS[name][0](base, plant)
+    return ctrl.replace(**options) if options else ctrl

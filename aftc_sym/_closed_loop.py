@@ -212,9 +212,13 @@ class ClosedLoop:
             return self
         return self._derive({"options": options}, controller=self.controller.replace(**options))
 
-    def with_controller(self, controller) -> "ClosedLoop":
+    def with_controller(self, controller, *, options=None) -> "ClosedLoop":
         """The same plant under another controller: a name of :data:`~aftc_sym.CONTROLLERS` or a
         :class:`~aftc_sym.Controller`.
+
+        ``options`` (with a name only) are the new controller's own, applied as
+        it is built (``with_controller("aftc_fixed", options={"bounds": (0.1, 0.2)})`` on a
+        plant without ``d_bound``).
 
         A name builds that controller for this plant with the current
         controller's reaching gain, switch and limits (see
@@ -224,11 +228,15 @@ class ClosedLoop:
         from ._baselines import make_controller
 
         if isinstance(controller, str):
-            ctrl = make_controller(controller, self.controller, self.plant)
+            options = dict(options or {})
+            ctrl = make_controller(controller, self.controller, self.plant, options=options)
             # the options the new controller shares with the old (eta, switch, limits) came along
             kept = {k: v for k, v in (self.spec.options if self.spec is not None else {}).items()
                     if k in ctrl.option_names}
-            return self._derive({"controller": controller, "options": kept}, controller=ctrl)
+            return self._derive({"controller": controller, "options": {**kept, **options}}, controller=ctrl)
+        if options:
+            raise ParameterError("with_controller: options go with a controller name; a Controller object "
+                                 "carries its own")
         return replace(self, controller=controller, spec=None, **({"name": None} if self._default_name else {}))
 
     def with_disturbance_scale(self) -> "ClosedLoop":

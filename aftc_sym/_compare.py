@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._baselines import CONTROLLERS
+from ._baselines import CONTROLLERS, default_controllers
 from ._closed_loop import ClosedLoop
 from ._errors import ModelTypeError, ParameterError
 from ._files import atomic_write, check_writable_dir
@@ -109,7 +109,9 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         The model: its plant, ``p_plant``/``p_model`` and controller options
         (eta, switch, rho, limits, and the AFTC gains) that every controller starts from.
     controllers : sequence of str, optional
-        Names of :data:`~aftc_sym.CONTROLLERS` (default: all seven, in that order).
+        Names of :data:`~aftc_sym.CONTROLLERS` (default: all seven, in that
+        order; ``aftc_fixed`` left out, with a note, on a plant without
+        ``d_bound`` unless ``gains`` give its ``bounds``).
     gains : dict, optional
         ``{controller name: {option: value}}`` on top of each controller's defaults.
     x0 : sequence of float, optional
@@ -132,7 +134,14 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
     """
     if not isinstance(base, ClosedLoop):
         raise ModelTypeError(f"base must be a ClosedLoop, got {type(base).__name__}")
-    names = list(CONTROLLERS) if controllers is None else list(controllers)
+    notes = []
+    if controllers is None:
+        names, notes = default_controllers(base.controller, base.plant, gains)
+        if verbose:
+            for note in notes:
+                print(f"note: {note}", file=sys.stderr)
+    else:
+        names = list(controllers)
     if not names:
         raise ParameterError("controllers must name at least one controller")
     for name in names:
@@ -154,10 +163,8 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
     # build every controller first: a bad gain is an error before any run (and before the folder is made)
     loops = {}
     for name in names:
-        cl = base.with_controller(name)
-        if gains.get(name):
-            cl = cl.with_options(**gains[name])
-        loops[name] = cl
+        # the controller's own options go in as it is built (aftc_fixed needs its bounds to be built at all)
+        loops[name] = base.with_controller(name, options=gains.get(name))
     if out_dir is not None:
         out_dir = Path(out_dir)
         check_writable_dir(out_dir / FILES[0], what="--out")
@@ -209,6 +216,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         "switch": base.controller.switch,
         "rho": base.controller.rho,
         "controllers": names,
+        "notes": notes,
         "gains": gains,
         "p_plant": dict(zip(base.param_names, base.p_plant.tolist())),
         "p_model": dict(zip(base.param_names, base.p_model.tolist())),

@@ -362,24 +362,62 @@ def plot_trajectory(tr: Trajectory, path, *, title: str = "closed loop", units=N
     return _save(_trajectory_figure(tr, title=title, units=units), path)
 
 
+#: one colour per axis of an n > 1 plant, the same in every panel and figure
+AXIS_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+               "tab:olive", "tab:cyan", "tab:gray")
+
+
+def axis_color(i: int) -> str:
+    """The colour of axis ``i`` (x1_i, x2_i, u_i, s_i) in every figure."""
+    return AXIS_COLORS[i % len(AXIS_COLORS)]
+
+
+def fit_title(text: str, width_in: float, *, fontsize: float = 12.0) -> str:
+    """``text`` wrapped to lines that fit a figure ``width_in`` inches wide at ``fontsize`` points."""
+    import textwrap
+
+    # an average character of DejaVu Sans is about 0.55 em wide
+    chars = max(20, int(width_in * 72.0 / (0.55 * fontsize)))
+    return "\n".join(textwrap.fill(part, chars) for part in str(text).split("\n"))
+
+
 def _trajectory_figure(tr: Trajectory, *, title: str, units) -> Figure:
+    from matplotlib.lines import Line2D
+
     units = tuple(units if units is not None else tr.info.get("units", ("", "", "")))
 
     def lab(base, unit):
         return f"{base} ({unit})" if unit else base
 
-    fig = Figure(figsize=(9.0, 7.5))
+    width = 9.0 if tr.n == 1 else 10.0
+    fig = Figure(figsize=(width, 7.5 if tr.n == 1 else 8.0), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True)
     (a, b), (c, d) = axes
-    for i in range(tr.n):
-        sfx = "" if tr.n == 1 else f"_{i}"
-        a.plot(tr.t, tr.x1[:, i], lw=1.0, label=f"x1{sfx}")
-        a.plot(tr.t, tr.x2[:, i], lw=1.0, ls="--", label=f"x2{sfx}")
-        if tr.ref is not None:
-            a.plot(tr.t, tr.ref[:, i], lw=0.8, ls=":", color="k", label=f"r{sfx}")
-        b.plot(tr.t, tr.u[:, i], lw=0.7, label=f"u{sfx}")
     floor = 1e-16
-    c.semilogy(tr.t, np.maximum(tr.s_norm, floor), lw=0.6, color="tab:purple", label="||s||" if tr.n > 1 else "|s|")
+    if tr.n == 1:
+        a.plot(tr.t, tr.x1[:, 0], lw=1.0, label="x1")
+        a.plot(tr.t, tr.x2[:, 0], lw=1.0, ls="--", label="x2")
+        if tr.ref is not None:
+            a.plot(tr.t, tr.ref[:, 0], lw=0.8, ls=":", color="k", label="r")
+        b.plot(tr.t, tr.u[:, 0], lw=0.7, label="u")
+        c.semilogy(tr.t, np.maximum(tr.s_norm, floor), lw=0.6, color="tab:purple", label="|s|")
+    else:
+        # one colour per axis in every panel; x1 solid, x2 dashed, r dotted; the key sits below the panels
+        for i in range(tr.n):
+            col = axis_color(i)
+            a.plot(tr.t, tr.x1[:, i], lw=1.0, color=col)
+            a.plot(tr.t, tr.x2[:, i], lw=1.0, ls="--", color=col)
+            if tr.ref is not None:
+                a.plot(tr.t, tr.ref[:, i], lw=0.8, ls=":", color=col)
+            b.plot(tr.t, tr.u[:, i], lw=0.7, color=col)
+            c.semilogy(tr.t, np.maximum(np.abs(tr.s[:, i]), floor), lw=0.6, color=col)
+        handles = [Line2D([], [], color=axis_color(i), lw=2, label=f"axis {i}: x1_{i}, x2_{i}, u_{i}, s_{i}")
+                   for i in range(tr.n)]
+        handles += [Line2D([], [], color="k", lw=1, label="x1 (solid)"),
+                    Line2D([], [], color="k", lw=1, ls="--", label="x2 (dashed)")]
+        if tr.ref is not None:
+            handles.append(Line2D([], [], color="k", lw=0.8, ls=":", label="r (dotted)"))
+        fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 3), fontsize=8)
     blocks = [k for k in tr.xc if k == "b_hat"] or list(tr.xc)
     for k in blocks:
         arr = tr.xc[k]
@@ -388,14 +426,15 @@ def _trajectory_figure(tr: Trajectory, *, title: str, units) -> Figure:
                    (k if arr.shape[1] == 1 else f"{k}_{i}"))
     a.set_ylabel(f"states: {lab('x1', units[0])}, {lab('x2', units[1])}")
     b.set_ylabel(lab("u", units[2]))
-    c.set_ylabel(lab("|s|", units[1]) + ", log scale")
+    c.set_ylabel(lab("|s|" if tr.n == 1 else "|s_i|", units[1]) + ", log scale")
     d.set_ylabel("estimates" if blocks == ["b_hat"] else ("controller state" if blocks else "(no controller state)"))
     for ax in (c, d):
         ax.set_xlabel("t (s)")
     for ax in axes.ravel():
         ax.grid(True, lw=0.3)
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(loc="upper right", fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
+            # outside the data: above the panel, in one row
+            ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=4, fontsize=8, frameon=False,
+                      borderaxespad=0.2)
+    fig.suptitle(fit_title(title, width))
     return fig

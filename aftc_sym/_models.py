@@ -29,7 +29,7 @@ from typing import Callable
 from ._baselines import CONTROLLERS
 from ._arm2 import arm2_model
 from ._closed_loop import ClosedLoop
-from ._errors import ModelError
+from ._errors import ModelError, ModelTypeError
 from ._law import AFTCLaw
 from ._plants import hps, pendulum
 from ._reference import reference_from_json
@@ -110,23 +110,42 @@ def parse_model(text: str) -> tuple:
 _FILE_CACHE: dict = {}
 
 
-def _load_file(path: str, fn: str):
+def file_digest(text: str) -> str:
+    """SHA-256 (hex) of a model file's text, as a :class:`ModelSpec` records it."""
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _read_file(path: str) -> str:
     p = Path(path)
-    where = f"{path}:{fn}"
     if not p.is_file():
         raise ModelError(f"model file {path} does not exist" if not p.exists() else
                          f"model file {path} is not a file")
-    key = (path, p.stat().st_mtime_ns)
+    try:
+        return p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ModelError(f"model file {path} cannot be read: {exc}") from None
+
+
+def _load_file(path: str, fn: str, text: str | None = None):
+    """The builder ``fn`` of the model file ``path``, executed from ``text`` (default: the file's text).
+
+    The module is keyed by path and text, so the same text is imported once per process, wherever the
+    text came from (the file, or a spec that carried it to a machine without the file).
+    """
+    where = f"{path}:{fn}"
+    if text is None:
+        text = _read_file(path)
+    key = (path, file_digest(text))
     module = _FILE_CACHE.get(key)
     if module is None:
-        name = "aftc_model_" + hashlib.sha256(path.encode()).hexdigest()[:16]
-        spec = importlib.util.spec_from_file_location(name, p)
-        if spec is None or spec.loader is None:
-            raise ModelError(f"model file {path} cannot be imported as Python")
+        name = "aftc_model_" + hashlib.sha256("\0".join(key).encode()).hexdigest()[:16]
+        spec = importlib.util.spec_from_loader(name, loader=None, origin=path)
         module = importlib.util.module_from_spec(spec)
+        module.__file__ = path
         sys.modules[name] = module          # dataclasses and pickle look modules up by name
         try:
-            spec.loader.exec_module(module)
+            code = compile(text, path, "exec")
+            exec(code, module.__dict__)
         except Exception as exc:
             sys.modules.pop(name, None)
             raise ModelError(f"model file {path} raised {type(exc).__name__} while being imported: {exc}") from exc
@@ -172,6 +191,12 @@ class ModelSpec:
         ``{"kind": "sine", "params": {...}}`` (:func:`~aftc_sym.make_reference`):
         the reference to track in place of the model's own; ``{"kind": "none"}``
         is regulation. None (default) keeps what the model defines.
+    file_sha256, file_text : str, optional
+        For a model file: SHA-256 and text of the file. Read from the file
+        when not given; ``model`` is made absolute. The model is built from
+        the recorded text, so a process that does not have the file (a Dask
+        worker on another machine, another working folder) builds the same
+        model, and a text that does not match its hash is refused.
 
     Examples
     --------
@@ -189,9 +214,15 @@ class ModelSpec:
     model_params: dict = field(default_factory=dict)
     controller: str | None = None
     reference: dict | None = None
+    file_sha256: str | None = None
+    file_text: str | None = field(default=None, repr=False)
 
     def __post_init__(self):
-        parse_model(self.model)          # fail early on an unknown name
+        kind, *rest = parse_model(self.model)          # fail early on an unknown name
+        if kind == "file":
+            self._record_file(*rest)
+        elif self.file_sha256 is not None or self.file_text is not None:
+            raise ModelError(f"model {self.model!r} is built in: file_sha256 and file_text apply to model files only")
         for attr in ("options", "plant_params", "model_params"):
             object.__setattr__(self, attr, dict(getattr(self, attr) or {}))
         if self.controller is not None and self.controller not in CONTROLLERS:
@@ -200,17 +231,41 @@ class ModelSpec:
             reference_from_json(self.reference)      # fail early on an unknown kind or parameter
             object.__setattr__(self, "reference", _jsonable(self.reference))
 
+    def _record_file(self, path: str, fn: str) -> None:
+        # absolute, so that the spec means the same file from any working folder
+        object.__setattr__(self, "model", f"{path}:{fn}")
+        text, digest = self.file_text, self.file_sha256
+        if text is None:
+            if digest is not None:
+                raise ModelError(f"model {self.model}: file_sha256 given without file_text")
+            if not Path(path).is_file():
+                return          # build() says the file does not exist
+            text = _read_file(path)
+        if not isinstance(text, str):
+            raise ModelTypeError(f"file_text must be a string, got {type(text).__name__}")
+        actual = file_digest(text)
+        if digest is not None and digest != actual:
+            raise ModelError(f"model {self.model}: the recorded text does not match its SHA-256 (recorded "
+                             f"{str(digest)[:16]}..., the text gives {actual[:16]}...); refusing to build it")
+        object.__setattr__(self, "file_text", text)
+        object.__setattr__(self, "file_sha256", actual)
+
     def build(self) -> ClosedLoop:
         """The closed loop this spec describes."""
         kind, *rest = parse_model(self.model)
         if kind == "builtin":
             cl = _call(MODELS[rest[0]].builder, rest[0])
         else:
-            builder, where = _load_file(*rest)
+            if self.file_text is not None and file_digest(self.file_text) != self.file_sha256:
+                # checked here too: an unpickled spec (a Dask worker's) skips __post_init__
+                raise ModelError(f"model {self.model}: the recorded text does not match its SHA-256 (recorded "
+                                 f"{str(self.file_sha256)[:16]}..., the text gives "
+                                 f"{file_digest(self.file_text)[:16]}...); refusing to build it")
+            builder, where = _load_file(*rest, text=self.file_text)
             cl = _call(builder, where)
         if self.controller is not None:
-            cl = cl.with_controller(self.controller)
-        if self.options:
+            cl = cl.with_controller(self.controller, options=self.options)
+        elif self.options:
             cl = cl.with_options(**self.options)
         if self.plant_params or self.model_params:
             cl = cl.with_params(plant=self.plant_params, model=self.model_params)
@@ -253,13 +308,17 @@ class ModelSpec:
             d["controller"] = self.controller
         if self.reference is not None:      # absent, not null: specs of regulation models stay as they were
             d["reference"] = self.reference
+        if self.file_text is not None:      # absent for built-in models: their specs (and hashes) stay
+            d["file_sha256"] = self.file_sha256
+            d["file_text"] = self.file_text
         return d
 
     @classmethod
     def from_json(cls, d: dict) -> "ModelSpec":
         return cls(model=d["model"], options=d.get("options") or {}, name=d.get("name"),
                    plant_params=d.get("plant_params") or {}, model_params=d.get("model_params") or {},
-                   controller=d.get("controller"), reference=d.get("reference"))
+                   controller=d.get("controller"), reference=d.get("reference"),
+                   file_sha256=d.get("file_sha256"), file_text=d.get("file_text"))
 
 
 def _jsonable(v):

@@ -153,13 +153,28 @@ class Plant:
         exprs = {}
         for key, shape in (("f", (self.n, 1)), ("g", (self.n, self.n)), ("d", (self.n, 1))):
             pd = _Params(self.name, key, {k: p[i] for i, k in enumerate(params)})
+            where = f"plant {self.name!r}: {key}(x1, x2, t, p)"
             try:
-                e = ca.SX(getattr(self, key)(x1, x2, t, pd))
+                raw = getattr(self, key)(x1, x2, t, pd)
             except ParameterError:
                 raise
             except Exception as exc:
-                raise ParameterError(f"plant {self.name!r}: {key}(x1, x2, t, p) failed on symbolic arguments: "
-                                     f"{type(exc).__name__}: {exc}") from exc
+                if "truth value" in str(exc):
+                    # CasADi's own text names a C++ source line; what the user needs is the remedy
+                    raise ParameterError(f"{where} branches on a symbolic value (a Python if, and/or, min/max or "
+                                         f"abs() of a comparison on x1, x2, t or p): the arguments are CasADi "
+                                         f"symbols, which have no truth value; write the branch as "
+                                         f"ca.if_else(condition, a, b) (or ca.fmin/ca.fmax)") from None
+                first = (str(exc).strip().splitlines() or [""])[0]
+                raise ParameterError(f"{where} failed on symbolic arguments: {type(exc).__name__}: {first}") from exc
+            if raw is None:
+                raise ParameterError(f"{where} returned None (no return statement?); it must return a CasADi "
+                                     f"expression of shape {shape}")
+            try:
+                e = ca.SX(raw)
+            except Exception:
+                raise ParameterError(f"{where} returned {type(raw).__name__}, not a CasADi expression or numbers "
+                                     f"of shape {shape}") from None
             if e.shape != shape:
                 raise ParameterError(f"plant {self.name!r}: {key} must have shape {shape}, got {e.shape}")
             exprs[key] = e

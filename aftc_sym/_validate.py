@@ -36,7 +36,8 @@ def as_vector(name: str, value, n: int) -> np.ndarray:
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     elif arr.ndim != 1 or arr.size != n:
-        want = "1 value" if n == 1 else f"1 or {n} values"
+        # a sequence must have all n values; only a plain number is repeated for every entry
+        want = "1 value" if n == 1 else f"one number (for all {n}) or {n} values"
         raise ParameterError(
             f"inconsistent information to determine size of {name}; expected {want}, received {arr.size}"
         )

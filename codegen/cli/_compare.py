@@ -5,7 +5,7 @@ from __future__ import annotations
 from aftc_sym import CONTROLLERS, METHODS, ParameterError
 
 from ._argtypes import finite_float, positive_float
-from ._options import add_model_options, spec_from_args
+from ._options import add_model_options, spec_from_args, x0_from_args
 
 __all__ = ["register", "cmd_compare", "split_gains"]
 
@@ -28,7 +28,9 @@ def split_gains(items, names, base) -> dict:
             targets = [ctrl]
         else:
             if probe is None:           # option names of every controller, built once
-                probe = {n: set(base.with_controller(n).controller.option_names) for n in names}
+                from aftc_sym._baselines import controller_option_names
+
+                probe = {n: set(controller_option_names(n, base.controller, base.plant)) for n in names}
             targets = [n for n in names if opt in probe[n]]
             if not targets:
                 raise ParameterError(f"--gain {key}: no compared controller has an option {opt!r}; prefix it with "
@@ -41,7 +43,10 @@ def split_gains(items, names, base) -> dict:
 
 
 def cmd_compare(args) -> int:
+    import sys
+
     from aftc_sym import compare
+    from aftc_sym._baselines import default_controllers
 
     names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
     for n in names:
@@ -52,7 +57,13 @@ def cmd_compare(args) -> int:
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
     base = spec_from_args(args).build()
     gains = split_gains(items, names, base)
-    data = compare(base, controllers=names, gains=gains, x0=args.x0, t_final=args.t_final, dt=args.dt,
+    if args.controllers is None:
+        names, notes = default_controllers(base.controller, base.plant, gains)
+        for note in notes:
+            print(f"note: {note}", file=sys.stderr)
+        gains = {k: v for k, v in gains.items() if k in names}
+    t_final = base.plant.horizon if args.t_final is None else args.t_final
+    data = compare(base, controllers=names, gains=gains, x0=x0_from_args(args, base), t_final=t_final, dt=args.dt,
                    method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)
     if not args.quiet:
         from aftc_sym._compare import format_comparison
@@ -88,8 +99,8 @@ def register(sub) -> None:
                         "(default: %(default)s)")
     p.add_argument("--dt", type=positive_float, default=1e-4, metavar="SEC",
                    help="RK4 step, or CVODES output spacing, in s (default: %(default)s)")
-    p.add_argument("--t-final", type=positive_float, default=10.0, metavar="SEC",
-                   help="horizon in s (default: %(default)s)")
+    p.add_argument("--t-final", type=positive_float, default=None, metavar="SEC",
+                   help="horizon in s (default: the plant's horizon, hps 10)")
     p.add_argument("--singular-x0", type=finite_float, nargs=2, default=(0.0, 1.0), metavar=("X1", "X2"),
                    help="start of the singularity entry, on the line x1 = 0, x2 != 0 (per axis for n > 1) "
                         "(default: 0 1)")

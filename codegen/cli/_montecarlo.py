@@ -51,6 +51,15 @@ def cmd_montecarlo(args) -> int:
         raise ParameterError("give one of --n (initial states drawn from --box) or --x0 FILE")
     spec = spec_from_args(args)
     cl = spec.build()
+    if args.controllers is None:
+        import sys
+
+        from aftc_sym._baselines import default_controllers
+
+        names, notes = default_controllers(cl.controller, cl.plant)
+        for note in notes:
+            print(f"note: {note.split('; to include')[0]} (aftc montecarlo runs every controller with its "
+                  "defaults: study it with aftc batch --controller aftc_fixed --gain bounds=...)", file=sys.stderr)
     x0 = None
     box = None
     if args.x0 is not None:
@@ -101,7 +110,8 @@ def register(sub) -> None:
     )
     add_model_options(p, gain_help="not used by montecarlo: every controller runs with its defaults")
     p.add_argument("--controllers", default=None, metavar="NAME,...",
-                   help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLERS)})")
+                   help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLERS)}; aftc_fixed "
+                        "only where the plant declares d_bound)")
     src = p.add_argument_group("initial states (one of --n or --x0)")
     src.add_argument("--n", type=positive_int, default=None, metavar="N",
                      help="draw N initial states uniformly from --box (default: --x0)")

@@ -183,6 +183,30 @@ def closed_loop_from_args(args):
     return spec_from_args(args).build()
 
 
+def x0_from_args(args, cl):
+    """``--x0`` checked against the model's plant state (None: the model's own ``x0``)."""
+    x0 = getattr(args, "x0", None)
+    if x0 is None:
+        return None
+    labels = cl.layout.labels("x")
+    if len(x0) != len(labels):
+        raise ParameterError(f"--x0: expected {len(labels)} values (2n, n = {cl.n}: {' '.join(labels)}), "
+                             f"received {len(x0)}")
+    return list(x0)
+
+
+def noise_from_args(args, cl):
+    """``--noise``: one value for every state, or one per state (checked against the model)."""
+    noise = getattr(args, "noise", None)
+    if noise is None:
+        return None
+    labels = cl.layout.labels("x")
+    if len(noise) not in (1, len(labels)):
+        raise ParameterError(f"--noise: expected 1 value (for every state) or {len(labels)} (one per state: "
+                             f"{' '.join(labels)}), received {len(noise)}")
+    return noise[0] if len(noise) == 1 else list(noise)
+
+
 def add_sampled_options(p: argparse.ArgumentParser, *, required: bool = False) -> None:
     """The options of the controller as firmware runs it: sample period, plant sub-steps, noise, delay."""
     g = p.add_argument_group("sampled-data loop", "the discrete controller at a sample period against the continuous "

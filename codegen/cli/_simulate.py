@@ -26,7 +26,7 @@ from aftc_sym._files import atomic_write, check_writable_dir
 from aftc_sym._simulate import time_grid
 
 from ._argtypes import finite_float, path_with, positive_float
-from ._options import add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
+from ._options import x0_from_args, add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
 
 __all__ = ["register", "cmd_simulate", "open_loop_run", "without_disturbance", "SETTLE_TOL", "REACH_TOL"]
 
@@ -111,6 +111,9 @@ def cmd_simulate(args) -> int:
     if args.plot is not None:
         check_writable_dir(args.plot, what="--plot")
     cl = closed_loop_from_args(args)
+    args.x0 = x0_from_args(args, cl)
+    if args.t_final is None:
+        args.t_final = cl.plant.horizon
     if args.no_disturbance:
         cl = without_disturbance(cl)
     sampled = sampled_from_args(args)
@@ -174,8 +177,9 @@ def register(sub) -> None:
                         "SUNDIALS CVODES, only with a continuous law such as --switch boundary (default: %(default)s)")
     p.add_argument("--dt", type=positive_float, default=1e-4, metavar="SEC",
                    help="RK4 step, or CVODES output spacing, in s (default: %(default)s)")
-    p.add_argument("--t-final", type=positive_float, default=10.0, metavar="SEC",
-                   help="horizon in s, a whole multiple of --dt (or of --sampled) (default: %(default)s)")
+    p.add_argument("--t-final", type=positive_float, default=None, metavar="SEC",
+                   help="horizon in s, a whole multiple of --dt (or of --sampled) (default: the plant's horizon, "
+                        "hps 10)")
     p.add_argument("--x0", type=finite_float, nargs="+", default=None, metavar="X",
                    help="initial plant state X1(0) X2(0), 2n numbers (default: the model's, hps -2 1)")
     p.add_argument("--out", type=path_with(".csv", ".npz"), required=True, metavar="FILE",

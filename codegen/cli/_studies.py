@@ -10,7 +10,7 @@ from __future__ import annotations
 from aftc_sym._files import check_writable_dir
 
 from ._argtypes import finite_float, nonnegative_float, positive_float
-from ._options import add_model_options, closed_loop_from_args
+from ._options import add_model_options, closed_loop_from_args, noise_from_args, x0_from_args
 
 __all__ = ["register", "cmd_sampling", "cmd_drift"]
 
@@ -20,7 +20,8 @@ def cmd_sampling(args) -> int:
 
     check_writable_dir(args.out, what="--out")
     cl = closed_loop_from_args(args)
-    data = sampling_study(cl, args.out, ts_values=args.ts, noise=args.noise, t_final=args.t_final, x0=args.x0,
+    data = sampling_study(cl, args.out, ts_values=args.ts, noise=noise_from_args(args, cl), t_final=args.t_final,
+                          x0=x0_from_args(args, cl),
                           seed=args.noise_seed, threads=args.threads, verbose=not args.quiet)
     if not args.quiet:
         print(sampling_table(data))
@@ -33,8 +34,8 @@ def cmd_drift(args) -> int:
 
     check_writable_dir(args.out, what="--out")
     cl = closed_loop_from_args(args)
-    data = drift_study(cl, args.out, hours=args.hours, ts=args.ts, noise=args.noise, dead_zone=args.epsilon,
-                       leakage=args.sigma, record=args.record, x0=args.x0, seed=args.noise_seed, threads=args.threads,
+    data = drift_study(cl, args.out, hours=args.hours, ts=args.ts, noise=noise_from_args(args, cl),
+                       dead_zone=args.epsilon, leakage=args.sigma, record=args.record, x0=x0_from_args(args, cl), seed=args.noise_seed, threads=args.threads,
                        verbose=not args.quiet)
     if not args.quiet:
         print(drift_table(data))
@@ -43,9 +44,9 @@ def cmd_drift(args) -> int:
 
 
 def _common(p, noise_help):
-    p.add_argument("--noise", type=nonnegative_float, nargs="+", default=[1e-4, 1e-3], metavar="STD",
-                   help=noise_help + " (default: 1e-4 1e-3, for the paper's example an encoder of about 1e-4 rad "
-                                     "and a rate differentiated from it)")
+    p.add_argument("--noise", type=nonnegative_float, nargs="+", default=None, metavar="STD",
+                   help=noise_help + " (default: 1e-4 on every x1 and 1e-3 on every x2, for the paper's example "
+                                     "an encoder of about 1e-4 rad and a rate differentiated from it)")
     p.add_argument("--noise-seed", type=int, default=0, metavar="S", help="seed of the noise (default: %(default)s)")
     p.add_argument("--x0", type=finite_float, nargs="+", default=None, metavar="X",
                    help="initial plant state (default: the model's)")
@@ -67,7 +68,7 @@ def register(sub) -> None:
     p.add_argument("--t-final", type=positive_float, default=10.0, metavar="T",
                    help="horizon in s, a whole multiple of every --ts (default: %(default)s)")
     p.add_argument("--out", default="out/sampling", metavar="DIR", help="output folder (default: %(default)s)")
-    _common(p, "standard deviation of the measurement noise, one value or one per state")
+    _common(p, "standard deviation of the measurement noise, one value for every state or one per state")
     p.set_defaults(func=cmd_sampling)
 
     p = sub.add_parser(
@@ -86,5 +87,5 @@ def register(sub) -> None:
     p.add_argument("--record", type=positive_float, default=60.0, metavar="SEC",
                    help="record the estimates every SEC seconds (default: %(default)s)")
     p.add_argument("--out", default="out/drift", metavar="DIR", help="output folder (default: %(default)s)")
-    _common(p, "standard deviation of the measurement noise, one value or one per state")
+    _common(p, "standard deviation of the measurement noise, one value for every state or one per state")
     p.set_defaults(func=cmd_drift)

@@ -32,14 +32,43 @@ from pathlib import Path
 
 from ._toolchain import HERE, model_defines
 
-__all__ = ["MemcheckReport", "memcheck", "SANITIZE", "EDGE_SAMPLES"]
+__all__ = ["MemcheckReport", "memcheck", "edge_samples", "SANITIZE", "EDGE_SAMPLES"]
 
 SANITIZE = ("-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer")
 _BASE = ("-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-pedantic", "-Werror")
-#: measured samples replayed into the firmware controller: the edges of the double range and beyond
+#: measured samples replayed into the firmware controller, as (t, every x1, every x2): the edges of the
+#: double range and beyond (:func:`edge_samples` writes them in a model's row layout)
 EDGE_SAMPLES = ["0,0,0", "0.001,nan,0", "0.002,0,nan", "0.003,inf,1", "0.004,-inf,1", "nan,1,1", "inf,1,1",
                 "0.005,1e308,-1e308", "0.006,1e150,1e150", "0.007,4.9e-324,-4.9e-324", "0.008,1e-300,1e-300",
                 "1e300,0.5,0.5", "0.009,-2,1", "0.010,0.5,-0.25"]
+
+
+def replay_columns(cl) -> tuple:
+    """``(n1, n2, nr)``: the sizes of x1, x2 and the reference input of the model's controller step.
+
+    A replay row is ``t`` and these, ``1 + n1 + n2 + nr`` numbers (``1 + 2n`` for regulation).
+    """
+    f = cl.controller_step_function()
+    nr = f.size1_in("r") if "r" in f.name_in() else 0
+    return cl.layout.size_of("x1"), cl.layout.size_of("x2"), nr
+
+
+def edge_samples(cl, samples=EDGE_SAMPLES) -> list:
+    """The rows of ``samples`` (``t, a, b`` each) in the model's replay layout: ``t``, ``a`` on every x1
+    entry, ``b`` on every x2 entry, and the reference (if the step takes one) at 0."""
+    n1, n2, nr = replay_columns(cl)
+    rows = []
+    for line in samples:
+        t, a, b = line.split(",")
+        rows.append(",".join([t] + [a] * n1 + [b] * n2 + ["0"] * nr))
+    return rows
+
+
+def _must_refuse(rows) -> int:
+    """Rows with a non-finite number: every controller must refuse them (a range check may refuse more)."""
+    import math
+
+    return sum(1 for r in rows if not all(math.isfinite(float(v)) for v in r.split(",")))
 
 
 @dataclass
@@ -106,15 +135,23 @@ def _build(cc, out: Path, main: Path, src: dict, keys, flags, m, precision="doub
 
 
 def memcheck(cl, folder, build_dir, *, fuzz_seconds: float = 20.0, valgrind: bool = True, fuzz: bool = True,
-             cppcheck: bool = True, sanitizers: bool = True) -> MemcheckReport:
-    """Run the memory checks on a model folder; see the module docstring."""
+             cppcheck: bool = True, sanitizers: bool = True, replay_rows=None,
+             replay_only: bool = False) -> MemcheckReport:
+    """Run the memory checks on a model folder; see the module docstring.
+
+    The replay feeds ``replay_rows`` (default :func:`edge_samples` of the model) to the controller; it
+    fails when the program fails (a row of the wrong length stops it), when it does not replay every
+    row, or when it refuses fewer rows than hold a non-finite number. ``replay_only`` runs the
+    sanitizers and valgrind on the replay program alone.
+    """
     m = cl.name
     folder, build_dir = Path(folder).resolve(), Path(build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
     rep = MemcheckReport(model=m)
     cc = shutil.which("gcc") or shutil.which("cc")
     src = _sources(folder, m)
-    replay = "".join(ln + "\n" for ln in EDGE_SAMPLES)
+    rows = edge_samples(cl) if replay_rows is None else list(replay_rows)
+    replay = "".join(ln + "\n" for ln in rows)
     programs = (("check_batch", HERE / "check_batch.c", ("sim", "simd", "loop", "plant", "wrapper", "step"), []),
                 ("check_batch, SIMD kernel at its native flags", HERE / "check_batch.c",
                  ("sim", "simd", "loop", "plant", "wrapper", "step"), ["native"]),
@@ -122,6 +159,8 @@ def memcheck(cl, folder, build_dir, *, fuzz_seconds: float = 20.0, valgrind: boo
                  ["2", "0.001"]),
                 ("main_host (replay of edge samples)", HERE / "main_host.c", ("loop", "plant", "wrapper", "step"),
                  ["--replay", "0.001"]))
+    if replay_only:
+        programs = programs[-1:]
 
     if sanitizers:
         for name, main, keys, args in programs:
@@ -136,10 +175,18 @@ def memcheck(cl, folder, build_dir, *, fuzz_seconds: float = 20.0, valgrind: boo
             proc = _run([exe, *args], stdin=replay if "--replay" in args else None)
             out = proc.stdout + proc.stderr
             bad = proc.returncode != 0 or "runtime error" in out or "ERROR: AddressSanitizer" in out
-            refused = out.count("# refused")
+            extra, why = {}, ""
+            if "--replay" in args:
+                refused = out.count("# refused")
+                ended = re.findall(r"# end (\d+) samples", out)
+                want = _must_refuse(rows)
+                extra = {"rows": len(rows), "refused": refused}
+                if not bad and (not ended or int(ended[-1]) != len(rows)):
+                    bad, why = True, f"the replay took {ended[-1] if ended else 'no'} of the {len(rows)} rows\n"
+                elif not bad and refused < want:
+                    bad, why = True, f"the controller refused {refused} rows, but {want} hold a non-finite value\n"
             rep.add(f"sanitizers: {name}", "FAIL" if bad else "ok", seconds=round(time.perf_counter() - t0, 2),
-                    **({"refused": refused} if "--replay" in args else {}), detail=out[-3000:] if bad else "",
-                    output=out[-2000:])
+                    **extra, detail=(why + out[-3000:]) if bad else "", output=out[-2000:])
 
     if valgrind:
         vg = shutil.which("valgrind")

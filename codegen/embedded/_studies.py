@@ -25,16 +25,33 @@ import numpy as np
 from aftc_sym import ClosedLoop, ParameterError
 from aftc_sym._files import atomic_write
 from aftc_sym._simulate import time_grid
+from aftc_sym._validate import as_vector, check_nonnegative
 
 from ._sampled import SampledLoop
 
-__all__ = ["sampling_study", "drift_study", "DEFAULT_TS", "REALISTIC_NOISE"]
+__all__ = ["sampling_study", "drift_study", "study_noise", "DEFAULT_TS", "REALISTIC_NOISE"]
 
 #: Sample periods of the sampling study, s.
 DEFAULT_TS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2)
-#: Measurement noise of the studies on the paper's example (standard deviations of x1 in rad and
-#: x2 in rad/s): an encoder of about 1e-4 rad resolution and a rate differentiated from it.
+#: Measurement noise of the studies (standard deviations of each x1 and each x2; for the paper's example
+#: rad and rad/s): an encoder of about 1e-4 rad resolution and a rate differentiated from it.
 REALISTIC_NOISE = (1e-4, 1e-3)
+
+
+def study_noise(cl: ClosedLoop, noise=None) -> np.ndarray:
+    """The measurement noise per plant state: ``noise`` (one number for every state, or one per state), or
+    by default :data:`REALISTIC_NOISE` per block (the x1 value on every x1 entry, the x2 value on every x2)."""
+    lay = cl.layout
+    if noise is None:
+        return np.concatenate([np.full(lay.size_of("x1"), REALISTIC_NOISE[0]),
+                               np.full(lay.size_of("x2"), REALISTIC_NOISE[1])])
+    std = as_vector("noise", noise, cl.nx)
+    check_nonnegative("noise", std)
+    return std
+
+
+def _study_x0(cl: ClosedLoop, x0) -> np.ndarray:
+    return cl.initial_state(x0)[cl.layout.slice("x")][None, :]
 
 
 def _fmt(v, spec=".3g"):
@@ -42,11 +59,13 @@ def _fmt(v, spec=".3g"):
                                          format(v, spec))
 
 
-def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=REALISTIC_NOISE, t_final: float = 10.0,
+def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=None, t_final: float = 10.0,
                    x0=None, seed: int = 0, threads=None, verbose: bool = True) -> dict:
     """Run the loop at every ``Ts`` without noise, with noise, and with noise and a one-sample delay.
 
-    Writes ``sampling.json``, ``sampling.md`` and ``sampling.png`` into ``out_dir``.
+    Writes ``sampling.json``, ``sampling.md`` and ``sampling.png`` into ``out_dir``. ``noise`` is one
+    standard deviation for every plant state or one per state (default :func:`study_noise`). Every
+    argument is checked before the first run.
     """
     out = Path(out_dir)
     ts_values = [float(v) for v in ts_values]
@@ -54,9 +73,10 @@ def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=REALI
         raise ParameterError(f"ts values must be > 0, got {ts_values}")
     for ts in ts_values:          # every period must divide the horizon: checked before any run
         time_grid(t_final, ts, dt_name="ts")
-    x0 = np.asarray(cl.plant.x0 if x0 is None else x0, dtype=float)[None, :]
+    noise = study_noise(cl, noise).tolist()
+    x0 = _study_x0(cl, x0)
     loop = SampledLoop(cl)
-    variants = [("no noise", None, False), ("noise", list(noise), False), ("noise, delay", list(noise), True)]
+    variants = [("no noise", None, False), ("noise", noise, False), ("noise, delay", noise, True)]
     rows = []
     t_wall = time.perf_counter()
     for ts in ts_values:
@@ -128,11 +148,12 @@ def _sampling_figure(data: dict) -> bytes:
     return buf.getvalue()
 
 
-def drift_study(cl: ClosedLoop, out_dir, *, hours: float = 24.0, ts: float = 1e-3, noise=REALISTIC_NOISE,
+def drift_study(cl: ClosedLoop, out_dir, *, hours: float = 24.0, ts: float = 1e-3, noise=None,
                 dead_zone: float = 5e-3, leakage: float = 1e-2, record: float = 60.0, x0=None, seed: int = 0,
                 threads=None, verbose: bool = True) -> dict:
     """The estimates over ``hours`` of operation with noise: the law as given, with a dead zone, with
-    leakage, and with both. Writes ``drift.json``, ``drift.md`` and ``drift.png``."""
+    leakage, and with both. Writes ``drift.json``, ``drift.md`` and ``drift.png``. ``noise`` as in
+    :func:`sampling_study`; every argument is checked before the first run."""
     out = Path(out_dir)
     t_final = float(hours) * 3600.0
     if not t_final > 0:
@@ -140,17 +161,20 @@ def drift_study(cl: ClosedLoop, out_dir, *, hours: float = 24.0, ts: float = 1e-
     every = int(round(record / ts))
     if every < 1 or abs(every * ts - record) > 1e-9 * record:
         raise ParameterError(f"record must be a whole multiple of ts = {ts}, got {record}")
-    x0 = np.asarray(cl.plant.x0 if x0 is None else x0, dtype=float)[None, :]
+    noise = study_noise(cl, noise).tolist()
+    x0 = _study_x0(cl, x0)
     base = {k: None for k in ("dead_zone", "leakage")}
     variants = [("as given", base), (f"dead zone {dead_zone:g}", {**base, "dead_zone": dead_zone}),
                 (f"leakage {leakage:g}", {**base, "leakage": leakage}),
                 (f"dead zone {dead_zone:g} + leakage {leakage:g}", {"dead_zone": dead_zone, "leakage": leakage})]
+    # every variant built (and its loop compiled) before the first run: a bad option fails at once
+    loops = [(label, opts, variant, SampledLoop(variant))
+             for label, opts in variants for variant in [cl.with_options(**opts)]]
     results = []
     t_wall = time.perf_counter()
-    for label, opts in variants:
-        variant = cl.with_options(**opts)
+    for label, opts, variant, loop in loops:
         t0 = time.perf_counter()
-        res = SampledLoop(variant).run(x0, t_final=t_final, ts=ts, noise=list(noise), seed=seed,
+        res = loop.run(x0, t_final=t_final, ts=ts, noise=noise, seed=seed,
                                        record_every=every, threads=threads, progress=verbose)
         b = res.history["xc"][0][:, variant.controller.state_layout.slice("b_hat")]
         t_rec = res.history["t"]

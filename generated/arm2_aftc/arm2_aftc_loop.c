@@ -132,7 +132,12 @@ int arm2_aftc_loop_replay(FILE *out, FILE *in, double ts)
             p = end;
             if (*p == ',') ++p;
         }
-        if (n != 1 + ARM2_AFTC_NX + ARM2_AFTC_NR) continue;       /* a header or a comment */
+        if (n == 0) continue;       /* a header or a comment */
+        if (n != 1 + ARM2_AFTC_NX + ARM2_AFTC_NR) {
+            fprintf(out, "# error: row %ld has %d values, expected %d\n", rows, n, 1 + ARM2_AFTC_NX + ARM2_AFTC_NR);
+            arm2_aftc_controller_release(&ctl);
+            return -1;
+        }
         for (i = 0; i < ARM2_AFTC_NX; ++i) {
             x[i] = v[1 + i];
             xm[i] = (arm2_aftc_real)x[i];

@@ -132,7 +132,12 @@ int hps_aftc_loop_replay(FILE *out, FILE *in, double ts)
             p = end;
             if (*p == ',') ++p;
         }
-        if (n != 1 + HPS_AFTC_NX + HPS_AFTC_NR) continue;       /* a header or a comment */
+        if (n == 0) continue;       /* a header or a comment */
+        if (n != 1 + HPS_AFTC_NX + HPS_AFTC_NR) {
+            fprintf(out, "# error: row %ld has %d values, expected %d\n", rows, n, 1 + HPS_AFTC_NX + HPS_AFTC_NR);
+            hps_aftc_controller_release(&ctl);
+            return -1;
+        }
         for (i = 0; i < HPS_AFTC_NX; ++i) {
             x[i] = v[1 + i];
             xm[i] = (hps_aftc_real)x[i];

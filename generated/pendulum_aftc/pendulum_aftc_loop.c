@@ -132,7 +132,12 @@ int pendulum_aftc_loop_replay(FILE *out, FILE *in, double ts)
             p = end;
             if (*p == ',') ++p;
         }
-        if (n != 1 + PENDULUM_AFTC_NX + PENDULUM_AFTC_NR) continue;       /* a header or a comment */
+        if (n == 0) continue;       /* a header or a comment */
+        if (n != 1 + PENDULUM_AFTC_NX + PENDULUM_AFTC_NR) {
+            fprintf(out, "# error: row %ld has %d values, expected %d\n", rows, n, 1 + PENDULUM_AFTC_NX + PENDULUM_AFTC_NR);
+            pendulum_aftc_controller_release(&ctl);
+            return -1;
+        }
         for (i = 0; i < PENDULUM_AFTC_NX; ++i) {
             x[i] = v[1 + i];
             xm[i] = (pendulum_aftc_real)x[i];

@@ -47,7 +47,10 @@ int pendulum_aftc_loop_run(FILE *out, const char *source, double t_final, double
                   long print_every, pendulum_aftc_loop_probe *probe);
 
 /* The controller alone on measured samples read from in, one line
- * "t,x1,x2" each (other lines are skipped); prints as pendulum_aftc_loop_run. */
+ * "t,x1,x2" each, 1 + NX + NR numbers (lines that do not start with a
+ * number are skipped); prints as pendulum_aftc_loop_run. A line with fewer numbers stops
+ * the replay with "# error: row ..." and returns -1: a short row is a wrong file,
+ * never a sample to skip. */
 int pendulum_aftc_loop_replay(FILE *out, FILE *in, double ts);
 
 /* Columns of a record row of pendulum_aftc_loop_sampled: t, x, u, xc. */
