@@ -287,11 +287,14 @@ def format_comparison(data: dict) -> str:
 
 def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> None:
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
-    from ._figures import _save
+    from ._figures import _save, fit_title
 
     units = base.plant.units
     lab = base.plant.state_labels()
+    n = base.n
+    width = 9.0 if n == 1 else max(9.0, 3.6 * n)
     title = (f"{base.plant.name}: every controller from x0 = {settings['x0']}, {settings['method']} "
              f"dt = {settings['dt']:g} s, {settings['switch']}")
     nominal = dict(zip(base.param_names, base.plant.p_nominal.tolist()))
@@ -300,13 +303,14 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
         if changed:
             title += f"\n{what}: " + ", ".join(f"{k} = {v:g}" for k, v in changed.items()) + " (nominal: " + \
                 ", ".join(f"{nominal[k]:g}" for k in changed) + ")"
+    # one key for the whole figure, below the panels: a legend inside would cover the data
+    key = [Line2D([], [], lw=1.6, color=_COLORS.get(name), ls=_STYLES.get(name, "-"), label=name) for name in runs]
 
     def finish(fig, axes, path):
-        axes[0].legend(ncol=4, fontsize=8, loc="upper right")
-        axes[0].set_title(title, fontsize=9)
+        fig.legend(handles=key, loc="outside lower center", ncol=min(len(key), 7), fontsize=8)
+        fig.suptitle(fit_title(title, width, fontsize=10), fontsize=10)
         for ax in axes:
             ax.grid(alpha=0.3)
-        fig.tight_layout()
         _save(fig, path)
 
     def each(ax, fn, envelope=False):
@@ -314,47 +318,54 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
             y = fn(tr)
             for i in range(y.shape[1]):
                 t, yi = _envelope(tr.t, y[:, i], _ENVELOPE_S) if envelope else (tr.t, y[:, i])
-                ax.plot(t, yi, lw=1.2, color=_COLORS.get(name), ls=_STYLES.get(name, "-"),
-                        label=name if i == 0 else None)
+                ax.plot(t, yi, lw=1.2, color=_COLORS.get(name), ls=_STYLES.get(name, "-"))
 
-    # states: x1, x2 and ||x|| on a log scale (finite time against exponential)
-    fig = Figure(figsize=(9, 9))
-    axes = fig.subplots(3, 1, sharex=True)
-    each(axes[0], lambda tr: tr.x1)
-    axes[0].set_ylabel(lab[0])
-    each(axes[1], lambda tr: tr.x2)
-    axes[1].set_ylabel(lab[1])
-    each(axes[2], lambda tr: np.maximum(np.linalg.norm(tr.e, axis=1), 1e-300)[:, None], envelope=True)
-    axes[2].set_yscale("log")
-    axes[2].set_ylim(1e-8, None)
-    axes[2].axhline(SETTLE_TOL, color="k", lw=0.6, ls=":")
-    axes[2].set_ylabel(f"||x||, max over {_ENVELOPE_S * 1e3:g} ms (log)")
-    axes[2].set_xlabel("t (s)")
-    finish(fig, axes, out_dir / "comparison_states.png")
+    def sfx(i):
+        return "" if n == 1 else f"_{i}"
+
+    # states: x1, x2 of every axis, and ||x|| on a log scale (finite time against exponential)
+    fig = Figure(figsize=(width, 9), layout="constrained")
+    top, bottom = fig.subfigures(2, 1, height_ratios=(2, 1))
+    ax_s = top.subplots(2, n, sharex=True, squeeze=False)
+    for i in range(n):
+        each(ax_s[0, i], lambda tr, i=i: tr.x1[:, i:i + 1])
+        ax_s[0, i].set_ylabel(lab[0].replace("x1", f"x1{sfx(i)}", 1))
+        each(ax_s[1, i], lambda tr, i=i: tr.x2[:, i:i + 1])
+        ax_s[1, i].set_ylabel(lab[1].replace("x2", f"x2{sfx(i)}", 1))
+    ax_n = bottom.subplots(1, 1)
+    each(ax_n, lambda tr: np.maximum(np.linalg.norm(tr.e, axis=1), 1e-300)[:, None], envelope=True)
+    ax_n.set_yscale("log")
+    ax_n.set_ylim(1e-8, None)
+    ax_n.axhline(SETTLE_TOL, color="k", lw=0.6, ls=":")
+    ax_n.set_ylabel(f"||x||, max over {_ENVELOPE_S * 1e3:g} ms (log)")
+    ax_n.set_xlabel("t (s)")
+    finish(fig, [*ax_s.ravel(), ax_n], out_dir / "comparison_states.png")
 
     # control: the whole run, the first second where the controllers differ most, and the last 20 ms where the
-    # switching term shows (the chattering band of each law)
-    fig = Figure(figsize=(9, 9))
-    axes = fig.subplots(3, 1)
-    each(axes[0], lambda tr: tr.u)
+    # switching term shows (the chattering band of each law); one column per axis
+    # (the colour is the controller's, so each axis gets its own panels; the windows their own time ranges)
+    fig = Figure(figsize=(width, 9), layout="constrained")
+    axes = fig.subplots(3, n, squeeze=False)
     ulab = f"u ({units[2]})" if units[2] else "u"
-    axes[0].set_ylabel(ulab)
     t_end = settings["t_final"]
     windows = ((0.0, min(1.0, t_end), "first second"), (max(0.0, t_end - 0.02), t_end, "last 20 ms"))
-    for ax, (lo, hi, what) in zip(axes[1:], windows):
-        for name, tr in runs.items():
-            k = (tr.t >= lo) & (tr.t <= hi)
-            if k.any():
-                ax.plot(tr.t[k], tr.u[k, 0], lw=1.0, color=_COLORS.get(name), ls=_STYLES.get(name, "-"),
-                        label=name, drawstyle="steps-post" if what == "last 20 ms" else "default")
-        ax.set_ylabel(f"{ulab}, {what}")
-    axes[2].set_xlabel("t (s)")
-    finish(fig, axes, out_dir / "comparison_control.png")
+    for i in range(n):
+        each(axes[0, i], lambda tr, i=i: tr.u[:, i:i + 1])
+        axes[0, i].set_ylabel(ulab.replace("u", f"u{sfx(i)}", 1))
+        for ax, (lo, hi, what) in zip(axes[1:, i], windows):
+            for name, tr in runs.items():
+                k = (tr.t >= lo) & (tr.t <= hi)
+                if k.any():
+                    ax.plot(tr.t[k], tr.u[k, i], lw=1.0, color=_COLORS.get(name), ls=_STYLES.get(name, "-"),
+                            drawstyle="steps-post" if what == "last 20 ms" else "default")
+            ax.set_ylabel(f"{ulab.replace('u', f'u{sfx(i)}', 1)}, {what}")
+        axes[2, i].set_xlabel("t (s)")
+    finish(fig, axes.ravel(), out_dir / "comparison_control.png")
 
     # sliding variables (each controller's own s: their definitions differ), and the adaptive estimates beside
     # the fixed bounds of aftc_fixed
-    adaptive = {n: tr for n, tr in runs.items() if tr.b_hat.shape[1]}
-    fig = Figure(figsize=(9, 8 if adaptive else 5))
+    adaptive = {name: tr for name, tr in runs.items() if tr.b_hat.shape[1]}
+    fig = Figure(figsize=(width, 8 if adaptive else 5), layout="constrained")
     axes = fig.subplots(2 if adaptive else 1, 1, sharex=True, squeeze=False)[:, 0]
     ax = axes[0]
     each(ax, lambda tr: np.maximum(np.linalg.norm(tr.s, axis=1), 1e-300)[:, None], envelope=True)
@@ -362,8 +373,6 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
     ax.set_ylim(1e-8, None)
     ax.axhline(REACH_TOL, color="k", lw=0.6, ls=":")
     ax.set_ylabel(f"||s||, max over {_ENVELOPE_S * 1e3:g} ms\n(each controller's own s, log)")
-    ax.legend(ncol=4, fontsize=8, loc="upper right")
-    ax.set_title(title, fontsize=9)
     if adaptive:
         ax = axes[1]
         styles = ("-", "--", ":", "-.")
@@ -377,12 +386,10 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
                 ax.axhline(b, color=_COLORS["aftc_fixed"], lw=1.0, ls=styles[i % 4], label=f"aftc_fixed: bound {i}")
         true = base.plant.d_bound
         ax.set_ylabel("estimates (adaptive) and fixed bounds")
-        ax.legend(fontsize=8, loc="upper left")
+        # beside the panel, not on it
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
         if true:
             ax.set_title(f"the plant's declared bound: {', '.join(f'{b:g}' for b in true)} (nominal parameters)",
                          fontsize=8)
     axes[-1].set_xlabel("t (s)")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    _save(fig, out_dir / "comparison_sliding.png")
+    finish(fig, axes, out_dir / "comparison_sliding.png")

@@ -276,3 +276,39 @@ def test_dask_workers_in_another_folder_build_the_model_without_its_file(model_d
         object.__setattr__(tampered, "file_text", spec.file_text.replace("0.05", "0.5"))
         with pytest.raises(ModelError, match="does not match its SHA-256"):
             client.submit(_built_here, tampered, pure=False).result()
+
+
+# -- figures for n > 1 -----------------------------------------------------------------------
+
+def test_trajectory_figure_gives_each_axis_one_colour_and_keeps_keys_off_the_data(generated):
+    from matplotlib.colors import to_hex
+
+    from aftc_sym import simulate
+    from aftc_sym._figures import _trajectory_figure
+
+    path, _ = generated
+    tr = simulate(ModelSpec(f"{path}:model").build(), t_final=0.1, dt=1e-3)
+    fig = _trajectory_figure(tr, title="t" * 300, units=None)
+    states, control, sliding, _ = fig.axes[:4]
+    # states: x1_i then x2_i per axis; control and |s_i|: one line per axis; the same colour for axis i
+    by_axis = [{to_hex(states.lines[2 * i].get_color()), to_hex(states.lines[2 * i + 1].get_color()),
+                to_hex(control.lines[i].get_color()), to_hex(sliding.lines[i].get_color())} for i in range(N)]
+    assert all(len(c) == 1 for c in by_axis) and len({c.pop() for c in by_axis}) == N
+    assert np.allclose(states.lines[2].get_ydata(), tr.x1[:, 1])
+    # no legend on the panels but the estimates' (above its data), a figure key for the axes
+    assert [ax.get_legend() is not None for ax in fig.axes[:3]] == [False] * 3 and fig.legends
+    assert max(len(line) for line in fig._suptitle.get_text().splitlines()) < 150
+
+
+def test_montecarlo_map_axes_are_checked_before_any_run(generated, tmp_path, capsys):
+    from codegen.montecarlo._report import check_map_axes
+
+    assert check_map_axes(None, 2 * N) == (0, N) and check_map_axes((1, 4), 2 * N) == (1, 4)
+    path, _ = generated
+    out = tmp_path / "mc"
+    for bad, words in ((["1", "6"], "in [0, 5]"), (["2", "2"], "two different")):
+        code = main(["montecarlo", "--model", f"{path}:model", "--n", "16", "--controllers", "aftc",
+                     "--map-axes", *bad, "--out", str(out), "--no-progress"])
+        err = capsys.readouterr().err
+        assert code == 2 and "--map-axes" in err and words in err, err
+        assert not (out / "montecarlo.json").exists()

@@ -75,11 +75,15 @@ def cmd_montecarlo(args) -> int:
                   disturbance_scales=tuple(args.disturbance_scale), param_spread=args.param_spread or {},
                   t_final=t_final, dt=args.dt, precision=args.precision, chunk=args.chunk)
     study.check()
+    from ..montecarlo._report import check_map_axes
+
+    map_axes = check_map_axes(args.map_axes, cl.nx, name="--map-axes")
     check_writable_dir(args.out / "montecarlo.json", what="--out")
     t0 = time.perf_counter()
     data, x0_all, spread, info = run_study(study, threads=args.threads, scheduler=args.scheduler,
                                            progress=not args.no_progress)
-    doc = write_results(study, data, x0_all, spread, info, args.out, figures=not args.no_figures)
+    doc = write_results(study, data, x0_all, spread, info, args.out, figures=not args.no_figures,
+                        map_axes=map_axes)
     total = time.perf_counter() - t0
     if not args.quiet:
         print(format_statistics(doc))
@@ -141,6 +145,10 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, default="out/montecarlo", metavar="DIR",
                    help="output folder, created if missing (default: %(default)s)")
     p.add_argument("--no-figures", action="store_true", help="write the JSON and the npz only")
+    p.add_argument("--map-axes", type=int, nargs=2, default=None, metavar=("I", "J"),
+                   help="the settle map's horizontal and vertical axes: initial states I and J, counted from 0 over "
+                        "x1 then x2 (n = 3: 0-2 are x1_0..x1_2, 3-5 x2_0..x2_2) (default: x1 and x2 of the first "
+                        "axis, 0 n)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", action="store_true", help="no table on the terminal")
     p.set_defaults(func=cmd_montecarlo)

@@ -116,12 +116,25 @@ def sampling_table(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _noise_text(noise) -> str:
+    """The noise of a study in few words: one value, one per block (x1, x2) or every value."""
+    v = list(noise)
+    n = len(v) // 2
+    if len(set(v)) == 1:
+        return f"{v[0]:g} on every state"
+    if n > 1 and len(set(v[:n])) == 1 and len(set(v[n:])) == 1:
+        return f"{v[0]:g} on every x1, {v[n]:g} on every x2"
+    return "(" + ", ".join(f"{x:g}" for x in v) + ")"
+
+
 def _sampling_figure(data: dict) -> bytes:
     import io
 
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 7.5))
+    from aftc_sym._figures import fit_title
+
+    fig = Figure(figsize=(10, 7.5), layout="constrained")
     axes = fig.subplots(2, 2)
     for label in ("no noise", "noise", "noise, delay"):
         rs = [r for r in data["rows"] if r["variant"] == label and r["finite"]]
@@ -130,19 +143,23 @@ def _sampling_figure(data: dict) -> bytes:
         axes[0, 1].semilogx(ts, [r["settle_time"] if np.isfinite(r["settle_time"]) else np.nan for r in rs], "o-",
                             label=label)
         axes[1, 0].loglog(ts, [r["chatter"] for r in rs], "o-", label=label)
-        axes[1, 1].semilogx(ts, [r["b_hat_final"][0] for r in rs], "o-", label=f"b0_hat, {label}")
+        axes[1, 1].semilogx(ts, [r["b_hat_final"][0] for r in rs], "o-", label=label)
     axes[0, 0].axhline(1e-3, color="k", lw=0.6, ls=":")
     axes[0, 0].set_ylabel("max ||x|| over the last 1 s")
     axes[0, 1].set_ylabel(f"settle time (||x|| < 1e-3 to {data['t_final']:g} s), s")
     axes[1, 0].set_ylabel("chattering: sum |u_k - u_(k-1)| / T")
     axes[1, 1].set_ylabel(f"b0_hat at {data['t_final']:g} s")
+    if not any(r["finite"] and np.isfinite(r["settle_time"]) for r in data["rows"]):
+        axes[0, 1].text(0.5, 0.5, f"no run settled within {data['t_final']:g} s", transform=axes[0, 1].transAxes,
+                        ha="center", va="center", color="dimgray")
     for ax in axes.ravel():
         ax.set_xlabel("sample period Ts (s)")
         ax.grid(True, which="both", lw=0.3)
-        ax.legend(fontsize=8)
-    noise = ", ".join(f"{v:g}" for v in data["noise"])
-    fig.suptitle(f"{data['model']}: the controller as firmware runs it (measurement noise std ({noise}))")
-    fig.tight_layout()
+    # one key for the four panels, below them: inside, it would cover the data
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=8)
+    fig.suptitle(fit_title(f"{data['model']}: the controller as firmware runs it (measurement noise std "
+                           f"{_noise_text(data['noise'])})", 10))
     buf = io.BytesIO()
     fig.savefig(buf, dpi=110, format="png")
     return buf.getvalue()
@@ -237,12 +254,14 @@ def _drift_figure(data: dict) -> bytes:
 
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 6.5))
+    from aftc_sym._figures import fit_title
+
+    fig = Figure(figsize=(10, 6.5), layout="constrained")
     a, b = fig.subplots(2, 1, sharex=True)
     for r in data["results"]:
         t = np.asarray(r["t"]) / 3600.0
         bh = np.asarray(r["b_hat"])
-        a.plot(t, bh[:, 0], lw=1.2, label=f"b0_hat, {r['variant']}")
+        a.plot(t, bh[:, 0], lw=1.2, label=r["variant"])
         ph = [np.nan if v is None else v for v in r["x_norm_max_per_hour"]]
         b.semilogy(np.arange(len(ph)) + 1, ph, "o-", ms=3, label=r["variant"])
     a.set_yscale("log")
@@ -251,10 +270,11 @@ def _drift_figure(data: dict) -> bytes:
     b.set_xlabel("time (h)")
     for ax in (a, b):
         ax.grid(True, which="both", lw=0.3)
-        ax.legend(fontsize=8)
-    noise = ", ".join(f"{v:g}" for v in data["noise"])
-    fig.suptitle(f"{data['model']}: {data['hours']:g} h at Ts = {data['ts']:g} s with measurement noise std ({noise})")
-    fig.tight_layout()
+    # one key for both panels, below them: inside, it would cover the data
+    handles, labels = a.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8, title="adaptation", title_fontsize=8)
+    fig.suptitle(fit_title(f"{data['model']}: {data['hours']:g} h at Ts = {data['ts']:g} s with measurement noise "
+                           f"std {_noise_text(data['noise'])}", 10))
     buf = io.BytesIO()
     fig.savefig(buf, dpi=110, format="png")
     return buf.getvalue()

@@ -10,11 +10,12 @@ import numpy as np
 
 from aftc_sym._compare import _COLORS    # one colour per controller in every figure
 from aftc_sym._files import atomic_write
+from aftc_sym._errors import ParameterError
 from aftc_sym._metrics import SINGULAR_U
 
 from ._study import Study
 
-__all__ = ["statistics", "write_results", "FILES"]
+__all__ = ["statistics", "write_results", "check_map_axes", "FILES"]
 
 FILES = ("montecarlo.json", "trajectories.npz", "settle_map.png", "histograms.png", "success_vs_scale.png")
 
@@ -72,9 +73,32 @@ def statistics(study: Study, data: dict) -> dict:
     return out
 
 
+def check_map_axes(map_axes, nx: int, *, name: str = "map_axes") -> tuple:
+    """``(I, J)``: the state indices of the settle map's horizontal and vertical axes (default x1 and x2 of the
+    first axis, ``(0, n)``), each in ``[0, nx)`` and different."""
+    if map_axes is None:
+        return 0, nx // 2
+    try:
+        i, j = (int(v) for v in map_axes)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be two state indices, got {map_axes!r}") from None
+    for v in (i, j):
+        if not 0 <= v < nx:
+            raise ParameterError(f"{name}: a state index must be in [0, {nx - 1}] (the plant has {nx} states), "
+                                 f"got {v}")
+    if i == j:
+        raise ParameterError(f"{name} must be two different states, got {i} {j}")
+    return i, j
+
+
 def write_results(study: Study, data: dict, x0: np.ndarray, spread: dict, info: dict, out_dir, *,
-                  figures: bool = True) -> dict:
-    """Write :data:`FILES` into ``out_dir``; returns the content of ``montecarlo.json``."""
+                  figures: bool = True, map_axes=None) -> dict:
+    """Write :data:`FILES` into ``out_dir``; returns the content of ``montecarlo.json``.
+
+    ``map_axes`` ``(I, J)``: the initial states ``x0[I]``, ``x0[J]`` the settle map is drawn over
+    (:func:`check_map_axes`).
+    """
+    map_axes = check_map_axes(map_axes, x0.shape[1])
     out_dir = Path(out_dir)
     stats = statistics(study, data)
     doc = {"settings": study.settings(), "results": stats, "run": info}
@@ -86,7 +110,7 @@ def write_results(study: Study, data: dict, x0: np.ndarray, spread: dict, info: 
     np.savez_compressed(buf, **arrays)
     atomic_write(out_dir / "trajectories.npz", buf.getvalue())
     if figures:
-        _figures(study, data, x0, stats, out_dir)
+        _figures(study, data, x0, stats, out_dir, map_axes)
     return doc
 
 
@@ -108,24 +132,33 @@ def format_statistics(doc: dict) -> str:
     return "\n".join(lines)
 
 
-def _figures(study: Study, data: dict, x0: np.ndarray, stats: dict, out_dir: Path) -> None:
+def _model_label(spec) -> str:
+    # a model file by its name, not its absolute path (which would not fit a title)
+    path, sep, fn = spec.model.rpartition(":")
+    return f"{Path(path).name}:{fn}" if sep and path.endswith(".py") else spec.model
+
+
+def _figures(study: Study, data: dict, x0: np.ndarray, stats: dict, out_dir: Path, map_axes=(0, 1)) -> None:
     from matplotlib.figure import Figure
 
-    from aftc_sym._figures import _save
+    from aftc_sym._figures import _save, fit_title
+    from aftc_sym._layout import axis_names
 
     ok, _, singular = success(study, data)
     C = len(study.controllers)
     j0 = study.disturbance_scales.index(1.0) if 1.0 in study.disturbance_scales else 0
     scale0 = study.disturbance_scales[j0]
     n = x0.shape[1] // 2
-    a, b = 0, n                     # x1 and x2 of the first axis
+    a, b = map_axes
+    names = (*axis_names("x1", n), *axis_names("x2", n))
     m = min(study.n, 20000)        # a map of more points is a solid colour
-    title = f"{study.spec.model}: {study.n} trajectories, t_final = {study.t_final:g} s, dt = {study.dt:g} s"
+    title = f"{_model_label(study.spec)}: {study.n} trajectories, t_final = {study.t_final:g} s, dt = {study.dt:g} s"
 
     # settle-time map over the box, one panel per controller
     cols = min(C, 4)
     rows = -(-C // cols)
-    fig = Figure(figsize=(3.4 * cols + 1.2, 3.2 * rows + 0.8), layout="constrained")
+    width = 3.4 * cols + 1.2
+    fig = Figure(figsize=(width, 3.2 * rows + 0.8), layout="constrained")
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False, sharex=True, sharey=True)).ravel()
     st_all = data["settle_time"][:, j0, :m]
     vmax = np.nanmax(np.where(ok[:, j0, :m], st_all, np.nan)) if ok[:, j0, :m].any() else study.t_final
@@ -142,19 +175,20 @@ def _figures(study: Study, data: dict, x0: np.ndarray, stats: dict, out_dir: Pat
                      f"not settled, {int(singular[i, j0].sum())} singular", fontsize=8)
         ax.tick_params(labelsize=7)
         if i % cols == 0:
-            ax.set_ylabel("x2(0)" if n == 1 else "x2_0(0)", fontsize=8)
+            ax.set_ylabel(f"{names[b]}(0)", fontsize=8)
         if i >= C - cols:
-            ax.set_xlabel("x1(0)" if n == 1 else "x1_0(0)", fontsize=8)
+            ax.set_xlabel(f"{names[a]}(0)", fontsize=8)
     for ax in axes[C:]:
         ax.set_visible(False)
     if sc is not None:
         fig.colorbar(sc, ax=list(axes[:C]), shrink=0.8, label="settle time (s)")
-    fig.suptitle(f"{title}, disturbance scale {scale0:g}: settle time by initial state "
-                 "(grey x: not settled, red +: singular control)", fontsize=9)
+    other = "" if x0.shape[1] == 2 else " (the other states drawn too, not shown)"
+    fig.suptitle(fit_title(f"{title}, disturbance scale {scale0:g}: settle time by initial state{other} "
+                           "(grey x: not settled, red +: singular control)", width, fontsize=9), fontsize=9)
     _save(fig, out_dir / "settle_map.png")
 
     # histograms of settle time and control energy
-    fig = Figure(figsize=(10, 4.2))
+    fig = Figure(figsize=(11, 4.2), layout="constrained")
     ax1, ax2 = fig.subplots(1, 2)
     bins_t = np.linspace(0, study.t_final, 51)
     fin = data["finite"][:, j0]
@@ -170,15 +204,14 @@ def _figures(study: Study, data: dict, x0: np.ndarray, stats: dict, out_dir: Pat
     ax1.set_ylabel("trajectories")
     ax2.set_xscale("log")
     ax2.set_xlabel("control energy  int u^2 dt")
-    ax1.legend(fontsize=8)
+    ax2.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)   # beside the data
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{title}, disturbance scale {scale0:g}", fontsize=10)
-    fig.tight_layout()
+    fig.suptitle(fit_title(f"{title}, disturbance scale {scale0:g}", 11, fontsize=10), fontsize=10)
     _save(fig, out_dir / "histograms.png")
 
     # success rate against the disturbance scale
-    fig = Figure(figsize=(7, 4.5))
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
     ax = fig.subplots(1, 1)
     xs = np.array(study.disturbance_scales)
     order = np.argsort(xs)
@@ -196,7 +229,6 @@ def _figures(study: Study, data: dict, x0: np.ndarray, stats: dict, out_dir: Pat
     ax.set_ylabel("success rate (%)  (dashed: settled 1 s before the end)")
     ax.set_ylim(-3, 103)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)    # beside the data
+    ax.set_title(fit_title(title, 6.5, fontsize=9), fontsize=9)
     _save(fig, out_dir / "success_vs_scale.png")
