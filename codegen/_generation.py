@@ -20,7 +20,8 @@ returns, plus ``MANIFEST.json``:
 
 Every file starts with a comment naming the generator (aftc and CasADi
 versions) and the model hash: SHA-256 of the symbolic Functions of the model
-(``serialize()`` text), its layout and defaults, and the generation options.
+(``serialize()`` text), its layout and defaults (with its spec; a model file
+by its name and text, not its folder), and the generation options.
 Generation is deterministic, so ``check_generated`` can regenerate into a
 temporary folder and demand identical bytes. The manifest records the model's
 :class:`~aftc_sym.ModelSpec`, so a folder can be regenerated or checked from
@@ -170,8 +171,18 @@ def _symbolic_functions(cl: ClosedLoop) -> list:
     return [cl.rk4_step_function(), cl.output_function(), cl.controller_step_function(), cl.plant_step_function()]
 
 
+def _hashed_spec(spec):
+    """The spec as hashed: a model file by its name and text, not by the folder it happens to be in, so that
+    the same file checked out elsewhere (another machine, another working copy) is the same model."""
+    if not spec or spec.get("file_sha256") is None:
+        return spec
+    path, _, fn = spec["model"].rpartition(":")
+    return {**spec, "model": f"{Path(path).name}:{fn}"}
+
+
 def _hash(cl: ClosedLoop, model: dict, options: dict) -> str:
     h = hashlib.sha256()
+    model = {**model, "spec": _hashed_spec(model.get("spec"))}
     h.update(json.dumps({"model": model, "options": options}, sort_keys=True).encode())
     for f in _symbolic_functions(cl):
         h.update(b"\0" + f.name().encode() + b"\0" + f.serialize().encode())

@@ -312,3 +312,15 @@ def test_montecarlo_map_axes_are_checked_before_any_run(generated, tmp_path, cap
         err = capsys.readouterr().err
         assert code == 2 and "--map-axes" in err and words in err, err
         assert not (out / "montecarlo.json").exists()
+
+
+def test_the_same_file_elsewhere_is_the_same_model(model_dir, tmp_path):
+    from codegen import model_hash
+
+    other = tmp_path / "checkout-2"
+    other.mkdir()
+    shutil.copy(model_dir / "triple.py", other / "triple.py")
+    h = model_hash(ModelSpec(f"{model_dir / 'triple.py'}:model").build())
+    assert model_hash(ModelSpec(f"{other / 'triple.py'}:model").build()) == h
+    (other / "triple.py").write_text(TRIPLE.replace("0.05", "0.06"))
+    assert model_hash(ModelSpec(f"{other / 'triple.py'}:model").build()) != h
