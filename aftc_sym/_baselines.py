@@ -337,8 +337,9 @@ class FixedBoundAFTC(AFTCLaw):
         nb = len(REGRESSORS[self.regressors][0])
         if self.bounds is None:
             raise ParameterError(f"aftc_fixed needs bounds (one per regressor {REGRESSORS[self.regressors][0]}, "
-                                 f"each >= 0): the plant declares no d_bound of {nb} values; give them as "
-                                 f"--gain aftc_fixed.bounds={','.join(['B'] * nb)} (bounds=... in Python)")
+                                 f"each >= 0): the plant declares no d_bound of {nb} values; give them with "
+                                 f"--gain bounds={','.join(['B'] * nb)} (aftc compare: --gain "
+                                 f"aftc_fixed.bounds={','.join(['B'] * nb)}; Python: bounds=...)")
         b = as_vector("bounds", self.bounds, nb)
         check_nonnegative("bounds", b)
         object.__setattr__(self, "bounds", b)
