@@ -243,12 +243,16 @@ class ModelSpec:
             text = _read_file(path)
         if not isinstance(text, str):
             raise ModelTypeError(f"file_text must be a string, got {type(text).__name__}")
-        actual = file_digest(text)
-        if digest is not None and digest != actual:
-            raise ModelError(f"model {self.model}: the recorded text does not match its SHA-256 (recorded "
-                             f"{str(digest)[:16]}..., the text gives {actual[:16]}...); refusing to build it")
         object.__setattr__(self, "file_text", text)
-        object.__setattr__(self, "file_sha256", actual)
+        object.__setattr__(self, "file_sha256", file_digest(text) if digest is None else digest)
+        self._check_text()
+
+    def _check_text(self) -> None:
+        actual = file_digest(self.file_text)
+        if actual != self.file_sha256:
+            raise ModelError(f"model {self.model}: the recorded text does not match its SHA-256 (recorded "
+                             f"{str(self.file_sha256)[:16]}..., the text gives {actual[:16]}...); refusing to "
+                             "build it")
 
     def build(self) -> ClosedLoop:
         """The closed loop this spec describes."""
@@ -256,11 +260,8 @@ class ModelSpec:
         if kind == "builtin":
             cl = _call(MODELS[rest[0]].builder, rest[0])
         else:
-            if self.file_text is not None and file_digest(self.file_text) != self.file_sha256:
-                # checked here too: an unpickled spec (a Dask worker's) skips __post_init__
-                raise ModelError(f"model {self.model}: the recorded text does not match its SHA-256 (recorded "
-                                 f"{str(self.file_sha256)[:16]}..., the text gives "
-                                 f"{file_digest(self.file_text)[:16]}...); refusing to build it")
+            if self.file_text is not None:
+                self._check_text()      # here too: an unpickled spec (a Dask worker's) skips __post_init__
             builder, where = _load_file(*rest, text=self.file_text)
             cl = _call(builder, where)
         if self.controller is not None:

@@ -158,8 +158,9 @@ def test_compare_leaves_out_aftc_fixed_without_d_bound_and_takes_its_bounds_from
     assert "aftc_fixed left out" in err and "--gain aftc_fixed.bounds=B,B" in err
     data = json.loads((out / "comparison.json").read_text())
     assert "aftc_fixed" not in data["controllers"] and "aftc" in data["controllers"]
+    assert any("aftc_fixed left out" in note for note in data["settings"]["notes"])
 
-    assert main(common + ["--gain", "aftc_fixed.bounds=0.1,0.2"]) == 0
+    assert main(common + ["--controllers", "aftc_fixed", "--gain", "aftc_fixed.bounds=0.1,0.2"]) == 0
     data = json.loads((out / "comparison.json").read_text())
     assert data["controllers"]["aftc_fixed"]["options"]["bounds"] == [0.1, 0.2]
     # named explicitly without bounds: one error saying how to give them
@@ -324,3 +325,16 @@ def test_the_same_file_elsewhere_is_the_same_model(model_dir, tmp_path):
     assert model_hash(ModelSpec(f"{other / 'triple.py'}:model").build()) == h
     (other / "triple.py").write_text(TRIPLE.replace("0.05", "0.06"))
     assert model_hash(ModelSpec(f"{other / 'triple.py'}:model").build()) != h
+
+
+def test_montecarlo_takes_aftc_fixed_bounds_from_gain(generated, tmp_path, capsys):
+    path, _ = generated
+    out = tmp_path / "mc"
+    common = ["montecarlo", "--model", f"{path}:model", "--n", "16", "--chunk", "16", "--t-final", "0.1",
+              "--controllers", "aftc_fixed", "--out", str(out), "--no-progress", "--no-figures", "--quiet"]
+    assert main(common) == 2
+    assert "--gain bounds=B,B" in capsys.readouterr().err and not (out / "montecarlo.json").exists()
+    assert main(common + ["--gain", "aftc_fixed.bounds=0.1,0.2"]) == 0
+    doc = json.loads((out / "montecarlo.json").read_text())
+    assert doc["settings"]["gains"] == {"aftc_fixed": {"bounds": [0.1, 0.2]}}
+    assert doc["results"]["aftc_fixed"]["1"]["n"] == 16

@@ -58,12 +58,14 @@ def cmd_compare(args) -> int:
     base = spec_from_args(args).build()
     gains = split_gains(items, names, base)
     if args.controllers is None:
+        # compare() picks the default set itself (and records and, unless quiet, prints its notes)
         names, notes = default_controllers(base.controller, base.plant, gains)
-        for note in notes:
-            print(f"note: {note}", file=sys.stderr)
+        if args.quiet:
+            for note in notes:
+                print(f"note: {note}", file=sys.stderr)
         gains = {k: v for k, v in gains.items() if k in names}
     t_final = base.plant.horizon if args.t_final is None else args.t_final
-    data = compare(base, controllers=names, gains=gains, x0=x0_from_args(args, base), t_final=t_final, dt=args.dt,
+    data = compare(base, controllers=None if args.controllers is None else names, gains=gains, x0=x0_from_args(args, base), t_final=t_final, dt=args.dt,
                    method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)
     if not args.quiet:
         from aftc_sym._compare import format_comparison

@@ -9,6 +9,7 @@ from pathlib import Path
 from aftc_sym import CONTROLLERS, ParameterError
 
 from ._argtypes import finite_float, nonnegative_float, path_with, positive_float, positive_int
+from ._compare import split_gains
 from ._options import add_model_options, spec_from_args
 
 __all__ = ["register", "cmd_montecarlo", "parse_spread"]
@@ -44,22 +45,24 @@ def cmd_montecarlo(args) -> int:
     names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
     if args.controller is not None:
         raise ParameterError("--controller picks one controller; aftc montecarlo runs several: use --controllers")
-    if args.gain:
-        raise ParameterError("--gain: aftc montecarlo runs every controller with its defaults and the model's "
-                             "options; study one controller's gains with aftc batch --controller NAME --gain ...")
     if (args.n is None) == (args.x0 is None):
         raise ParameterError("give one of --n (initial states drawn from --box) or --x0 FILE")
+    for n_ in names:
+        if n_ not in CONTROLLERS:
+            raise ParameterError(f"--controllers: unknown controller {n_!r}; known: {', '.join(CONTROLLERS)}")
+    items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
     spec = spec_from_args(args)
     cl = spec.build()
+    gains = split_gains(items, names, cl)
     if args.controllers is None:
         import sys
 
         from aftc_sym._baselines import default_controllers
 
-        names, notes = default_controllers(cl.controller, cl.plant)
+        names, notes = default_controllers(cl.controller, cl.plant, gains)
         for note in notes:
-            print(f"note: {note.split('; to include')[0]} (aftc montecarlo runs every controller with its "
-                  "defaults: study it with aftc batch --controller aftc_fixed --gain bounds=...)", file=sys.stderr)
+            print(f"note: {note}", file=sys.stderr)
+        gains = {k: v for k, v in gains.items() if k in names}
     x0 = None
     box = None
     if args.x0 is not None:
@@ -73,7 +76,7 @@ def cmd_montecarlo(args) -> int:
     t_final = cl.plant.horizon if args.t_final is None else args.t_final
     study = Study(spec, tuple(names), n, box=box, x0=x0, seed=args.seed,
                   disturbance_scales=tuple(args.disturbance_scale), param_spread=args.param_spread or {},
-                  t_final=t_final, dt=args.dt, precision=args.precision, chunk=args.chunk)
+                  t_final=t_final, dt=args.dt, precision=args.precision, chunk=args.chunk, gains=gains)
     study.check()
     from ..montecarlo._report import check_map_axes
 
@@ -112,7 +115,9 @@ def register(sub) -> None:
                     "parameters, metrics and final state) and three figures. Success: a finite trajectory whose "
                     "||x|| stays below 1e-3 from some time to the end.",
     )
-    add_model_options(p, gain_help="not used by montecarlo: every controller runs with its defaults")
+    add_model_options(p, gain_help="an option of the controllers, repeatable: CONTROLLER.NAME=V[,V...] for one "
+                                   "(--gain aftc_fixed.bounds=0.1,0.2, --gain smc.c=3), NAME=V for every controller "
+                                   "that has it (default: each controller's)")
     p.add_argument("--controllers", default=None, metavar="NAME,...",
                    help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLERS)}; aftc_fixed "
                         "only where the plant declares d_bound)")

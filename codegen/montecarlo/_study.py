@@ -65,6 +65,9 @@ class Study:
     precision : {"double", "single"}
     chunk : int
         Trajectories per chunk (a multiple of 16, the kernel's block).
+    gains : dict
+        ``{controller: {option: value}}`` on top of each controller's defaults
+        (``{"aftc_fixed": {"bounds": (0.1, 0.2)}}``, needed on a plant without ``d_bound``).
     """
 
     spec: ModelSpec
@@ -79,6 +82,7 @@ class Study:
     dt: float = 1e-3
     precision: str = "double"
     chunk: int = 4096
+    gains: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not isinstance(self.spec, ModelSpec):
@@ -92,6 +96,11 @@ class Study:
         if len(set(ctrls)) != len(ctrls):
             raise ParameterError(f"controllers must not repeat a name, got {list(ctrls)}")
         object.__setattr__(self, "controllers", ctrls)
+        gains = {k: dict(v) for k, v in dict(self.gains or {}).items() if v}
+        for c in gains:
+            if c not in ctrls:
+                raise ParameterError(f"gains for {c!r}, which is not among the controllers {list(ctrls)}")
+        object.__setattr__(self, "gains", gains)
         if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
             raise ParameterError(f"n must be an integer >= 1, got {self.n!r}")
         object.__setattr__(self, "n", int(self.n))
@@ -140,7 +149,7 @@ class Study:
             if len(box) != m:
                 raise ParameterError(f"box must have {m} (lo, hi) pairs, one per state, got {len(box)}")
         for c in self.controllers:
-            cl.with_controller(c)
+            cl.with_controller(c, options=self.gains.get(c))
         return cl
 
     def state_box(self, cl) -> tuple:
@@ -186,7 +195,7 @@ class Study:
                 "x0_from_file": self.x0 is not None, "seed": self.seed,
                 "disturbance_scales": list(self.disturbance_scales), "param_spread": dict(self.param_spread),
                 "t_final": self.t_final, "dt": self.dt, "precision": self.precision, "chunk": self.chunk,
-                "singular_u": SINGULAR_U}
+                "singular_u": SINGULAR_U, **({"gains": self.gains} if self.gains else {})}
 
 
 @dataclass(frozen=True)
@@ -213,11 +222,13 @@ def _kernel(study: Study, controller: str):
 
     import json
 
-    key = (json.dumps(study.spec.to_json(), sort_keys=True), controller, tuple(sorted(study.param_spread)),
-           study.precision)
+    gains = study.gains.get(controller)
+    key = (json.dumps(study.spec.to_json(), sort_keys=True), controller, json.dumps(gains, sort_keys=True,
+                                                                                   default=str),
+           tuple(sorted(study.param_spread)), study.precision)
     if key not in _KERNELS:
         base = study.spec.build()
-        cl = base.with_controller(controller).with_disturbance_scale()
+        cl = base.with_controller(controller, options=gains).with_disturbance_scale()
         varying = tuple(sorted(study.param_spread)) + ("d_scale",)
         _KERNELS[key] = (cl, SimdBatch(cl, varying=varying, tie=False, precision=study.precision, metrics=True))
     return _KERNELS[key]
