@@ -523,6 +523,13 @@ def needs_bounds(name: str, base: Controller, plant) -> bool:
 
     Such a controller can only be built with ``bounds`` given; the default
     controller sets of ``compare`` and ``montecarlo`` skip it with a note.
+
+    Examples
+    --------
+    >>> from aftc_sym import load_model
+    >>> cl = load_model("hps")                  # declares d_bound = (0.1, 0.2)
+    >>> needs_bounds("aftc_fixed", cl.controller, cl.plant), needs_bounds("smc", cl.controller, cl.plant)
+    (False, False)
     """
     if name != "aftc_fixed":
         return False
@@ -535,6 +542,14 @@ def default_controllers(base: Controller, plant, gains=None) -> tuple:
     ``aftc_fixed`` needs bounds: on a plant without ``d_bound`` it is left out
     (with a note saying how to include it) unless ``gains["aftc_fixed"]`` gives
     ``bounds``.
+
+    Examples
+    --------
+    >>> from aftc_sym import load_model
+    >>> cl = load_model("hps")
+    >>> names, notes = default_controllers(cl.controller, cl.plant)
+    >>> names == list(CONTROLLERS), notes
+    (True, [])
     """
     names, notes = [], []
     for name in CONTROLLERS:
@@ -548,7 +563,15 @@ def default_controllers(base: Controller, plant, gains=None) -> tuple:
 
 
 def controller_option_names(name: str, base: Controller, plant) -> tuple:
-    """The options controller ``name`` takes, as built for ``plant`` (without building one that cannot be)."""
+    """The options controller ``name`` takes, as built for ``plant`` (without building one that cannot be).
+
+    Examples
+    --------
+    >>> from aftc_sym import load_model
+    >>> cl = load_model("hps")
+    >>> "bounds" in controller_option_names("aftc_fixed", cl.controller, cl.plant)
+    True
+    """
     if needs_bounds(name, base, plant):
         return FixedBoundAFTC.option_names
     return make_controller(name, base, plant).option_names

@@ -368,12 +368,25 @@ AXIS_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "
 
 
 def axis_color(i: int) -> str:
-    """The colour of axis ``i`` (x1_i, x2_i, u_i, s_i) in every figure."""
+    """The colour of axis ``i`` (x1_i, x2_i, u_i, s_i) in every figure.
+
+    Examples
+    --------
+    >>> axis_color(0), axis_color(2)
+    ('tab:blue', 'tab:green')
+    """
     return AXIS_COLORS[i % len(AXIS_COLORS)]
 
 
 def fit_title(text: str, width_in: float, *, fontsize: float = 12.0) -> str:
-    """``text`` wrapped to lines that fit a figure ``width_in`` inches wide at ``fontsize`` points."""
+    """``text`` wrapped to lines that fit a figure ``width_in`` inches wide at ``fontsize`` points.
+
+    Examples
+    --------
+    >>> lines = fit_title("word " * 40, 4.0).splitlines()
+    >>> len(lines) > 1, max(len(ln) for ln in lines) <= 4.0 * 72 / (0.55 * 12)
+    (True, True)
+    """
     import textwrap
 
     # an average character of DejaVu Sans is about 0.55 em wide

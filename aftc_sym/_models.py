@@ -111,7 +111,13 @@ _FILE_CACHE: dict = {}
 
 
 def file_digest(text: str) -> str:
-    """SHA-256 (hex) of a model file's text, as a :class:`ModelSpec` records it."""
+    """SHA-256 (hex) of a model file's text, as a :class:`ModelSpec` records it.
+
+    Examples
+    --------
+    >>> file_digest("")[:16]
+    'e3b0c44298fc1c14'
+    """
     return hashlib.sha256(text.encode()).hexdigest()
 
 

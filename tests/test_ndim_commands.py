@@ -197,12 +197,16 @@ def test_model_file_mistakes_get_one_line(model_dir, tmp_path, capsys, f, words)
     assert all(w in err for w in words), err
 
 
-def test_simulate_follows_the_plants_horizon(generated, tmp_path):
+def test_simulate_and_compare_follow_the_plants_horizon(generated, tmp_path):
     path, _ = generated
     out = tmp_path / "o.npz"
     assert main(["simulate", "--model", f"{path}:model", "--dt", "1e-3", "--out", str(out)]) == 0
     t = np.load(out)["t"]
     assert t[-1] == pytest.approx(2.0)       # the model file's horizon, not 10 s
+    cmp = tmp_path / "c"
+    assert main(["compare", "--model", f"{path}:model", "--controllers", "aftc", "--dt", "1e-3", "--out", str(cmp),
+                 "--quiet"]) == 0
+    assert json.loads((cmp / "comparison.json").read_text())["settings"]["t_final"] == 2.0
 
 
 # -- model files that travel -------------------------------------------------------------------

@@ -47,6 +47,12 @@ def replay_columns(cl) -> tuple:
     """``(n1, n2, nr)``: the sizes of x1, x2 and the reference input of the model's controller step.
 
     A replay row is ``t`` and these, ``1 + n1 + n2 + nr`` numbers (``1 + 2n`` for regulation).
+
+    Examples
+    --------
+    >>> from aftc_sym import load_model
+    >>> replay_columns(load_model("arm2"))
+    (2, 2, 0)
     """
     f = cl.controller_step_function()
     nr = f.size1_in("r") if "r" in f.name_in() else 0
@@ -55,7 +61,14 @@ def replay_columns(cl) -> tuple:
 
 def edge_samples(cl, samples=EDGE_SAMPLES) -> list:
     """The rows of ``samples`` (``t, a, b`` each) in the model's replay layout: ``t``, ``a`` on every x1
-    entry, ``b`` on every x2 entry, and the reference (if the step takes one) at 0."""
+    entry, ``b`` on every x2 entry, and the reference (if the step takes one) at 0.
+
+    Examples
+    --------
+    >>> from aftc_sym import load_model
+    >>> edge_samples(load_model("arm2"), ["0.001,nan,0"])
+    ['0.001,nan,nan,0,0']
+    """
     n1, n2, nr = replay_columns(cl)
     rows = []
     for line in samples:

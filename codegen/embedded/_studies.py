@@ -40,7 +40,16 @@ REALISTIC_NOISE = (1e-4, 1e-3)
 
 def study_noise(cl: ClosedLoop, noise=None) -> np.ndarray:
     """The measurement noise per plant state: ``noise`` (one number for every state, or one per state), or
-    by default :data:`REALISTIC_NOISE` per block (the x1 value on every x1 entry, the x2 value on every x2)."""
+    by default :data:`REALISTIC_NOISE` per block (the x1 value on every x1 entry, the x2 value on every x2).
+
+    Examples
+    --------
+    >>> from aftc_sym import load_model
+    >>> study_noise(load_model("arm2")).tolist()
+    [0.0001, 0.0001, 0.001, 0.001]
+    >>> study_noise(load_model("arm2"), 2e-3).tolist()
+    [0.002, 0.002, 0.002, 0.002]
+    """
     lay = cl.layout
     if noise is None:
         return np.concatenate([np.full(lay.size_of("x1"), REALISTIC_NOISE[0]),

@@ -75,7 +75,13 @@ def statistics(study: Study, data: dict) -> dict:
 
 def check_map_axes(map_axes, nx: int, *, name: str = "map_axes") -> tuple:
     """``(I, J)``: the state indices of the settle map's horizontal and vertical axes (default x1 and x2 of the
-    first axis, ``(0, n)``), each in ``[0, nx)`` and different."""
+    first axis, ``(0, n)``), each in ``[0, nx)`` and different.
+
+    Examples
+    --------
+    >>> check_map_axes(None, 6), check_map_axes((1, 4), 6)
+    ((0, 3), (1, 4))
+    """
     if map_axes is None:
         return 0, nx // 2
     try:
