@@ -170,7 +170,7 @@ def test_compare_leaves_out_aftc_fixed_without_d_bound_and_takes_its_bounds_from
 
 def test_default_controller_set_of_montecarlo_skips_aftc_fixed(generated):
     from aftc_sym import CONTROLLERS
-    from aftc_sym._baselines import default_controllers
+    from aftc_sym.controllers._baselines import default_controllers
 
     path, _ = generated
     cl = ModelSpec(f"{path}:model").build()
@@ -289,7 +289,7 @@ def test_trajectory_figure_gives_each_axis_one_colour_and_keeps_keys_off_the_dat
     from matplotlib.colors import to_hex
 
     from aftc_sym import simulate
-    from aftc_sym._figures import _trajectory_figure
+    from aftc_sym.studies._figures import _trajectory_figure
 
     path, _ = generated
     tr = simulate(ModelSpec(f"{path}:model").build(), t_final=0.1, dt=1e-3)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from aftc_sym import CONTROLLERS, METHODS, ParameterError
+from aftc_sym import CONTROLLERS, METHODS, ParameterError, replace_controller
 
 from ._argtypes import finite_float, positive_float
 from ._options import add_model_options, spec_from_args, x0_from_args
@@ -28,7 +28,7 @@ def split_gains(items, names, base) -> dict:
             targets = [ctrl]
         else:
             if probe is None:           # option names of every controller, built once
-                from aftc_sym._baselines import controller_option_names
+                from aftc_sym.controllers._baselines import controller_option_names
 
                 probe = {n: set(controller_option_names(n, base.controller, base.plant)) for n in names}
             targets = [n for n in names if opt in probe[n]]
@@ -46,7 +46,7 @@ def cmd_compare(args) -> int:
     import sys
 
     from aftc_sym import compare
-    from aftc_sym._baselines import default_controllers
+    from aftc_sym.controllers._baselines import default_controllers
 
     names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
     for n in names:
@@ -68,7 +68,7 @@ def cmd_compare(args) -> int:
     data = compare(base, controllers=None if args.controllers is None else names, gains=gains, x0=x0_from_args(args, base), t_final=t_final, dt=args.dt,
                    method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)
     if not args.quiet:
-        from aftc_sym._compare import format_comparison
+        from aftc_sym.studies._compare import format_comparison
 
         print(format_comparison(data))
         print(f"\nwrote {args.out}/comparison.json, comparison.md, comparison_states.png, comparison_control.png "

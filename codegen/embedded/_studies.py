@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
-from aftc_sym._files import atomic_write
-from aftc_sym._simulate import time_grid
-from aftc_sym._validate import as_vector, check_nonnegative
+from aftc_sym.core._files import atomic_write
+from aftc_sym.core._validate import as_vector, check_nonnegative
+from aftc_sym.simulation._simulate import time_grid
 
 from ._sampled import SampledLoop
 
@@ -141,7 +141,7 @@ def _sampling_figure(data: dict) -> bytes:
 
     from matplotlib.figure import Figure
 
-    from aftc_sym._figures import fit_title
+    from aftc_sym.core._text import fit_title
 
     fig = Figure(figsize=(10, 7.5), layout="constrained")
     axes = fig.subplots(2, 2)
@@ -263,7 +263,7 @@ def _drift_figure(data: dict) -> bytes:
 
     from matplotlib.figure import Figure
 
-    from aftc_sym._figures import fit_title
+    from aftc_sym.core._text import fit_title
 
     fig = Figure(figsize=(10, 6.5), layout="constrained")
     a, b = fig.subplots(2, 1, sharex=True)

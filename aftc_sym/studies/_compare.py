@@ -25,13 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ._baselines import CONTROLLERS, default_controllers
-from ._closed_loop import ClosedLoop
-from ._errors import ModelTypeError, ParameterError
-from ._files import atomic_write, check_writable_dir
-from ._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, settle_time, trajectory_metrics
-from ._simulate import METHODS, simulate
-from ._validate import as_vector, check_finite_scalar
+from ..controllers._baselines import CONTROLLERS, default_controllers
+from ..loop._closed_loop import ClosedLoop
+from ..core._errors import ModelTypeError, ParameterError
+from ..core._files import atomic_write, check_writable_dir
+from ..simulation._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, settle_time, trajectory_metrics
+from ..models._models import replace_controller
+from ..simulation._simulate import METHODS, simulate
+from ..core._validate import as_vector, check_finite_scalar
 
 __all__ = ["compare", "format_comparison", "DECADES", "FILES"]
 
@@ -164,7 +165,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
     loops = {}
     for name in names:
         # the controller's own options go in as it is built (aftc_fixed needs its bounds to be built at all)
-        loops[name] = base.with_controller(name, options=gains.get(name))
+        loops[name] = replace_controller(base, name, options=gains.get(name))
     if out_dir is not None:
         out_dir = Path(out_dir)
         check_writable_dir(out_dir / FILES[0], what="--out")
@@ -206,7 +207,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
                   + _fmt_u(singularity[name]["u_at_t0"]) + f"  ({time.perf_counter() - t0:.1f} s)",
                   file=sys.stderr, flush=True)
 
-    from . import __version__
+    from ..core._version import __version__
 
     settings = {
         "model": base.spec.model if base.spec is not None else base.name,
@@ -289,7 +290,8 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    from ._figures import _save, fit_title
+    from ..core._text import fit_title
+    from ._figures import _save
 
     units = base.plant.units
     lab = base.plant.state_labels()

@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ._files import atomic_write
-from ._trajectory import Trajectory
+from ..core._files import atomic_write
+from ..core._text import fit_title
+from ..simulation._trajectory import Trajectory
 
 __all__ = [
     "fig1_open_loop_phase",
@@ -376,22 +377,6 @@ def axis_color(i: int) -> str:
     ('tab:blue', 'tab:green')
     """
     return AXIS_COLORS[i % len(AXIS_COLORS)]
-
-
-def fit_title(text: str, width_in: float, *, fontsize: float = 12.0) -> str:
-    """``text`` wrapped to lines that fit a figure ``width_in`` inches wide at ``fontsize`` points.
-
-    Examples
-    --------
-    >>> lines = fit_title("word " * 40, 4.0).splitlines()
-    >>> len(lines) > 1, max(len(ln) for ln in lines) <= 4.0 * 72 / (0.55 * 12)
-    (True, True)
-    """
-    import textwrap
-
-    # an average character of DejaVu Sans is about 0.55 em wide
-    chars = max(20, int(width_in * 72.0 / (0.55 * fontsize)))
-    return "\n".join(textwrap.fill(part, chars) for part in str(text).split("\n"))
 
 
 def _trajectory_figure(tr: Trajectory, *, title: str, units) -> Figure:
