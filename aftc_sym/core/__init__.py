@@ -1,1 +1,1 @@
-"""Layer 1, the foundation: errors, validation, files, the state layout, schemas, settle tolerance; imports no layer."""
+"""Layer 1, the foundation: errors, validation, files, the state layout, schemas, titles, settle tolerance."""

@@ -24,19 +24,45 @@ import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
 from aftc_sym.core._files import atomic_write
+from aftc_sym.core._validate import as_vector, check_nonnegative
 from aftc_sym.simulation._simulate import time_grid
 from aftc_sym.simulation._metrics import describe_settle_tol, settle_tol_json
 
 from .._batch_result import settle_options
 from ._sampled import SampledLoop
 
-__all__ = ["sampling_study", "drift_study", "DEFAULT_TS", "REALISTIC_NOISE"]
+__all__ = ["sampling_study", "drift_study", "study_noise", "DEFAULT_TS", "REALISTIC_NOISE"]
 
 #: Sample periods of the sampling study, s.
 DEFAULT_TS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2)
-#: Measurement noise of the studies on the paper's example (standard deviations of x1 in rad and
-#: x2 in rad/s): an encoder of about 1e-4 rad resolution and a rate differentiated from it.
+#: Measurement noise of the studies (standard deviations of each x1 and each x2; for the paper's example
+#: rad and rad/s): an encoder of about 1e-4 rad resolution and a rate differentiated from it.
 REALISTIC_NOISE = (1e-4, 1e-3)
+
+
+def study_noise(cl: ClosedLoop, noise=None) -> np.ndarray:
+    """The measurement noise per plant state: ``noise`` (one number for every state, or one per state), or
+    by default :data:`REALISTIC_NOISE` per block (the x1 value on every x1 entry, the x2 value on every x2).
+
+    Examples
+    --------
+    >>> from aftc_sym import load_model
+    >>> study_noise(load_model("arm2")).tolist()
+    [0.0001, 0.0001, 0.001, 0.001]
+    >>> study_noise(load_model("arm2"), 2e-3).tolist()
+    [0.002, 0.002, 0.002, 0.002]
+    """
+    lay = cl.layout
+    if noise is None:
+        return np.concatenate([np.full(lay.size_of("x1"), REALISTIC_NOISE[0]),
+                               np.full(lay.size_of("x2"), REALISTIC_NOISE[1])])
+    std = as_vector("noise", noise, cl.nx)
+    check_nonnegative("noise", std)
+    return std
+
+
+def _study_x0(cl: ClosedLoop, x0) -> np.ndarray:
+    return cl.initial_state(x0)[cl.layout.slice("x")][None, :]
 
 
 def _fmt(v, spec=".3g"):
@@ -44,14 +70,16 @@ def _fmt(v, spec=".3g"):
                                          format(v, spec))
 
 
-def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=REALISTIC_NOISE, t_final: float = 10.0,
+def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=None, t_final: float = 10.0,
                    x0=None, seed: int = 0, threads=None, verbose: bool = True, settle_tol=None,
                    dwell=None) -> dict:
     """Run the loop at every ``Ts`` without noise, with noise, and with noise and a one-sample delay.
 
-    Writes ``sampling.json``, ``sampling.md`` and ``sampling.png`` into ``out_dir``. ``settle_tol``
-    (one number on ``||x||``, two on ``||x1||`` and ``||x2||``; default the plant's, else 1e-3)
-    and ``dwell`` (default :func:`aftc_sym.default_dwell` of ``t_final``) define the settle time.
+    Writes ``sampling.json``, ``sampling.md`` and ``sampling.png`` into ``out_dir``. ``noise`` is one
+    standard deviation for every plant state or one per state (default :func:`study_noise`).
+    ``settle_tol`` (one number on ``||x||``, two on ``||x1||`` and ``||x2||``; default the plant's,
+    else 1e-3) and ``dwell`` (default :func:`aftc_sym.default_dwell` of ``t_final``) define the settle
+    time. Every argument is checked before the first run.
     """
     out = Path(out_dir)
     ts_values = [float(v) for v in ts_values]
@@ -59,10 +87,11 @@ def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=REALI
         raise ParameterError(f"ts values must be > 0, got {ts_values}")
     for ts in ts_values:          # every period must divide the horizon: checked before any run
         time_grid(t_final, ts, dt_name="ts")
-    x0 = np.asarray(cl.plant.x0 if x0 is None else x0, dtype=float)[None, :]
+    noise = study_noise(cl, noise).tolist()
+    x0 = _study_x0(cl, x0)
     loop = SampledLoop(cl)
     tol, dwell = settle_options(cl, settle_tol, dwell, t_final)
-    variants = [("no noise", None, False), ("noise", list(noise), False), ("noise, delay", list(noise), True)]
+    variants = [("no noise", None, False), ("noise", noise, False), ("noise, delay", noise, True)]
     rows = []
     t_wall = time.perf_counter()
     for ts in ts_values:
@@ -105,12 +134,25 @@ def sampling_table(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _noise_text(noise) -> str:
+    """The noise of a study in few words: one value, one per block (x1, x2) or every value."""
+    v = list(noise)
+    n = len(v) // 2
+    if len(set(v)) == 1:
+        return f"{v[0]:g} on every state"
+    if n > 1 and len(set(v[:n])) == 1 and len(set(v[n:])) == 1:
+        return f"{v[0]:g} on every x1, {v[n]:g} on every x2"
+    return "(" + ", ".join(f"{x:g}" for x in v) + ")"
+
+
 def _sampling_figure(data: dict) -> bytes:
     import io
 
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 7.5))
+    from aftc_sym.core._text import fit_title
+
+    fig = Figure(figsize=(10, 7.5), layout="constrained")
     axes = fig.subplots(2, 2)
     for label in ("no noise", "noise", "noise, delay"):
         rs = [r for r in data["rows"] if r["variant"] == label and r["finite"]]
@@ -119,29 +161,34 @@ def _sampling_figure(data: dict) -> bytes:
         axes[0, 1].semilogx(ts, [r["settle_time"] if np.isfinite(r["settle_time"]) else np.nan for r in rs], "o-",
                             label=label)
         axes[1, 0].loglog(ts, [r["chatter"] for r in rs], "o-", label=label)
-        axes[1, 1].semilogx(ts, [r["b_hat_final"][0] for r in rs], "o-", label=f"b0_hat, {label}")
+        axes[1, 1].semilogx(ts, [r["b_hat_final"][0] for r in rs], "o-", label=label)
     axes[0, 0].axhline(1e-3, color="k", lw=0.6, ls=":")
     axes[0, 0].set_ylabel("max ||x|| over the last 1 s")
     axes[0, 1].set_ylabel(f"settle time ({describe_settle_tol(data['settle_tol'])} to {data['t_final']:g} s), s")
     axes[1, 0].set_ylabel("chattering: sum |u_k - u_(k-1)| / T")
     axes[1, 1].set_ylabel(f"b0_hat at {data['t_final']:g} s")
+    if not any(r["finite"] and np.isfinite(r["settle_time"]) for r in data["rows"]):
+        axes[0, 1].text(0.5, 0.5, f"no run settled within {data['t_final']:g} s", transform=axes[0, 1].transAxes,
+                        ha="center", va="center", color="dimgray")
     for ax in axes.ravel():
         ax.set_xlabel("sample period Ts (s)")
         ax.grid(True, which="both", lw=0.3)
-        ax.legend(fontsize=8)
-    noise = ", ".join(f"{v:g}" for v in data["noise"])
-    fig.suptitle(f"{data['model']}: the controller as firmware runs it (measurement noise std ({noise}))")
-    fig.tight_layout()
+    # one key for the four panels, below them: inside, it would cover the data
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=8)
+    fig.suptitle(fit_title(f"{data['model']}: the controller as firmware runs it (measurement noise std "
+                           f"{_noise_text(data['noise'])})", 10))
     buf = io.BytesIO()
     fig.savefig(buf, dpi=110, format="png")
     return buf.getvalue()
 
 
-def drift_study(cl: ClosedLoop, out_dir, *, hours: float = 24.0, ts: float = 1e-3, noise=REALISTIC_NOISE,
+def drift_study(cl: ClosedLoop, out_dir, *, hours: float = 24.0, ts: float = 1e-3, noise=None,
                 dead_zone: float = 5e-3, leakage: float = 1e-2, record: float = 60.0, x0=None, seed: int = 0,
                 threads=None, verbose: bool = True) -> dict:
     """The estimates over ``hours`` of operation with noise: the law as given, with a dead zone, with
-    leakage, and with both. Writes ``drift.json``, ``drift.md`` and ``drift.png``."""
+    leakage, and with both. Writes ``drift.json``, ``drift.md`` and ``drift.png``. ``noise`` as in
+    :func:`sampling_study`; every argument is checked before the first run."""
     out = Path(out_dir)
     t_final = float(hours) * 3600.0
     if not t_final > 0:
@@ -149,17 +196,20 @@ def drift_study(cl: ClosedLoop, out_dir, *, hours: float = 24.0, ts: float = 1e-
     every = int(round(record / ts))
     if every < 1 or abs(every * ts - record) > 1e-9 * record:
         raise ParameterError(f"record must be a whole multiple of ts = {ts}, got {record}")
-    x0 = np.asarray(cl.plant.x0 if x0 is None else x0, dtype=float)[None, :]
+    noise = study_noise(cl, noise).tolist()
+    x0 = _study_x0(cl, x0)
     base = {k: None for k in ("dead_zone", "leakage")}
     variants = [("as given", base), (f"dead zone {dead_zone:g}", {**base, "dead_zone": dead_zone}),
                 (f"leakage {leakage:g}", {**base, "leakage": leakage}),
                 (f"dead zone {dead_zone:g} + leakage {leakage:g}", {"dead_zone": dead_zone, "leakage": leakage})]
+    # every variant built (and its loop compiled) before the first run: a bad option fails at once
+    loops = [(label, opts, variant, SampledLoop(variant))
+             for label, opts in variants for variant in [cl.with_options(**opts)]]
     results = []
     t_wall = time.perf_counter()
-    for label, opts in variants:
-        variant = cl.with_options(**opts)
+    for label, opts, variant, loop in loops:
         t0 = time.perf_counter()
-        res = SampledLoop(variant).run(x0, t_final=t_final, ts=ts, noise=list(noise), seed=seed,
+        res = loop.run(x0, t_final=t_final, ts=ts, noise=noise, seed=seed,
                                        record_every=every, threads=threads, progress=verbose)
         b = res.history["xc"][0][:, variant.controller.state_layout.slice("b_hat")]
         t_rec = res.history["t"]
@@ -222,12 +272,14 @@ def _drift_figure(data: dict) -> bytes:
 
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 6.5))
+    from aftc_sym.core._text import fit_title
+
+    fig = Figure(figsize=(10, 6.5), layout="constrained")
     a, b = fig.subplots(2, 1, sharex=True)
     for r in data["results"]:
         t = np.asarray(r["t"]) / 3600.0
         bh = np.asarray(r["b_hat"])
-        a.plot(t, bh[:, 0], lw=1.2, label=f"b0_hat, {r['variant']}")
+        a.plot(t, bh[:, 0], lw=1.2, label=r["variant"])
         ph = [np.nan if v is None else v for v in r["x_norm_max_per_hour"]]
         b.semilogy(np.arange(len(ph)) + 1, ph, "o-", ms=3, label=r["variant"])
     a.set_yscale("log")
@@ -236,10 +288,11 @@ def _drift_figure(data: dict) -> bytes:
     b.set_xlabel("time (h)")
     for ax in (a, b):
         ax.grid(True, which="both", lw=0.3)
-        ax.legend(fontsize=8)
-    noise = ", ".join(f"{v:g}" for v in data["noise"])
-    fig.suptitle(f"{data['model']}: {data['hours']:g} h at Ts = {data['ts']:g} s with measurement noise std ({noise})")
-    fig.tight_layout()
+    # one key for both panels, below them: inside, it would cover the data
+    handles, labels = a.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8, title="adaptation", title_fontsize=8)
+    fig.suptitle(fit_title(f"{data['model']}: {data['hours']:g} h at Ts = {data['ts']:g} s with measurement noise "
+                           f"std {_noise_text(data['noise'])}", 10))
     buf = io.BytesIO()
     fig.savefig(buf, dpi=110, format="png")
     return buf.getvalue()
