@@ -22,7 +22,7 @@ from ._metrics import REACH_TOL, SETTLE_TOL
 from ._files import atomic_write
 from ._models import paper_closed_loop
 from ._lyapunov import largest_lyapunov_exponent, open_loop_trajectory
-from ._simulate import simulate
+from ._simulate import simulate, time_grid, trajectory_row_bytes
 from ._trajectory import Trajectory
 from ._validate import ParameterError, check_finite_scalar, reject_unknown
 
@@ -154,6 +154,7 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
                              f"{cl.name!r} has plant {cl.plant.name!r}")
     switch, rho = cl.controller.switch, cl.controller.rho
     plant = cl.plant
+    time_grid(t_final, dt, row_bytes=trajectory_row_bytes(cl))       # refused before the first stage
     p = plant.p_nominal
     out = Path(out_dir)
     stages = _Stages(4 if lyapunov else 3, verbose)

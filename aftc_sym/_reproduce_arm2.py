@@ -35,7 +35,7 @@ from ._files import atomic_write
 from ._models import build_model
 from ._reference import reference_from_json
 from ._sampled import discrete_closed_loop
-from ._simulate import simulate
+from ._simulate import simulate, time_grid, trajectory_row_bytes
 from ._trajectory import Trajectory
 from ._validate import ParameterError, reject_unknown
 
@@ -234,6 +234,9 @@ def reproduce_arm2(out_dir="out/arm2", *, dt: float = 1e-4, method: str = "rk4",
     (['regulation', 'tracking'], 1.0, 3)
     """
     reject_unknown("reproduce_arm2", options, ())
+    for name in ARM2_SCENARIOS:                  # every horizon checked before the first run
+        cl_s, _, horizon = arm2_scenario(name, cl)
+        time_grid(horizon if t_final is None else t_final, dt, row_bytes=trajectory_row_bytes(cl_s))
     out = Path(out_dir)
     summary = {"example": "arm2", "scenarios": list(ARM2_SCENARIOS),
                "plant_mismatch": "plant links 10 % (link 1) and 30 % (link 2) heavier than the controller's "

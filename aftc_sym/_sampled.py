@@ -32,7 +32,7 @@ import numpy as np
 
 from ._closed_loop import ClosedLoop
 from ._controller_step import controller_step_function
-from ._simulate import time_grid, _reference_values
+from ._simulate import _reference_values, time_grid, trajectory_row_bytes
 from ._trajectory import Trajectory
 from ._validate import ParameterError, as_vector, check_int
 
@@ -130,7 +130,7 @@ def discrete_closed_loop(cl: ClosedLoop, *, x0=None, t_final: float = 10.0, ts: 
     True
     """
     # t_k = k * ts (a product, not a running sum), exactly as the C loop computes it.
-    t = time_grid(t_final, ts, dt_name="ts")
+    t = time_grid(t_final, ts, dt_name="ts", row_bytes=trajectory_row_bytes(cl))
     ts, t_final = float(ts), float(t_final)
     n_steps = t.size - 1
     substeps = check_int("substeps", substeps, low=1)

@@ -125,14 +125,55 @@ def _cli(tmp, f):
                                            out], ("--backend simd", "firmware")),
         ("noise without sampling", ["simulate", "--noise", "1e-3", "--out", csv], ("--noise", "--sampled")),
         ("noise negative", ["simulate", "--sampled", "1e-3", "--noise", "-1", "--out", csv], ("--noise", ">= 0")),
+        # limits up front: each of these was a traceback, an OOM kill or a crash inside libgomp
+        ("montecarlo too large for the memory", ["montecarlo", "--n", "1e12", "--out", str(tmp / "mc")],
+         ("1,000,000,000,000", "GiB")),
+        ("threads 100000, simd", ["batch", "--n", "2", "--threads", "100000", "--out", out],
+         ("--threads", "1024", "100000")),
+        ("threads 32768, casadi", ["batch", "--n", "2", "--backend", "casadi", "--threads", "32768", "--out", out],
+         ("--threads", "1024", "32768")),
+        ("threads, firmware loop", ["batch", "--n", "2", "--sampled", "1e-3", "--threads", "100000", "--out", out],
+         ("--threads", "1024")),
+        ("threads, montecarlo", ["montecarlo", "--n", "16", "--threads", "100000", "--out", str(tmp / "mc")],
+         ("--threads", "1024")),
+        ("threads, sampling study", ["sampling", "--threads", "32768", "--out", str(tmp / "s")], ("--threads", "1024")),
+        ("t_final 1e308, simulate", ["simulate", "--t-final", "1e308", "--out", csv], ("t_final / dt", "1e+09", "inf")),
+        ("dt 5e-324, simulate", ["simulate", "--dt", "5e-324", "--out", csv], ("t_final / dt", "MAX_STEPS")),
+        ("t_final 1e308, batch", ["batch", "--n", "2", "--t-final", "1e308", "--out", out], ("t_final / dt", "inf")),
+        ("dt 5e-324, batch", ["batch", "--n", "2", "--dt", "5e-324", "--out", out], ("t_final / dt", "MAX_STEPS")),
+        ("dt 5e-324, firmware loop", ["batch", "--n", "2", "--sampled", "5e-324", "--out", out],
+         ("t_final / ts", "MAX_STEPS")),
+        ("t_final 1e308, montecarlo", ["montecarlo", "--n", "16", "--t-final", "1e308", "--out", str(tmp / "mc")],
+         ("t_final / dt", "inf")),
+        ("dt 5e-324, compare", ["compare", "--dt", "5e-324", "--out", str(tmp / "c")], ("t_final / dt", "MAX_STEPS")),
+        ("t_final 1e308, reproduce", ["reproduce", "--t-final", "1e308", "--out", str(tmp / "r")],
+         ("t_final / dt", "inf")),
+        ("dt 5e-324, reproduce arm2", ["reproduce", "--model", "arm2", "--dt", "5e-324", "--out", str(tmp / "r")],
+         ("t_final / dt", "MAX_STEPS")),
+        ("hours 1e308, drift", ["drift", "--hours", "1e308", "--out", str(tmp / "d")], ("hours", "finite", "1e+308")),
+        ("ts 5e-324, drift", ["drift", "--ts", "5e-324", "--out", str(tmp / "d")], ("t_final / ts", "MAX_STEPS")),
+        ("a day of 1e-5 steps, simulate", ["simulate", "--t-final", "1e5", "--dt", "1e-5", "--out", csv],
+         ("t_final / dt", "1e+10 steps")),
+        ("seed -1, batch", ["batch", "--n", "2", "--seed", "-1", "--out", out], ("--seed", "[0, 4294967295]", "-1")),
+        ("seed -1, verify", ["verify", "--seed", "-1"], ("--seed", "[0, 4294967295]", "-1")),
+        ("box of 2e308", ["batch", "--n", "2", "--box", "-1e308", "1e308", "--out", out], ("--box", "HI - LO", "1e+308")),
+        ("box of 2e308, montecarlo", ["montecarlo", "--n", "16", "--box", "-1e308", "1e308", "--out", str(tmp / "mc")],
+         ("--box", "HI - LO")),
+        ("rho with the sign law", ["simulate", "--rho", "0.1", "--out", csv], ("--rho", "sign", "--switch boundary")),
+        ("rho with the sign law, batch", ["batch", "--n", "2", "--switch", "sign", "--rho", "0.1", "--out", out],
+         ("--rho", "sign")),
+        ("dt with the sampled loop", ["simulate", "--sampled", "1e-3", "--dt", "1e-4", "--out", csv],
+         ("--dt", "--sampled", "--substeps")),
+        ("dt with the sampled batch", ["batch", "--n", "2", "--sampled", "1e-3", "--dt", "1e-4", "--out", out],
+         ("--dt", "--sampled")),
     ]
 
 
 def test_the_catalogue_is_large_enough(tmp_path, files):
-    assert len(_cli(tmp_path, files)) >= 45
+    assert len(_cli(tmp_path, files)) >= 75
 
 
-@pytest.mark.parametrize("case", range(50))
+@pytest.mark.parametrize("case", range(80))
 def test_bad_command_line_input(case, tmp_path, files, capsys):
     cases = _cli(tmp_path, files)
     if case >= len(cases):
@@ -164,6 +205,7 @@ def test_a_csv_with_a_byte_order_mark_and_its_columns_in_another_order_is_read_b
 
 def _api_cases(tmp):
     from codegen import BatchResult, CompiledModel, SimdBatch
+    from codegen.embedded._sampled import SampledLoop
 
     cl = A.paper_closed_loop()
     model = CompiledModel.for_closed_loop(cl)
@@ -187,10 +229,21 @@ def _api_cases(tmp):
          ("substeps", ">= 1")),
         ("sampled noise values", lambda: A.discrete_closed_loop(cl, t_final=0.01, ts=1e-3, noise_values=np.zeros(3)),
          ("noise_values", "(11, 2)")),
+        ("simd threads above the limit", lambda: SimdBatch(cl).batch(np.zeros((2, 2)), t_final=0.01, dt=1e-3,
+                                                                     threads=100000, progress=False),
+         ("threads", "[1, 1024]", "100000")),
+        ("casadi threads above the limit", lambda: model.batch(np.zeros((2, 2)), t_final=0.01, dt=1e-3, threads=32768),
+         ("threads", "MAX_THREADS", "32768")),
+        ("firmware loop threads above the limit", lambda: SampledLoop(cl).run(np.zeros((2, 2)), t_final=0.01, ts=1e-3,
+                                                                              threads=100000, progress=False),
+         ("threads", "MAX_THREADS")),
+        ("simulate 1e308 s", lambda: A.simulate(cl, t_final=1e308, dt=1e-3), ("t_final / dt", "inf")),
+        ("sampled loop 5e-324 s", lambda: A.discrete_closed_loop(cl, t_final=1.0, ts=5e-324), ("t_final / ts", "inf")),
+        ("batch 1e12 steps", lambda: model.batch(np.zeros((1, 2)), t_final=1e9, dt=1e-3), ("1e+12 steps",)),
     ]
 
 
-@pytest.mark.parametrize("case", range(12))
+@pytest.mark.parametrize("case", range(18))
 def test_bad_api_input(case, tmp_path):
     label, call, words = _api_cases(tmp_path)[case]
     with pytest.raises(A.AftcError) as err:
@@ -198,6 +251,61 @@ def test_bad_api_input(case, tmp_path):
     assert isinstance(err.value, (ValueError, TypeError)), label
     for w in words:
         assert w in str(err.value), (label, w, str(err.value))
+
+
+@pytest.mark.parametrize("backend", ["simd", "casadi"])
+def test_a_diverged_batch_exits_4_and_says_how_many_trajectories_diverged(backend, tmp_path, capsys):
+    # rows 0 and 2 start in the box; row 1 at 1e200 overflows in the first step (its x2' holds x1^2-size terms)
+    (tmp_path / "x0.csv").write_text("x1,x2\n0.5,0\n1e200,1e200\n-1,0.5\n")
+    out = tmp_path / "r.npz"
+    rc = main(["batch", "--x0", str(tmp_path / "x0.csv"), "--backend", backend, "--t-final", "0.05", "--out",
+               str(out), "--no-progress"])
+    stdout, err = capsys.readouterr()
+    assert rc == A.EXIT_DIVERGED == 4
+    assert "Warning" not in err and "Traceback" not in err          # no raw RuntimeWarning
+    lines = [ln for ln in stdout.splitlines() if "trajectories diverged" in ln]
+    assert lines == [f"1 of 3 trajectories diverged (a non-finite state); the result is written to {out} all the same"]
+    with np.load(out) as d:                                         # and the file says which one
+        assert d["finite"].tolist() == [True, False, True]
+
+
+def test_a_scheduler_that_dies_is_one_line(tmp_path, capsys, monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
+                              str(port), "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(600):                       # until it listens
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.1)
+        real_map = distributed.Client.map
+
+        def map_then_kill(self, *a, **kw):
+            # the scheduler dies with every chunk submitted and none done (there is no worker)
+            futures = real_map(self, *a, **kw)
+            sched.kill()
+            return futures
+
+        monkeypatch.setattr(distributed.Client, "map", map_then_kill)
+        rc = main(["montecarlo", "--n", "32", "--chunk", "16", "--controllers", "aftc", "--t-final", "1",
+                   "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(tmp_path / "mc"), "--no-progress"])
+    finally:
+        sched.kill()
+        sched.wait()
+    out, err = capsys.readouterr()
+    assert rc == 2
+    assert "Traceback" not in err, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("aftc montecarlo: error: the Dask scheduler at tcp://127.0.0.1:")
+    assert "FutureCancelledError" in lines[0] and "0 of 2 chunks" in lines[0]
+    assert not (tmp_path / "mc" / "montecarlo.json").exists()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])

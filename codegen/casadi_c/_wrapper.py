@@ -17,19 +17,19 @@ from __future__ import annotations
 
 import ctypes
 import math
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError, Trajectory
-from aftc_sym._simulate import time_grid
+from aftc_sym._simulate import step_count
 
 from .._batch_result import SETTLE_TOL, BatchResult
 from .._build import DEFAULT_CFLAGS, Library, compile_shared, openmp_flags
 from .._generation import StaleGenerated, cached_folder, read_manifest
 from .._progress import progress_bar
+from .._threads import available_cpus, resolve_threads
 from ._batch_c import batch_prototypes
 
 __all__ = ["CompiledModel", "ShapeError", "CompiledFunction", "available_cpus"]
@@ -174,15 +174,7 @@ def _time_grid(t_final, dt) -> int:
     for nm, v in (("t_final", t_final), ("dt", dt)):
         if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
             raise ParameterError(f"{nm} must be a finite real number, got {v!r}")
-    return time_grid(t_final, dt).size - 1
-
-
-def available_cpus() -> int:
-    """The CPUs this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
+    return step_count(t_final, dt)
 
 
 class CompiledModel:
@@ -510,11 +502,8 @@ class CompiledModel:
         shared_time = all(bool(np.all(P[:, cols] == P[0, cols]))
                           for P, cols in ((PP, self._time_cols.get("p_plant", [])),
                                           (PM, self._time_cols.get("p_model", []))))
-        if threads is None:
-            threads = available_cpus()
-        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-            raise ParameterError(f"threads must be an integer >= 1, got {threads!r}")
-        threads = int(threads) if self.openmp else 1
+        threads = resolve_threads(threads)          # checked even where there is no OpenMP to use it
+        threads = threads if self.openmp else 1
         if block is None:
             block = max(1, min(64, -(-n_traj // threads)))
         if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:

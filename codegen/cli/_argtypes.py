@@ -7,7 +7,8 @@ import math
 import re
 from pathlib import Path
 
-__all__ = ["finite_float", "positive_float", "nonnegative_float", "positive_int", "nonnegative_int", "name_value",
+__all__ = ["finite_float", "positive_float", "nonnegative_float", "positive_int", "nonnegative_int", "thread_count",
+           "seed_int", "SEED_MAX", "name_value",
            "name_values",
            "path_with",
            "allow_negative_numbers", "Parser"]
@@ -73,6 +74,31 @@ def positive_int(text: str) -> int:
         v = int(f)
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def thread_count(text: str) -> int:
+    """An integer in ``[1, MAX_THREADS]``: the OpenMP threads of a batch (see :mod:`codegen._threads`)."""
+    from .._threads import MAX_THREADS
+
+    v = positive_int(text)
+    if v > MAX_THREADS:
+        raise argparse.ArgumentTypeError(f"must be in [1, {MAX_THREADS}] (the limit MAX_THREADS), got {text!r}")
+    return v
+
+
+#: numpy's generators take seeds of any size, but a seed is also written to JSON and C (uint32 there)
+SEED_MAX = 2**32 - 1
+
+
+def seed_int(text: str) -> int:
+    """A random seed: an integer in ``[0, 2**32 - 1]``."""
+    try:
+        v = int(text.replace("_", ""))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer in [0, {SEED_MAX}], got {text!r}") from None
+    if not 0 <= v <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"must be an integer in [0, {SEED_MAX}], got {text!r}")
     return v
 
 

@@ -12,12 +12,15 @@ printed as nanoseconds per trajectory-step and trajectories per second.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
-from aftc_sym import ParameterError
+from aftc_sym import EXIT_DIVERGED, ParameterError
 from aftc_sym._files import check_writable_dir
+from aftc_sym._simulate import check_memory
 
-from ._argtypes import finite_float, path_with, positive_float, positive_int
+from ._argtypes import finite_float, path_with, positive_float, positive_int, seed_int, thread_count
 from ._files import load_table
 from ._options import add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
 
@@ -32,6 +35,7 @@ BACKENDS = {
     "simd": "codegen.simd._batch:SimdBatch",
 }
 DEFAULT_BACKEND = "simd"
+DEFAULT_DT = 1e-3
 #: Bytes per trajectory a batch holds at once, besides the state: parameters, results, padding.
 _BYTES_PER_VALUE = 8
 
@@ -65,6 +69,12 @@ def _box(cl, box) -> np.ndarray:
     bx = vals.reshape(cl.nx, 2)
     if not np.all(bx[:, 0] < bx[:, 1]):
         raise ParameterError(f"--box needs LO < HI for every state, got {bx.tolist()}")
+    with np.errstate(over="ignore"):
+        width = bx[:, 1] - bx[:, 0]
+    if not np.all(np.isfinite(width)):
+        # uniform draws need HI - LO as a double: -1e308 1e308 spans 2e308, which is not one
+        raise ParameterError(f"--box needs HI - LO finite (at most {np.finfo(float).max:.4g}) for every state, got "
+                             f"{bx.tolist()}")
     return bx
 
 
@@ -75,16 +85,7 @@ def memory_needed(cl, n_traj: int) -> int:
 
 
 def _check_memory(cl, n_traj: int) -> None:
-    need = memory_needed(cl, n_traj)
-    try:
-        import os
-
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return
-    if need > 0.8 * avail:
-        raise ParameterError(f"a batch of {n_traj:,} trajectories needs about {need / 2**30:.1f} GiB, more than "
-                             f"this machine has free ({avail / 2**30:.1f} GiB); run fewer trajectories per call")
+    check_memory(memory_needed(cl, n_traj), f"a batch of {n_traj:,} trajectories", "run fewer trajectories per call")
 
 
 def initial_states(cl, *, x0_file=None, n=None, seed=0, box=None):
@@ -122,6 +123,10 @@ def cmd_batch(args) -> int:
     backend = args.backend or ("firmware" if sampled else DEFAULT_BACKEND)
     if sampled and backend != "firmware":
         raise ParameterError(f"--sampled runs the generated firmware loop; --backend {backend} does not apply")
+    if sampled and args.dt is not None:
+        raise ParameterError(f"--dt {args.dt:g}: the sampled-data loop steps the plant by --sampled TS / --substeps "
+                             f"(here {sampled['ts']:g} s / {sampled['substeps']}); leave out --dt, or set --substeps")
+    dt = DEFAULT_DT if args.dt is None else args.dt
     if not sampled and backend == "firmware":
         raise ParameterError("--backend firmware is the sampled-data loop: give --sampled TS")
     if args.portable and backend != "simd":
@@ -135,24 +140,27 @@ def cmd_batch(args) -> int:
     params = param_table(cl, args.params, x0.shape[0], "plant")
     model_params = param_table(cl, args.model_params, x0.shape[0], "model")
     t_final = cl.plant.horizon if args.t_final is None else args.t_final
-    if sampled:
-        from ..embedded._sampled import SampledLoop
+    with warnings.catch_warnings():
+        # the back ends warn about non-finite trajectories for API callers; here the summary says it, once
+        warnings.filterwarnings("ignore", message=r".*non-finite state", category=RuntimeWarning)
+        if sampled:
+            from ..embedded._sampled import SampledLoop
 
-        loop = SampledLoop(cl, precision=args.precision)
-        res = loop.run(x0, t_final=t_final, params=params, model_params=model_params, threads=args.threads,
-                       progress=not args.no_progress, **sampled)
-    else:
-        options = {"portable": True} if args.portable else {}
-        if backend == "simd":
-            options["precision"] = args.precision
-        model = make_backend(backend, cl, **options)
-        res = model.batch(x0, t_final=t_final, dt=args.dt, params=params, model_params=model_params,
-                          threads=args.threads, progress=not args.no_progress)
+            loop = SampledLoop(cl, precision=args.precision)
+            res = loop.run(x0, t_final=t_final, params=params, model_params=model_params, threads=args.threads,
+                           progress=not args.no_progress, **sampled)
+        else:
+            options = {"portable": True} if args.portable else {}
+            if backend == "simd":
+                options["precision"] = args.precision
+            model = make_backend(backend, cl, **options)
+            res = model.batch(x0, t_final=t_final, dt=dt, params=params, model_params=model_params,
+                              threads=args.threads, progress=not args.no_progress)
     res.info.update(source, t_final=t_final, spec=cl.spec.to_json() if cl.spec else None,
                     params_file=None if args.params is None else str(args.params),
                     model_params_file=None if args.model_params is None else str(args.model_params))
     if not sampled:
-        res.info["dt"] = args.dt
+        res.info["dt"] = dt
     res.save(args.out)
     n, steps, wall = res.n_traj, res.info["n_steps"], res.info["wall_s"]
     settled = res.settled
@@ -176,9 +184,12 @@ def cmd_batch(args) -> int:
         print(f"  max ||x|| over the last second: median {float(np.median(m['band'])):.3g}, largest "
               f"{float(np.max(m['band'])):.3g}; chattering sum |du| / T: median {float(np.median(m['chatter'])):.3g}; "
               f"samples refused: {int(m['refused'].sum())}")
-    if not res.finite.all():
-        print(f"  diverged (non-finite state): {int((~res.finite).sum())} trajectories")
     print(f"wrote {args.out}")
+    if not res.finite.all():
+        # exit 4 as `aftc simulate` does for a run that diverged: the result is written, but it is not a success
+        print(f"{int((~res.finite).sum())} of {n} trajectories diverged (a non-finite state); the result is "
+              f"written to {args.out} all the same")
+        return EXIT_DIVERGED
     return 0
 
 
@@ -194,13 +205,14 @@ def register(subparsers) -> None:
                           "may name them in any order) (default: --n)")
     src.add_argument("--n", type=positive_int, default=None, metavar="N",
                      help="draw N initial states uniformly from the box instead (default: --x0)")
-    src.add_argument("--seed", type=int, default=0, help="random seed for --n (default 0)")
+    src.add_argument("--seed", type=seed_int, default=0, help="random seed for --n (default 0)")
     src.add_argument("--box", type=finite_float, nargs="+", default=None, metavar="LO HI",
                      help="box of --n: LO HI for every state, or one LO HI pair per state (default: the model's, "
                           "hps -3 3)")
     p.add_argument("--t-final", type=positive_float, default=None, metavar="T",
                    help="horizon in seconds, a whole multiple of --dt (default: the model's, hps 10)")
-    p.add_argument("--dt", type=positive_float, default=1e-3, metavar="DT", help="RK4 step (default 1e-3)")
+    p.add_argument("--dt", type=positive_float, default=None, metavar="DT",
+                   help=f"RK4 step; not with --sampled, whose plant steps are TS / --substeps (default: {DEFAULT_DT:g})")
     p.add_argument("--out", type=path_with(".npz"), required=True, metavar="OUT.npz", help="result file")
     p.add_argument("--params", type=path_with(".npy", ".csv"), default=None, metavar="FILE",
                    help="per-trajectory parameters of the simulated plant: .npy with full rows, or .csv whose "
@@ -208,8 +220,8 @@ def register(subparsers) -> None:
     p.add_argument("--model-params", type=path_with(".npy", ".csv"), default=None, metavar="FILE",
                    help="per-trajectory parameters the controller believes (p_model), the same way (default: the "
                         "model's)")
-    p.add_argument("--threads", type=positive_int, default=None, metavar="K",
-                   help="threads (default: all CPUs available)")
+    p.add_argument("--threads", type=thread_count, default=None, metavar="K",
+                   help="threads, at most 1024 (MAX_THREADS) (default: all CPUs available)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (default: a bar on runs longer than half a second)")
     p.add_argument("--backend", choices=sorted(BACKENDS) + ["firmware"], default=None,
                    help=f"compiled batch back end; 'firmware' is the generated firmware controller in the "

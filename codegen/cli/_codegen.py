@@ -15,7 +15,7 @@ from pathlib import Path
 
 from aftc_sym import EXIT_FAILED, ParameterError
 
-from ._options import add_model_options, reject_model_options, spec_from_args
+from ._options import add_model_options, closed_loop_from_args, reject_model_options
 
 __all__ = ["register", "cmd_codegen"]
 
@@ -24,7 +24,7 @@ def _targets(args, root: Path) -> list:
     from .._generation import model_folders, spec_of_folder
 
     if not args.all:
-        return [spec_from_args(args).build()]
+        return [closed_loop_from_args(args)]
     folders = model_folders(root)
     if not folders:
         raise ParameterError(f"--all: {root} holds no model folders (folders with MANIFEST.json)")

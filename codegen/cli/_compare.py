@@ -5,7 +5,7 @@ from __future__ import annotations
 from aftc_sym import CONTROLLERS, METHODS, ParameterError
 
 from ._argtypes import finite_float, positive_float
-from ._options import add_model_options, spec_from_args
+from ._options import add_model_options, closed_loop_from_args
 
 __all__ = ["register", "cmd_compare", "split_gains"]
 
@@ -50,7 +50,7 @@ def cmd_compare(args) -> int:
     if args.controller is not None:
         raise ParameterError("--controller picks one controller; aftc compare runs several: use --controllers")
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
-    base = spec_from_args(args).build()
+    base = closed_loop_from_args(args)
     gains = split_gains(items, names, base)
     data = compare(base, controllers=names, gains=gains, x0=args.x0, t_final=args.t_final, dt=args.dt,
                    method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)

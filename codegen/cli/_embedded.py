@@ -15,7 +15,7 @@ from pathlib import Path
 from aftc_sym import EXIT_FAILED, EXIT_TOOL
 
 from ._argtypes import path_with, positive_float, positive_int
-from ._options import add_model_options, reject_model_options, spec_from_args
+from ._options import add_model_options, closed_loop_from_args, reject_model_options
 
 __all__ = ["register", "cmd_embedded", "cmd_memcheck"]
 
@@ -26,7 +26,7 @@ def _models(args) -> list:
 
     root = Path(args.generated)
     if args.model is not None:
-        cl = spec_from_args(args).build()
+        cl = closed_loop_from_args(args)
         return [(cl, root / cl.name)]
     reject_model_options(args, "without --model every model folder is checked as its manifest says; give "
                                "--model with them")

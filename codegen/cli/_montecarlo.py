@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import time
 from pathlib import Path
 
 from aftc_sym import CONTROLLERS, ParameterError
 
-from ._argtypes import finite_float, nonnegative_float, path_with, positive_float, positive_int
-from ._options import add_model_options, spec_from_args
+from ._argtypes import finite_float, nonnegative_float, path_with, positive_float, positive_int, seed_int, thread_count
+from ._options import add_model_options, check_options_used, spec_from_args
 
 __all__ = ["register", "cmd_montecarlo", "parse_spread"]
 
@@ -51,6 +52,7 @@ def cmd_montecarlo(args) -> int:
         raise ParameterError("give one of --n (initial states drawn from --box) or --x0 FILE")
     spec = spec_from_args(args)
     cl = spec.build()
+    check_options_used(args, cl)
     x0 = None
     box = None
     if args.x0 is not None:
@@ -68,8 +70,20 @@ def cmd_montecarlo(args) -> int:
     study.check()
     check_writable_dir(args.out / "montecarlo.json", what="--out")
     t0 = time.perf_counter()
-    data, x0_all, spread, info = run_study(study, threads=args.threads, scheduler=args.scheduler,
-                                           progress=not args.no_progress)
+    levels = {}
+    if args.scheduler is not None:
+        import distributed  # noqa: F401  (its loggers exist, with their configured levels, once it is imported)
+
+        # a lost scheduler is one line (ClusterLost); the client's reconnect attempts would log a traceback each
+        for name in ["distributed", *(n for n in logging.root.manager.loggerDict if n.startswith("distributed."))]:
+            levels[name] = logging.getLogger(name).level
+            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+    try:
+        data, x0_all, spread, info = run_study(study, threads=args.threads, scheduler=args.scheduler,
+                                               progress=not args.no_progress)
+    finally:
+        for name, level in levels.items():
+            logging.getLogger(name).setLevel(level)
     doc = write_results(study, data, x0_all, spread, info, args.out, figures=not args.no_figures)
     total = time.perf_counter() - t0
     if not args.quiet:
@@ -109,7 +123,7 @@ def register(sub) -> None:
                      help="LO HI for every state, or one pair per state (default: the model's, hps -3 3)")
     src.add_argument("--x0", type=path_with(".npy", ".csv"), default=None, metavar="FILE",
                      help="initial states from a file instead, one row per trajectory (default: --n)")
-    src.add_argument("--seed", type=int, default=0, metavar="S",
+    src.add_argument("--seed", type=seed_int, default=0, metavar="S",
                      help="seed of every draw; chunk c draws from (S, c) (default: %(default)s)")
     p.add_argument("--disturbance-scale", type=nonnegative_float, nargs="+", default=[1.0], metavar="D",
                    help="multiply the plant's disturbance by each factor, one study each (default: 1)")
@@ -121,8 +135,8 @@ def register(sub) -> None:
     p.add_argument("--dt", type=positive_float, default=1e-3, metavar="DT", help="RK4 step (default: %(default)s)")
     p.add_argument("--precision", choices=("double", "single"), default="double",
                    help="precision of the SIMD kernel; single runs twice the lanes per vector (default: %(default)s)")
-    p.add_argument("--threads", type=positive_int, default=None, metavar="K",
-                   help="OpenMP threads per chunk here (default: all CPUs available)")
+    p.add_argument("--threads", type=thread_count, default=None, metavar="K",
+                   help="OpenMP threads per chunk here, at most 1024 (MAX_THREADS) (default: all CPUs available)")
     p.add_argument("--chunk", type=positive_int, default=4096, metavar="K",
                    help="trajectories per chunk, a multiple of 16; the result depends on it (through the draws) "
                         "but not on threads or workers (default: %(default)s)")

@@ -16,10 +16,10 @@ import argparse
 
 from aftc_sym import CONTROLLERS, MODELS, REFERENCES, REGRESSORS, SWITCHES, ModelSpec, ParameterError
 
-from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int
+from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int, seed_int
 
 __all__ = ["add_model_options", "add_reference_options", "add_sampled_options", "sampled_from_args", "spec_from_args",
-           "closed_loop_from_args", "CONTROLLER_OPTIONS", "model_options_given", "reject_model_options"]
+           "closed_loop_from_args", "check_options_used", "CONTROLLER_OPTIONS", "model_options_given", "reject_model_options"]
 
 #: option name -> (argparse kwargs, help); nargs="+" options take one value or one per axis/regressor
 CONTROLLER_OPTIONS = {
@@ -178,9 +178,19 @@ def spec_from_args(args) -> ModelSpec:
                      controller=getattr(args, "controller", None), reference=_reference(args))
 
 
+def check_options_used(args, cl) -> None:
+    """Refuse an option the built closed loop would ignore: ``--rho`` is the boundary layer's width, and the
+    sign law of Eq. (29) has none (a ``--rho`` there changed nothing, silently)."""
+    if getattr(args, "ctl_rho", None) is not None and getattr(cl.controller, "switch", None) == "sign":
+        raise ParameterError(f"--rho {args.ctl_rho:g}: the boundary-layer width applies to --switch boundary only; "
+                             f"the switching law of {cl.name} is sign (give --switch boundary, or leave out --rho)")
+
+
 def closed_loop_from_args(args):
     """Build the closed loop the model options describe (model errors become clear messages)."""
-    return spec_from_args(args).build()
+    cl = spec_from_args(args).build()
+    check_options_used(args, cl)
+    return cl
 
 
 def add_sampled_options(p: argparse.ArgumentParser, *, required: bool = False) -> None:
@@ -195,7 +205,7 @@ def add_sampled_options(p: argparse.ArgumentParser, *, required: bool = False) -
     g.add_argument("--noise", type=nonnegative_float, nargs="+", default=None, metavar="STD",
                    help="standard deviation of the Gaussian measurement noise, one value or one per state "
                         "(default: none)")
-    g.add_argument("--noise-seed", type=int, default=0, metavar="S", help="seed of the noise (default: %(default)s)")
+    g.add_argument("--noise-seed", type=seed_int, default=0, metavar="S", help="seed of the noise (default: %(default)s)")
     g.add_argument("--delay", action="store_true",
                    help="one-sample computation delay: the control of a sample is applied from the next one "
                         "(default: none)")

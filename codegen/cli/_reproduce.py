@@ -8,7 +8,7 @@ from aftc_sym import METHODS
 from aftc_sym._files import check_writable_dir
 
 from ._argtypes import positive_float, positive_int
-from ._options import add_model_options, spec_from_args
+from ._options import add_model_options, closed_loop_from_args
 
 __all__ = ["register", "cmd_reproduce", "EXAMPLES"]
 
@@ -47,7 +47,7 @@ def cmd_reproduce(args) -> int:
         raise ParameterError(f"--example must be one of {sorted(EXAMPLES)} (the worked examples), got "
                              f"{args.model!r}; for other models use `aftc simulate`")
     check_writable_dir(args.out, what="--out")
-    cl = spec_from_args(args).build()
+    cl = closed_loop_from_args(args)
     wrote = EXAMPLES[args.model][1](args, cl)
     if not args.quiet:
         print(f"wrote {wrote}")

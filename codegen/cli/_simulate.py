@@ -23,12 +23,14 @@ import numpy as np
 from aftc_sym import (EXIT_DIVERGED, METHODS, REACH_TOL, SETTLE_TOL, IntegrationError, ParameterError, Trajectory,
                       discrete_closed_loop, simulate)
 from aftc_sym._files import atomic_write, check_writable_dir
-from aftc_sym._simulate import time_grid
+from aftc_sym._simulate import time_grid, trajectory_row_bytes
 
 from ._argtypes import finite_float, path_with, positive_float
 from ._options import add_model_options, add_sampled_options, closed_loop_from_args, sampled_from_args
 
 __all__ = ["register", "cmd_simulate", "open_loop_run", "without_disturbance", "SETTLE_TOL", "REACH_TOL"]
+
+DEFAULT_DT = 1e-4
 
 
 
@@ -71,7 +73,7 @@ def open_loop_run(cl, *, x0=None, t_final: float, dt: float, method: str = "rk4"
     The trajectory has ``u = 0``, no controller state, and ``s`` NaN (there
     is no sliding variable without a controller).
     """
-    t = time_grid(t_final, dt)
+    t = time_grid(t_final, dt, row_bytes=trajectory_row_bytes(cl))
     x0 = np.asarray(cl.initial_state(x0)[cl.layout.slice("x")], dtype=float)
     pp = cl.plant_vector(params)
     f = cl.open_loop_function(disturbance=disturbance)
@@ -116,10 +118,14 @@ def cmd_simulate(args) -> int:
     sampled = sampled_from_args(args)
     if sampled and args.open_loop:
         raise ParameterError("--open-loop has no controller to sample; leave out --sampled or --open-loop")
+    if sampled and args.dt is not None:
+        raise ParameterError(f"--dt {args.dt:g}: the sampled-data loop steps the plant by --sampled TS / --substeps "
+                             f"(here {sampled['ts']:g} s / {sampled['substeps']}); leave out --dt, or set --substeps")
+    dt = DEFAULT_DT if args.dt is None else args.dt
     if args.open_loop:
-        tr = open_loop_run(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method,
+        tr = open_loop_run(cl, x0=args.x0, t_final=args.t_final, dt=dt, method=args.method,
                            disturbance=not args.no_disturbance)
-        how = f"{args.method} dt = {args.dt:g} s"
+        how = f"{args.method} dt = {dt:g} s"
     elif sampled:
         if args.method != "rk4":
             raise ParameterError("--sampled runs the discrete controller with an RK4 plant; --method does not "
@@ -128,8 +134,8 @@ def cmd_simulate(args) -> int:
         how = f"sampled Ts = {sampled['ts']:g} s" + (", noise" if sampled["noise"] is not None else "") + \
             (", delay" if sampled["delay"] else "")
     else:
-        tr = simulate(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method)
-        how = f"{args.method} dt = {args.dt:g} s"
+        tr = simulate(cl, x0=args.x0, t_final=args.t_final, dt=dt, method=args.method)
+        how = f"{args.method} dt = {dt:g} s"
     what = (f"{cl.plant.name}: {cl.plant.description}; open loop, U = 0" if args.open_loop else cl.describe()) \
         + ("; no disturbance" if args.no_disturbance else "")
     plot = None
@@ -172,8 +178,9 @@ def register(sub) -> None:
     p.add_argument("--method", choices=METHODS, default="rk4",
                    help="integrator: 'rk4' = fixed-step RK4 inside CasADi (handles the sign law), 'cvodes' = "
                         "SUNDIALS CVODES, only with a continuous law such as --switch boundary (default: %(default)s)")
-    p.add_argument("--dt", type=positive_float, default=1e-4, metavar="SEC",
-                   help="RK4 step, or CVODES output spacing, in s (default: %(default)s)")
+    p.add_argument("--dt", type=positive_float, default=None, metavar="SEC",
+                   help=f"RK4 step, or CVODES output spacing, in s; not with --sampled, whose plant steps are "
+                        f"TS / --substeps (default: {DEFAULT_DT:g})")
     p.add_argument("--t-final", type=positive_float, default=10.0, metavar="SEC",
                    help="horizon in s, a whole multiple of --dt (or of --sampled) (default: %(default)s)")
     p.add_argument("--x0", type=finite_float, nargs="+", default=None, metavar="X",

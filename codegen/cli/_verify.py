@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from aftc_sym import EXIT_FAILED
 
-from ._argtypes import nonnegative_int, positive_float, positive_int
+from ._argtypes import nonnegative_int, positive_float, positive_int, seed_int
 from ._options import add_model_options, closed_loop_from_args
 
 __all__ = ["register", "cmd_verify", "format_table"]
@@ -55,7 +55,7 @@ def register(subparsers) -> None:
     add_model_options(p)
     p.add_argument("--points", type=positive_int, default=100,
                    help="random points per function, besides the awkward ones (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=seed_int, default=0, help="random seed (default 0)")
     p.add_argument("--generated", default="generated", metavar="DIR",
                    help="verify DIR/<model> when present (default: generated); otherwise a fresh generation")
     p.add_argument("--no-cvodes", action="store_true", help="skip the comparison with CVODES (default: compare)")

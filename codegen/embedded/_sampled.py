@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
-from aftc_sym._simulate import time_grid
+from aftc_sym._simulate import step_count
 from aftc_sym._validate import as_vector, check_finite_scalar, check_int
 
 from .._batch_result import SETTLE_TOL, BatchResult
@@ -188,7 +188,7 @@ class SampledLoop:
             over the time), ``refused`` (samples the controller refused),
             ``u_final``.
         """
-        from ..simd._batch import available_cpus
+        from .._threads import resolve_threads
 
         cl = self.cl
         t_wall0 = time.perf_counter()
@@ -198,7 +198,7 @@ class SampledLoop:
         if not np.all(np.isfinite(x0)):
             raise ParameterError("x0 must be finite")
         n_traj = x0.shape[0]
-        n_samples = time_grid(float(t_final), float(ts), dt_name="ts").size - 1
+        n_samples = step_count(float(t_final), float(ts), dt_name="ts")
         ts = float(ts)
         substeps = check_int("substeps", substeps, low=1)
         if not isinstance(delay, bool):
@@ -223,9 +223,8 @@ class SampledLoop:
         n_rec = n_samples // rec + 1 if rec else 0
         cols = 1 + self._nx + self._nu + self._nxc
         record = np.zeros((n_traj, n_rec, cols)) if rec else None
-        if threads is None:
-            threads = available_cpus()
-        threads = check_int("threads", threads, low=1) if self.openmp else 1
+        threads = resolve_threads(threads)
+        threads = threads if self.openmp else 1
         x_final = np.empty((n_traj, self._nx))
         xc_final = np.empty((n_traj, max(self._nxc, 1)))
         u_final = np.empty((n_traj, self._nu))

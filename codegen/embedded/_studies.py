@@ -17,6 +17,7 @@ Markdown table and a figure.
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 
@@ -24,7 +25,7 @@ import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
 from aftc_sym._files import atomic_write
-from aftc_sym._simulate import time_grid
+from aftc_sym._simulate import step_count
 
 from ._sampled import SampledLoop
 
@@ -53,7 +54,7 @@ def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=REALI
     if not ts_values or any(not v > 0 for v in ts_values):
         raise ParameterError(f"ts values must be > 0, got {ts_values}")
     for ts in ts_values:          # every period must divide the horizon: checked before any run
-        time_grid(t_final, ts, dt_name="ts")
+        step_count(t_final, ts, dt_name="ts")
     x0 = np.asarray(cl.plant.x0 if x0 is None else x0, dtype=float)[None, :]
     loop = SampledLoop(cl)
     variants = [("no noise", None, False), ("noise", list(noise), False), ("noise, delay", list(noise), True)]
@@ -135,8 +136,9 @@ def drift_study(cl: ClosedLoop, out_dir, *, hours: float = 24.0, ts: float = 1e-
     leakage, and with both. Writes ``drift.json``, ``drift.md`` and ``drift.png``."""
     out = Path(out_dir)
     t_final = float(hours) * 3600.0
-    if not t_final > 0:
-        raise ParameterError(f"hours must be > 0, got {hours!r}")
+    if not (t_final > 0 and math.isfinite(t_final)):
+        raise ParameterError(f"hours must be a finite number > 0, got {hours!r}")
+    step_count(t_final, ts, dt_name="ts")       # a horizon of inf or 1e12 samples: refused before any run
     every = int(round(record / ts))
     if every < 1 or abs(every * ts - record) > 1e-9 * record:
         raise ParameterError(f"record must be a whole multiple of ts = {ts}, got {record}")

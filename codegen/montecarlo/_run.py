@@ -14,10 +14,16 @@ import time
 
 import numpy as np
 
+from aftc_sym import AftcError
+
 from .._progress import progress_bar
 from ._study import Study, run_task
 
-__all__ = ["run_study", "assemble"]
+__all__ = ["run_study", "assemble", "ClusterLost"]
+
+
+class ClusterLost(AftcError, RuntimeError):
+    """The Dask scheduler (or the connection to it) went away while a study ran on it."""
 
 
 def assemble(study: Study, results: list) -> dict:
@@ -80,9 +86,13 @@ def run_study(study: Study, *, threads: int | None = None, scheduler: str | None
                 bar.update(t.rows)
             where = "local"
         else:
+            from concurrent.futures import CancelledError
+
             from distributed import Client, as_completed
+            from distributed.comm import CommClosedError
 
             client = dask_client if dask_client is not None else Client(scheduler)
+            address = scheduler or client.scheduler.address
             try:
                 # pure=False: a chunk is run again (not taken from a dead worker's memory) when its worker dies;
                 # retries only for errors raised by the task itself, the scheduler reschedules lost ones
@@ -92,7 +102,13 @@ def run_study(study: Study, *, threads: int | None = None, scheduler: str | None
                     kernel_s += r["wall_s"]
                     results.append(r)
                     bar.update(study.chunk_rows(r["chunk"]).stop - study.chunk_rows(r["chunk"]).start)
-                where = f"dask {client.scheduler.address}"
+                where = f"dask {address}"
+            except (CancelledError, CommClosedError) as exc:
+                # a dead scheduler cancels every future (FutureCancelledError): not a bug of the study
+                raise ClusterLost(f"the Dask scheduler at {address} went away before the study finished "
+                                  f"({type(exc).__name__}: {str(exc).splitlines()[0][:160] if str(exc) else 'no reason'}"
+                                  f"); {len(results)} of {len(tasks)} chunks were done, nothing was written; "
+                                  "run the study again") from None
             finally:
                 if dask_client is None:
                     client.close()

@@ -22,6 +22,7 @@ import numpy as np
 
 from aftc_sym import CONTROLLERS, ModelSpec, ParameterError
 from aftc_sym._metrics import SINGULAR_U
+from aftc_sym._simulate import check_memory, step_count
 
 __all__ = ["Study", "Task", "run_task", "PRECISIONS"]
 
@@ -141,6 +142,14 @@ class Study:
                 raise ParameterError(f"box must have {m} (lo, hi) pairs, one per state, got {len(box)}")
         for c in self.controllers:
             cl.with_controller(c)
+        step_count(self.t_final, self.dt)
+        n_traj = self.n * len(self.controllers) * len(self.disturbance_scales)
+        # per trajectory: its draws, metrics, final state and estimates, held by the chunk results, the
+        # assembled arrays and the written npz (about three copies)
+        per = 3 * 8 * (2 * m + len(self.param_spread) + 8 + 2 * cl.n)
+        check_memory(n_traj * per, f"a study of {n_traj:,} trajectories ({len(self.controllers)} controllers x "
+                                   f"{len(self.disturbance_scales)} disturbance scales x {self.n:,})",
+                     "run fewer with --n, or split the study by --seed")
         return cl
 
     def state_box(self, cl) -> tuple:

@@ -21,7 +21,6 @@ nothing returned, so no partial result is ever written.
 from __future__ import annotations
 
 import ctypes
-import os
 import re
 import threading
 import time
@@ -35,6 +34,7 @@ from aftc_sym import ParameterError, paper_closed_loop
 
 from .._batch_result import SETTLE_TOL, BatchResult
 from .._progress import progress_bar
+from .._threads import available_cpus, resolve_threads
 from ._generate import SIMD_GENERATOR_VERSION, check_precision, plan_simd
 from ._kernel import LANES, MAX_BLOCK, Kernel, StaleKernel, aligned, check_vector_width
 
@@ -44,10 +44,6 @@ _DTYPES = {"double": (np.float64, np.float64), "single": (np.float32, np.int32)}
 MAX_STEPS_SINGLE = 2**31 - 3
 
 __all__ = ["SimdBatch", "available_cpus"]
-
-
-def available_cpus() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 class _Progress:
@@ -286,12 +282,12 @@ class SimdBatch:
 
     @staticmethod
     def _steps(t_final, dt) -> int:
-        from aftc_sym._simulate import time_grid
+        from aftc_sym._simulate import step_count
 
         for name, v in (("t_final", t_final), ("dt", dt)):
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
                 raise ParameterError(f"{name} must be a real number, got {v!r}")
-        return time_grid(float(t_final), float(dt)).size - 1
+        return step_count(float(t_final), float(dt))
 
     def _measures(self, marr: dict, final, pp, pm, n_traj: int, n_steps: int, dt: float, t_final: float) -> dict:
         """The kernel's sums over ``u_0 .. u_(n-1)`` completed with ``u_n`` at the final state (CasADi)."""
@@ -383,11 +379,7 @@ class SimdBatch:
         for what, arr in (("plant parameter", pp), ("model parameter", pm)):
             for i, nm in enumerate(cl.param_names):
                 cl.plant.check_values(nm, arr[..., i], what=what)
-        if threads is None:
-            threads = available_cpus()
-        if isinstance(threads, bool) or int(threads) != threads or threads < 1:
-            raise ParameterError(f"threads must be an integer >= 1, got {threads!r}")
-        threads = int(threads)
+        threads = resolve_threads(threads)
 
         names = cl.param_names
 
