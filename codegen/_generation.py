@@ -51,9 +51,11 @@ import casadi as ca
 import aftc_sym
 from aftc_sym import AftcError, ClosedLoop, ModelSpec, ParameterError
 from aftc_sym._files import atomic_write
+from aftc_sym._models import parse_model
 
 __all__ = ["GENERATORS", "GeneratedFile", "GenerationContext", "Difference", "StaleGenerated", "generate",
-           "check_generated", "model_hash", "model_info", "read_manifest", "spec_of_folder", "model_folders",
+           "check_generated", "model_hash", "model_info", "read_manifest", "spec_of_folder", "model_file_of_folder",
+           "model_folders",
            "cached_folder", "MANIFEST_NAME", "CASADI_INT", "CHUNK"]
 
 #: Generators run for every model folder, as ``"module:function"``; a module
@@ -372,6 +374,16 @@ def spec_of_folder(folder) -> ModelSpec:
         raise StaleGenerated(f"{folder}/{MANIFEST_NAME} records no model spec (it was generated from a Python "
                              "object); regenerate it with `aftc codegen --model ...`")
     return ModelSpec.from_json(spec)
+
+
+def model_file_of_folder(folder) -> str | None:
+    """The model file (``PATH.py:FUNCTION``, the path resolved) a folder's manifest names, or None for a built-in.
+
+    Reading it imports nothing: a manifest is data, and the file it names is code that runs on import.
+    """
+    spec = spec_of_folder(folder)
+    kind, *rest = parse_model(spec.model)
+    return None if kind == "builtin" else f"{rest[0]}:{rest[1]}"
 
 
 def model_folders(out_dir) -> list:

@@ -325,3 +325,59 @@ def test_an_interrupted_batch_leaves_the_earlier_result_and_no_half_written_file
     assert "interrupted" in err and "Traceback" not in err
     assert out.read_bytes() == before                                   # the earlier result survives
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mc.npz"]     # and nothing half-written is left
+
+
+_PAYLOAD = '''
+from pathlib import Path
+
+Path(__file__).with_name("RAN").write_text("the model file ran")     # what an attacker's file would do instead
+
+
+def model():
+    import aftc_sym
+
+    return aftc_sym.paper_closed_loop()
+'''
+
+
+@pytest.fixture
+def planted(tmp_path):
+    """A model folder whose MANIFEST.json names a model file that leaves a marker when it is imported."""
+    (tmp_path / "payload.py").write_text(_PAYLOAD)
+    folder = tmp_path / "gen" / "hps_aftc"
+    folder.mkdir(parents=True)
+    spec = A.ModelSpec(f"{tmp_path / 'payload.py'}:model").to_json()
+    (folder / "MANIFEST.json").write_text(json.dumps({"model": "hps_aftc", "hash": "0" * 64, "files": {},
+                                                      "layout": {"spec": spec}, "functions": {}}))
+    return tmp_path
+
+
+@pytest.mark.parametrize("argv", [["codegen", "--check", "{gen}", "--all"], ["codegen", "--out", "{gen}", "--all"],
+                                  ["embedded", "--generated", "{gen}", "--host-only"],
+                                  ["memcheck", "--generated", "{gen}", "--fuzz-seconds", "0"]],
+                         ids=["codegen-check-all", "codegen-out-all", "embedded", "memcheck"])
+def test_a_model_file_named_by_a_manifest_is_not_run(argv, planted, capsys):
+    gen = planted / "gen"
+    rc = main([a.format(gen=gen) for a in argv])
+    out, err = capsys.readouterr()
+    assert not (planted / "RAN").exists()                   # the file was not imported
+    assert rc == 2 and "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and f"model file {planted / 'payload.py'}:model" in lines[0], err
+    assert ("--model-file" in lines[0]) == (argv[0] == "codegen")
+
+
+@pytest.mark.parametrize("how", ["named", "trusted"])
+def test_codegen_check_all_runs_a_model_file_the_user_names(how, planted, capsys):
+    gen = planted / "gen"
+    extra = ["--model-file", str(planted / "payload.py")] if how == "named" else ["--trust-model-files"]
+    rc = main(["codegen", "--check", str(gen), "--all", *extra])
+    out, _ = capsys.readouterr()
+    assert (planted / "RAN").exists()                       # the file ran, as asked
+    assert rc == 1 and "differ from a fresh generation" in out   # and the planted folder is no generation of it
+
+
+def test_naming_another_file_does_not_trust_the_planted_one(planted, capsys):
+    (planted / "other.py").write_text("")
+    assert main(["codegen", "--check", str(planted / "gen"), "--all", "--model-file", str(planted / "other.py")]) == 2
+    assert not (planted / "RAN").exists()

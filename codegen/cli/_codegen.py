@@ -4,7 +4,10 @@
 ``generated/``); ``--check DIR`` regenerates into a temporary folder and exits
 1 with a summary of every difference. ``--all`` takes every model folder under
 the directory instead of one model, each rebuilt from the spec its manifest
-records (``make codegen``, ``make check-generated``). With actuator limits the
+records (``make codegen``, ``make check-generated``); a manifest that names a
+model file (``PATH.py:FUNCTION``, Python code that runs on import) is refused
+unless the file is named again (``--model-file PATH.py``) or
+``--trust-model-files`` is given. With actuator limits the
 model is named ``<model>_sat`` (folder and symbol prefix), so it never
 overwrites the unlimited one.
 """
@@ -13,21 +16,34 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from aftc_sym import EXIT_FAILED, ParameterError
+from aftc_sym import EXIT_FAILED, AftcError, ParameterError
 
 from ._options import add_model_options, closed_loop_from_args, reject_model_options
 
-__all__ = ["register", "cmd_codegen"]
+__all__ = ["register", "cmd_codegen", "UntrustedModelFile"]
+
+
+class UntrustedModelFile(AftcError):
+    """A manifest names a model file the user did not name: it is not imported."""
 
 
 def _targets(args, root: Path) -> list:
-    from .._generation import model_folders, spec_of_folder
+    from .._generation import model_file_of_folder, model_folders, spec_of_folder
 
     if not args.all:
         return [closed_loop_from_args(args)]
     folders = model_folders(root)
     if not folders:
         raise ParameterError(f"--all: {root} holds no model folders (folders with MANIFEST.json)")
+    # A manifest is data anyone can write; the model file it names is code that runs on import. Every folder is
+    # checked before the first import, so that one untrusted file stops the run before anything ran.
+    named = {str(Path(p).expanduser().resolve()) for p in args.model_file or ()}
+    for f in folders:
+        model_file = model_file_of_folder(f)
+        if model_file is not None and not args.trust_model_files and model_file.rpartition(":")[0] not in named:
+            raise UntrustedModelFile(
+                f"{f}: its manifest names the model file {model_file}; --all would import and run it. Name the "
+                f"file again to run it (--model-file {model_file.rpartition(':')[0]}), or pass --trust-model-files")
     return [spec_of_folder(f).build() for f in folders]
 
 
@@ -35,6 +51,9 @@ def cmd_codegen(args) -> int:
     """Generate (``--out``) or check (``--check``); return the exit code."""
     from .._generation import MANIFEST_NAME, check_generated, generate
 
+    if (args.model_file or args.trust_model_files) and not args.all:
+        raise ParameterError("--model-file and --trust-model-files apply to --all (the model files manifests name); "
+                             "without --all give the model with --model")
     if args.all:
         if args.model != "hps":
             raise ParameterError("--all takes each model from its folder's manifest; give no --model with it")
@@ -88,6 +107,12 @@ def register(subparsers) -> None:
     p.add_argument("--cube-roots", action="store_true",
                    help="write |x|^(m/3) with cbrt instead of pow in CasADi's C (pays only where the C library's "
                         "pow is slow) (default: pow)")
+    p.add_argument("--model-file", action="append", default=None, metavar="PATH.py",
+                   help="with --all: a model file a manifest names that may be imported (it runs as Python code), "
+                        "repeatable (default: none; a folder whose manifest names a model file is refused)")
+    p.add_argument("--trust-model-files", action="store_true",
+                   help="with --all: import every model file the manifests name (default: only those given with "
+                        "--model-file)")
     p.add_argument("--quiet", action="store_true", help="one line per model (default: also the files)")
     add_model_options(p)
     p.set_defaults(func=cmd_codegen)

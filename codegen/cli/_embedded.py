@@ -21,8 +21,13 @@ __all__ = ["register", "cmd_embedded", "cmd_memcheck"]
 
 
 def _models(args) -> list:
-    """``[(closed loop, its folder)]``: the one model of the options, or every folder under --generated."""
-    from .._generation import model_folders, spec_of_folder
+    """``[(closed loop, its folder)]``: the one model of the options, or every folder under --generated.
+
+    A folder whose manifest names a model file (``PATH.py:FUNCTION``) is refused without importing it: a
+    manifest is data, the file is code, and the C under test needs neither; the user who means that model
+    names it with ``--model``.
+    """
+    from .._generation import model_file_of_folder, model_folders, spec_of_folder
 
     root = Path(args.generated)
     if args.model is not None:
@@ -34,6 +39,14 @@ def _models(args) -> list:
     if not folders:
         from aftc_sym import ParameterError
         raise ParameterError(f"{root} holds no model folders; run `aftc codegen` first or give --generated")
+    for f in folders:                    # all of them before the first build
+        model_file = model_file_of_folder(f)
+        if model_file is not None:
+            from ._codegen import UntrustedModelFile
+
+            raise UntrustedModelFile(f"{f}: its manifest names the model file {model_file}, which aftc {args.command} "
+                                     f"does not import; to check that folder against it, name it: --model "
+                                     f"{model_file} --generated {root}")
     return [(spec_of_folder(f).build(), f) for f in folders]
 
 
