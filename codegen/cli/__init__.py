@@ -11,6 +11,8 @@ assembles them and runs the chosen one. The contract with the caller:
   load, a stale generated folder, a compiler that fails) or an unreadable
   file: one line on stderr, no traceback;
 * exit 3: a tool the command needs is not installed (``embedded``);
+* exit 4: a run diverged (``simulate``; ``batch``, with a line saying how many
+  trajectories did); the result is written;
 * exit 130: interrupted (Ctrl-C or SIGTERM); nothing half-written is left.
 
 Any other exception is a bug and keeps its traceback.

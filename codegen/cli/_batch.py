@@ -197,7 +197,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "batch", help="many closed-loop trajectories of a model in compiled C, in parallel",
         description="Run a model's closed loop from every initial state, with RK4 in compiled C over all cores; "
-                    "write final states, controller states and settle times to an .npz file.")
+                    "write final states, controller states and settle times to an .npz file. Exit status 4 when "
+                    "trajectories diverged (the file is written; one line says how many).")
     add_model_options(p)
     src = p.add_argument_group("initial states (one of --x0 or --n)")
     src.add_argument("--x0", type=path_with(".npy", ".csv"), default=None, metavar="FILE",

@@ -41,16 +41,68 @@ from .._generation import GeneratedFile, GenerationContext
 from ..casadi_c._functions import renamed
 from ..casadi_c._generator import casadi_files, context_functions
 
-__all__ = ["firmware_generator", "config_header", "FIRMWARE_FILES", "FIRMWARE_GENERATOR_VERSION"]
+__all__ = ["firmware_generator", "config_header", "plausibility_limits", "FIRMWARE_FILES",
+           "FIRMWARE_GENERATOR_VERSION", "X_MAX_MARGIN", "B_HAT_MAX_MARGIN"]
 
 #: Bumped whenever the emitted C changes for the same model.
-FIRMWARE_GENERATOR_VERSION = "1"
+FIRMWARE_GENERATOR_VERSION = "2"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 #: The files of a model folder a firmware project takes (``{m}`` the model name).
 FIRMWARE_FILES = ("{m}_step.c", "{m}_step.h", "{m}_controller.c", "{m}_controller.h", "{m}_config.h")
 
 # Unbounded gains get a floor every float can hold (about -FLT_MAX): -inf would need math.h.
 _NO_FLOOR = -3.0e38
+# "No limit" for a plausibility limit, a cap or a parameter bound, as large as a float holds.
+_NO_LIMIT = 3.0e38
+#: Default plausibility limit of a measured state: this many times the largest |x_i| of the plant's
+#: box of initial states (the states a study starts from). A sample beyond it is a glitch, not a state.
+X_MAX_MARGIN = 10.0
+#: Default cap of an adaptive estimate b_hat_i: this many times the larger of 1, its initial value and
+#: the plant's declared bound d_bound_i (the largest of them where the counts differ). The paper's
+#: example ends at b_hat(10) = (0.085, 0.014), 4 and 5 orders below it.
+B_HAT_MAX_MARGIN = 1000.0
+
+
+def plausibility_limits(cl: ClosedLoop) -> tuple:
+    """``(x_max, xc_max)``: the firmware's default limits of the measurement and caps of the controller state.
+
+    ``x_max[i] = X_MAX_MARGIN * max(|lo_i|, |hi_i|)`` of the plant's box; ``xc_max`` is
+    ``B_HAT_MAX_MARGIN * max(1, b_hat0_i, d_bound_i)`` for the estimates ``b_hat`` and no cap
+    (3e38) for any other controller state.
+
+    Examples
+    --------
+    >>> from aftc_sym import paper_closed_loop
+    >>> x_max, xc_max = plausibility_limits(paper_closed_loop())
+    >>> x_max.tolist(), xc_max.tolist()
+    ([30.0, 30.0], [3e+38, 1000.0, 1000.0])
+    """
+    box = np.asarray(cl.plant.box, dtype=float)
+    x_max = X_MAX_MARGIN * np.max(np.abs(box), axis=1)
+    lay = cl.controller.state_layout
+    xc_max = np.full(lay.size, _NO_LIMIT)
+    if "b_hat" in lay.block_names:
+        sl = lay.slice("b_hat")
+        b0 = np.asarray(cl.controller.initial_state(), dtype=float)[sl]
+        d = np.asarray(cl.plant.d_bound, dtype=float)
+        d = d if d.size == b0.size else np.full(b0.size, d.max() if d.size else 0.0)
+        xc_max[sl] = B_HAT_MAX_MARGIN * np.maximum(1.0, np.maximum(b0, d))
+    return x_max, xc_max
+
+
+def _param_bounds(cl: ClosedLoop) -> tuple:
+    """``(low, high, flags)`` per parameter from the plant's declared bounds.
+
+    ``flags``: 1 a lower bound, 2 an upper bound, 4 the ends excluded (``lo < p < hi``); a side
+    without a bound is not checked at all (its value, 0, is not a limit).
+    """
+    low, high, flags = [], [], []
+    for name in cl.param_names:
+        lo, hi, strict = cl.plant.bounds.get(name, (None, None, True))
+        low.append(0.0 if lo is None else lo)
+        high.append(0.0 if hi is None else hi)
+        flags.append((lo is not None) * 1 + (hi is not None) * 2 + bool(strict) * 4)
+    return low, high, flags
 
 
 def _c_float(v: float) -> str:
@@ -92,6 +144,8 @@ def config_header(cl: ClosedLoop, name: str | None = None) -> str:
     low = np.where(np.isfinite(low), low, _NO_FLOOR)
     xa0 = cl.initial_state()
     labels = ctrl.gain_labels()
+    x_max, xc_max = plausibility_limits(cl)
+    p_low, p_high, p_bounds = _param_bounds(cl)
     lines = [
         f"#define {up}_STEP_N_IN {f.n_in()}",
         *[f"#define {up}_STEP_IN_{nm.upper()} {i}" for i, nm in enumerate(f.name_in())],
@@ -123,6 +177,16 @@ def config_header(cl: ClosedLoop, name: str | None = None) -> str:
         f"#define {up}_P_NOMINAL {_c_list(cl.plant.p_nominal)}",
         f"#define {up}_XC0 {_c_list(xa0[lay.slice('xc')])}",
         f"#define {up}_X0 {_c_list(xa0[lay.slice('x')])}",
+        "",
+        f"/* Plausibility: |x_i| <= X_MAX_i ({X_MAX_MARGIN:g} x the plant's box), caps |xc_i| <= XC_MAX_i",
+        f" * (B_HAT_MAX_i = {B_HAT_MAX_MARGIN:g} x max(1, b_hat_i(0), d_bound_i) for the estimates; 3e38: none), and",
+        " * the plant's declared parameter bounds (P_BOUNDS: 1 a lower bound P_LOW, 2 an upper bound P_HIGH,",
+        " * 4 the ends excluded; a side without a bound is not checked) */",
+        f"#define {up}_X_MAX {_c_list(x_max)}",
+        f"#define {up}_XC_MAX {_c_list(xc_max)}",
+        f"#define {up}_P_LOW {_c_list(p_low)}",
+        f"#define {up}_P_HIGH {_c_list(p_high)}",
+        f"#define {up}_P_BOUNDS {_c_ints(p_bounds)}",
         "",
         "/* Positions in k and in p */",
         *[f"#define {up}_K_{lab.upper()} {i}" for i, lab in enumerate(labels)],
@@ -216,7 +280,8 @@ def firmware_generator(ctx: GenerationContext) -> list:
         funcs = {}
         if base.endswith(".c"):
             funcs = {f"{m}_controller_{k}": {"file": fname, "header": f"{m}_controller.h", "kind": "c"}
-                     for k in ("init", "set_gains", "reset", "step", "release", "strerror")}
+                     for k in ("init", "init_limits", "set_gains", "set_limits", "reset", "step", "release",
+                               "strerror")}
         files.append(GeneratedFile(fname, ctx.header(fname, generator=gen) + text, gen, funcs))
 
     # The simulated world: the plant with its disturbance, generated by CasADi from the symbolic plant.

@@ -3,7 +3,7 @@
  *   b911f6b8dfd68079e1dcba0c67d2315692aaeeb62bf67fe55a2adbc830554d56
  * Regenerate with `aftc codegen`; `aftc codegen --check DIR` compares. */
 /* arm2_aftc_config.h -- compile-time sizes of arm2_aftc_step and the model's values.
- * Written by the firmware generator from the symbolic model; content hash 59cff07c6aaf442c. */
+ * Written by the firmware generator from the symbolic model; content hash 5415bc54b8ca6335. */
 #ifndef ARM2_AFTC_CONFIG_H
 #define ARM2_AFTC_CONFIG_H
 
@@ -44,6 +44,16 @@
 #define ARM2_AFTC_P_NOMINAL {1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.08333333333333333, 0.08333333333333333, 9.81, 0.0, 0.0, 0.5, 3.0, 0.5, 0.2}
 #define ARM2_AFTC_XC0 {0.0, 0.0, 0.0, 0.0, 0.0}
 #define ARM2_AFTC_X0 {-0.5, 0.8, 0.0, 0.0}
+
+/* Plausibility: |x_i| <= X_MAX_i (10 x the plant's box), caps |xc_i| <= XC_MAX_i
+ * (B_HAT_MAX_i = 1000 x max(1, b_hat_i(0), d_bound_i) for the estimates; 3e38: none), and
+ * the plant's declared parameter bounds (P_BOUNDS: 1 a lower bound P_LOW, 2 an upper bound P_HIGH,
+ * 4 the ends excluded; a side without a bound is not checked) */
+#define ARM2_AFTC_X_MAX {15.0, 15.0, 10.0, 10.0}
+#define ARM2_AFTC_XC_MAX {3e+38, 3e+38, 7543.85368587541, 7543.85368587541, 3017.541474350164}
+#define ARM2_AFTC_P_LOW {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0}
+#define ARM2_AFTC_P_HIGH {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0}
+#define ARM2_AFTC_P_BOUNDS {5, 5, 5, 5, 5, 5, 5, 5, 4, 1, 1, 4, 4, 4, 4}
 
 /* Positions in k and in p */
 #define ARM2_AFTC_K_K10 0

@@ -58,7 +58,7 @@ int arm2_aftc_loop_replay(FILE *out, FILE *in, double ts);
  * between them by substeps RK4 steps with the input held). The controller reads x_k + n_k,
  * n_k Gaussian with standard deviations noise_std (NULL: none) from arm2_aftc_loop_noise's stream
  * of (seed, trajectory); with delay != 0 the control of sample k is applied from t_{k+1}
- * (0 over the first sample). A refused sample (arm2_aftc_controller_step not OK) applies the held
+ * (0 over the first sample). A refused sample (arm2_aftc_controller_step < 0) applies the held
  * control and is counted.
  *   x0 [n_traj][NX]; p_plant rows of NP with pp_stride (NULL: ARM2_AFTC_P_PLANT for all);
  *   p_model likewise (NULL: ARM2_AFTC_P_MODEL); gains NK values (NULL: ARM2_AFTC_K_DEFAULT)

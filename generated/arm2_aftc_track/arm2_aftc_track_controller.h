@@ -22,6 +22,17 @@
  * last finite control (0 before the first), the controller state is left as
  * it was, and the next good sample continues normally.
  *
+ * Plausibility limits: a finite measurement outside |x_i| <= x_max[i] is refused
+ * too (ARM2_AFTC_TRACK_CONTROLLER_E_IMPLAUSIBLE, output held, state unchanged, counted in
+ * n_implausible): one glitched sample (x1 = 100 on a plant whose states stay
+ * within 3) would otherwise raise an adaptive estimate for good. Each
+ * controller state is held within |xc_i| <= xc_max[i] (the cap B_HAT_MAX_i of
+ * the estimates b_hat_i; no cap on the other states); a sample that leaves an
+ * estimate at its cap is applied and reported (ARM2_AFTC_TRACK_CONTROLLER_CAPPED, > 0,
+ * counted in n_capped). Defaults ARM2_AFTC_TRACK_X_MAX and ARM2_AFTC_TRACK_XC_MAX of arm2_aftc_track_config.h
+ * (from the plant's box with a margin); set them at init
+ * (arm2_aftc_track_controller_init_limits) or between samples (arm2_aftc_track_controller_set_limits).
+ *
  *     static arm2_aftc_track_controller ctl;
  *     if (arm2_aftc_track_controller_init(&ctl, 1e-3, NULL, NULL) != ARM2_AFTC_TRACK_CONTROLLER_OK) fault();
  *     every Ts:  read x; arm2_aftc_track_controller_step(&ctl, t, x, r, &u, &s); write u;
@@ -68,14 +79,16 @@ typedef double arm2_aftc_track_real;
 #define ARM2_AFTC_TRACK_TS_MAX 1.0
 #endif
 
-/* Return codes */
+/* Return codes: < 0 the call failed or the sample was refused; >= 0 the sample was applied */
 #define ARM2_AFTC_TRACK_CONTROLLER_OK 0
-#define ARM2_AFTC_TRACK_CONTROLLER_E_ARG (-1)    /* NULL pointer, Ts not in (0, TS_MAX], gains or parameters not finite or out of range */
+#define ARM2_AFTC_TRACK_CONTROLLER_CAPPED 1      /* applied, and an estimate is at its cap xc_max: the controller asks more than the cap */
+#define ARM2_AFTC_TRACK_CONTROLLER_E_ARG (-1)    /* NULL pointer, Ts not in (0, TS_MAX], gains or parameters not finite or out of range, limits not finite and > 0 */
 #define ARM2_AFTC_TRACK_CONTROLLER_E_SIZE (-2)   /* generated work or vector sizes exceed the arrays here */
 #define ARM2_AFTC_TRACK_CONTROLLER_E_NAME (-3)   /* generated inputs/outputs are not the ones configured */
 #define ARM2_AFTC_TRACK_CONTROLLER_E_EVAL (-4)   /* the generated function reported a failure */
 #define ARM2_AFTC_TRACK_CONTROLLER_E_INPUT (-5)  /* a measurement or the time is not finite: output held, state unchanged */
 #define ARM2_AFTC_TRACK_CONTROLLER_E_RANGE (-6)  /* the control or next state would not be finite: output held, state unchanged */
+#define ARM2_AFTC_TRACK_CONTROLLER_E_IMPLAUSIBLE (-7) /* a measurement outside |x_i| <= x_max[i]: output held, state unchanged */
 
 /* Everything the controller needs between samples. Allocate it statically
  * (or on a stack that lives as long as the control loop); it holds no
@@ -87,6 +100,10 @@ typedef struct arm2_aftc_track_controller {
     arm2_aftc_track_real p[ARM2_AFTC_TRACK_NP];                    /* the controller's plant parameters (p_model) */
     arm2_aftc_track_real ts;                            /* sample period, s */
     arm2_aftc_track_real u_held[ARM2_AFTC_TRACK_NU];               /* last finite control, output on a refused sample */
+    arm2_aftc_track_real x_max[ARM2_AFTC_TRACK_NX];                /* plausibility limits |x_i| <= x_max[i] of a measurement */
+    arm2_aftc_track_real xc_max[ARM2_AFTC_TRACK_ATLEAST1(ARM2_AFTC_TRACK_NXC)]; /* caps |xc_i| <= xc_max[i] (B_HAT_MAX_i of the estimates) */
+    unsigned long n_implausible;             /* samples refused as implausible since init or reset */
+    unsigned long n_capped;                  /* samples applied with an estimate at its cap since init or reset */
     /* private: */
     arm2_aftc_track_real xc_next[ARM2_AFTC_TRACK_ATLEAST1(ARM2_AFTC_TRACK_NXC)];
     arm2_aftc_track_real u_new[ARM2_AFTC_TRACK_NU];
@@ -104,18 +121,29 @@ typedef struct arm2_aftc_track_controller {
  * on failure the controller must not be stepped. */
 int arm2_aftc_track_controller_init(arm2_aftc_track_controller *c, arm2_aftc_track_real ts, const arm2_aftc_track_real *k, const arm2_aftc_track_real *p);
 
+/* init with the plausibility limits x_max (ARM2_AFTC_TRACK_NX values, NULL: ARM2_AFTC_TRACK_X_MAX) and the caps
+ * xc_max (ARM2_AFTC_TRACK_NXC values, NULL: ARM2_AFTC_TRACK_XC_MAX), each finite and > 0. init also refuses
+ * parameters p outside the plant's declared bounds (ARM2_AFTC_TRACK_P_BOUNDS, e.g. a length 0). */
+int arm2_aftc_track_controller_init_limits(arm2_aftc_track_controller *c, arm2_aftc_track_real ts, const arm2_aftc_track_real *k, const arm2_aftc_track_real *p,
+                                const arm2_aftc_track_real *x_max, const arm2_aftc_track_real *xc_max);
+
+/* Replace the limits between samples (NULL keeps that set), after the same checks (the old
+ * limits stay on failure). A controller state beyond a new cap is brought to it. */
+int arm2_aftc_track_controller_set_limits(arm2_aftc_track_controller *c, const arm2_aftc_track_real *x_max, const arm2_aftc_track_real *xc_max);
+
 /* Replace the gains between samples after the same checks as init (the old
  * gains stay on failure). */
 int arm2_aftc_track_controller_set_gains(arm2_aftc_track_controller *c, const arm2_aftc_track_real *k);
 
-/* Restart from ARM2_AFTC_TRACK_XC0 (controller state at its initial values, held output 0). */
+/* Restart from ARM2_AFTC_TRACK_XC0 (controller state at its initial values, held output 0, counters 0; the
+ * limits stay). */
 void arm2_aftc_track_controller_reset(arm2_aftc_track_controller *c);
 
 /* One sample at time t with the measured state x = (x1_0, x1_1, x2_0, x2_1) and the reference r = (R, R', R'') of the sample: writes the
  * control input u (ARM2_AFTC_TRACK_NU values, apply it until the next sample) and, if s
  * is not NULL, the sliding variable; then advances the controller state.
- * A refused sample (E_INPUT, E_RANGE) writes the held control to u, NaN to s
- * and leaves the state as it was. */
+ * A refused sample (E_INPUT, E_IMPLAUSIBLE, E_RANGE) writes the held control to u,
+ * NaN to s and leaves the state as it was; CAPPED is an applied sample. */
 int arm2_aftc_track_controller_step(arm2_aftc_track_controller *c, arm2_aftc_track_real t, const arm2_aftc_track_real *x, const arm2_aftc_track_real *r,
                          arm2_aftc_track_real *u, arm2_aftc_track_real *s);
 

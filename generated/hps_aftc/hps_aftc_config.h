@@ -3,7 +3,7 @@
  *   8f2c0108af91c4da0e736718b48d47991579afdace5e2e22c33e47a1ad1e1cb4
  * Regenerate with `aftc codegen`; `aftc codegen --check DIR` compares. */
 /* hps_aftc_config.h -- compile-time sizes of hps_aftc_step and the model's values.
- * Written by the firmware generator from the symbolic model; content hash 7adcb36eb9309cab. */
+ * Written by the firmware generator from the symbolic model; content hash e8c8b02b9e056012. */
 #ifndef HPS_AFTC_CONFIG_H
 #define HPS_AFTC_CONFIG_H
 
@@ -44,6 +44,16 @@
 #define HPS_AFTC_P_NOMINAL {1.3333333333333333, 3.776, 4.6e-06, 11.333333333333334, 1.8, 0.2, 3.0, 0.1, 2.0}
 #define HPS_AFTC_XC0 {0.0, 0.0, 0.0}
 #define HPS_AFTC_X0 {-2.0, 1.0}
+
+/* Plausibility: |x_i| <= X_MAX_i (10 x the plant's box), caps |xc_i| <= XC_MAX_i
+ * (B_HAT_MAX_i = 1000 x max(1, b_hat_i(0), d_bound_i) for the estimates; 3e38: none), and
+ * the plant's declared parameter bounds (P_BOUNDS: 1 a lower bound P_LOW, 2 an upper bound P_HIGH,
+ * 4 the ends excluded; a side without a bound is not checked) */
+#define HPS_AFTC_X_MAX {30.0, 30.0}
+#define HPS_AFTC_XC_MAX {3e+38, 1000.0, 1000.0}
+#define HPS_AFTC_P_LOW {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0}
+#define HPS_AFTC_P_HIGH {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0}
+#define HPS_AFTC_P_BOUNDS {4, 4, 4, 4, 4, 4, 4, 4, 4}
 
 /* Positions in k and in p */
 #define HPS_AFTC_K_K1 0

@@ -26,6 +26,11 @@ static const hps_aftc_real hps_aftc_k_low[HPS_AFTC_ATLEAST1(HPS_AFTC_NK)] = HPS_
 static const unsigned char hps_aftc_k_strict[HPS_AFTC_ATLEAST1(HPS_AFTC_NK)] = HPS_AFTC_K_STRICT;
 static const hps_aftc_real hps_aftc_p_model[HPS_AFTC_NP] = HPS_AFTC_P_MODEL;
 static const hps_aftc_real hps_aftc_xc0[HPS_AFTC_ATLEAST1(HPS_AFTC_NXC)] = HPS_AFTC_XC0;
+static const hps_aftc_real hps_aftc_x_max[HPS_AFTC_NX] = HPS_AFTC_X_MAX;
+static const hps_aftc_real hps_aftc_xc_max[HPS_AFTC_ATLEAST1(HPS_AFTC_NXC)] = HPS_AFTC_XC_MAX;
+static const hps_aftc_real hps_aftc_p_low[HPS_AFTC_NP] = HPS_AFTC_P_LOW;
+static const hps_aftc_real hps_aftc_p_high[HPS_AFTC_NP] = HPS_AFTC_P_HIGH;
+static const unsigned char hps_aftc_p_bounds[HPS_AFTC_NP] = HPS_AFTC_P_BOUNDS;
 
 /* x - x is 0 for every finite x and NaN for NaN and +-inf: a finiteness test
  * that needs no math.h classification macros and works the same in float.
@@ -92,18 +97,51 @@ static int hps_aftc_gains_ok(const hps_aftc_real *k)
     return 1;
 }
 
+/* The plant's declared parameter bounds (a length or a mass > 0; HPS_AFTC_P_BOUNDS says which sides
+ * exist): a pendulum with l = 0 would
+ * refuse every sample, one with m = 0 would output u = 0 without a word. */
+static int hps_aftc_params_ok(const hps_aftc_real *p)
+{
+    int i;
+    for (i = 0; i < HPS_AFTC_NP; ++i) {
+        const unsigned char b = hps_aftc_p_bounds[i];   /* 1 low, 2 high, 4 ends excluded */
+        if (!hps_aftc_finite(p[i])) return 0;
+        if ((b & 1) && ((b & 4) ? !(p[i] > hps_aftc_p_low[i]) : !(p[i] >= hps_aftc_p_low[i]))) return 0;
+        if ((b & 2) && ((b & 4) ? !(p[i] < hps_aftc_p_high[i]) : !(p[i] <= hps_aftc_p_high[i]))) return 0;
+    }
+    return 1;
+}
+
+static int hps_aftc_limits_ok(const hps_aftc_real *v, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i)
+        if (!hps_aftc_finite(v[i]) || !(v[i] > 0)) return 0;
+    return 1;
+}
+
 int hps_aftc_controller_init(hps_aftc_controller *c, hps_aftc_real ts, const hps_aftc_real *k, const hps_aftc_real *p)
+{
+    return hps_aftc_controller_init_limits(c, ts, k, p, NULL, NULL);
+}
+
+int hps_aftc_controller_init_limits(hps_aftc_controller *c, hps_aftc_real ts, const hps_aftc_real *k, const hps_aftc_real *p,
+                                const hps_aftc_real *x_max, const hps_aftc_real *xc_max)
 {
     int rc;
     if (c == NULL || !hps_aftc_finite(ts) || !(ts > 0) || !(ts <= (hps_aftc_real)HPS_AFTC_TS_MAX))
         return HPS_AFTC_CONTROLLER_E_ARG;
     if (!hps_aftc_gains_ok(k != NULL ? k : hps_aftc_k_default)) return HPS_AFTC_CONTROLLER_E_ARG;
-    if (!hps_aftc_all_finite(p != NULL ? p : hps_aftc_p_model, HPS_AFTC_NP)) return HPS_AFTC_CONTROLLER_E_ARG;
+    if (!hps_aftc_params_ok(p != NULL ? p : hps_aftc_p_model)) return HPS_AFTC_CONTROLLER_E_ARG;
+    if (!hps_aftc_limits_ok(x_max != NULL ? x_max : hps_aftc_x_max, HPS_AFTC_NX)) return HPS_AFTC_CONTROLLER_E_ARG;
+    if (!hps_aftc_limits_ok(xc_max != NULL ? xc_max : hps_aftc_xc_max, HPS_AFTC_NXC)) return HPS_AFTC_CONTROLLER_E_ARG;
     rc = hps_aftc_check_generated();
     if (rc != HPS_AFTC_CONTROLLER_OK) return rc;
     memset(c, 0, sizeof *c);
     memcpy(c->k, k != NULL ? k : hps_aftc_k_default, sizeof c->k);
     memcpy(c->p, p != NULL ? p : hps_aftc_p_model, sizeof c->p);
+    memcpy(c->x_max, x_max != NULL ? x_max : hps_aftc_x_max, sizeof c->x_max);
+    memcpy(c->xc_max, xc_max != NULL ? xc_max : hps_aftc_xc_max, sizeof c->xc_max);
     c->ts = ts;
     hps_aftc_controller_reset(c);
     HPS_AFTC_GEN(_incref)();
@@ -118,11 +156,30 @@ int hps_aftc_controller_set_gains(hps_aftc_controller *c, const hps_aftc_real *k
     return HPS_AFTC_CONTROLLER_OK;
 }
 
+int hps_aftc_controller_set_limits(hps_aftc_controller *c, const hps_aftc_real *x_max, const hps_aftc_real *xc_max)
+{
+    if (c == NULL || (x_max != NULL && !hps_aftc_limits_ok(x_max, HPS_AFTC_NX)) ||
+        (xc_max != NULL && !hps_aftc_limits_ok(xc_max, HPS_AFTC_NXC)))
+        return HPS_AFTC_CONTROLLER_E_ARG;
+    if (x_max != NULL) memcpy(c->x_max, x_max, sizeof c->x_max);
+    if (xc_max != NULL) {
+        int i;
+        memcpy(c->xc_max, xc_max, sizeof c->xc_max);
+        for (i = 0; i < HPS_AFTC_NXC; ++i) {          /* the state obeys its caps from now on */
+            if (c->xc[i] > c->xc_max[i]) c->xc[i] = c->xc_max[i];
+            if (c->xc[i] < -c->xc_max[i]) c->xc[i] = -c->xc_max[i];
+        }
+    }
+    return HPS_AFTC_CONTROLLER_OK;
+}
+
 void hps_aftc_controller_reset(hps_aftc_controller *c)
 {
     if (c == NULL) return;
     memcpy(c->xc, hps_aftc_xc0, sizeof c->xc);
     memset(c->u_held, 0, sizeof c->u_held);
+    c->n_implausible = 0;
+    c->n_capped = 0;
 }
 
 static void hps_aftc_refuse(const hps_aftc_controller *c, hps_aftc_real *u, hps_aftc_real *s)
@@ -138,10 +195,18 @@ int hps_aftc_controller_step(hps_aftc_controller *c, hps_aftc_real t, const hps_
 {
     hps_aftc_real s_local[HPS_AFTC_NS];
     hps_aftc_real *s_out = s != NULL ? s : s_local;
+    int i, capped = 0;
     if (c == NULL || x == NULL || u == NULL) return HPS_AFTC_CONTROLLER_E_ARG;
     if (!hps_aftc_finite(t) || !hps_aftc_all_finite(x, HPS_AFTC_NX)) {
         hps_aftc_refuse(c, u, s);
         return HPS_AFTC_CONTROLLER_E_INPUT;
+    }
+    for (i = 0; i < HPS_AFTC_NX; ++i) {
+        if (x[i] > c->x_max[i] || x[i] < -c->x_max[i]) {   /* finite, but no state the plant can be in */
+            hps_aftc_refuse(c, u, s);
+            ++c->n_implausible;
+            return HPS_AFTC_CONTROLLER_E_IMPLAUSIBLE;
+        }
     }
     /* Pointers are set on every call, so the struct holds none between calls. */
     c->arg[HPS_AFTC_STEP_IN_X] = x;
@@ -161,9 +226,22 @@ int hps_aftc_controller_step(hps_aftc_controller *c, hps_aftc_real t, const hps_
         hps_aftc_refuse(c, u, s);
         return HPS_AFTC_CONTROLLER_E_RANGE;
     }
+    for (i = 0; i < HPS_AFTC_NXC; ++i) {        /* an estimate stops at its cap (a projection), and says so */
+        if (c->xc_next[i] >= c->xc_max[i]) {
+            c->xc_next[i] = c->xc_max[i];
+            capped = 1;
+        } else if (c->xc_next[i] <= -c->xc_max[i]) {
+            c->xc_next[i] = -c->xc_max[i];
+            capped = 1;
+        }
+    }
     memcpy(c->u_held, c->u_new, sizeof c->u_held);
     memcpy(u, c->u_new, sizeof c->u_new);
     if (HPS_AFTC_NXC > 0) memcpy(c->xc, c->xc_next, sizeof c->xc);
+    if (capped) {
+        ++c->n_capped;
+        return HPS_AFTC_CONTROLLER_CAPPED;
+    }
     return HPS_AFTC_CONTROLLER_OK;
 }
 
@@ -178,12 +256,14 @@ const char *hps_aftc_controller_strerror(int code)
 {
     switch (code) {
     case HPS_AFTC_CONTROLLER_OK: return "ok";
-    case HPS_AFTC_CONTROLLER_E_ARG: return "invalid argument (NULL pointer, Ts not in (0, TS_MAX], or gains/parameters not finite or out of range)";
+    case HPS_AFTC_CONTROLLER_CAPPED: return "applied; an estimate is at its cap xc_max";
+    case HPS_AFTC_CONTROLLER_E_ARG: return "invalid argument (NULL pointer, Ts not in (0, TS_MAX], gains/parameters not finite or out of range, or limits not finite and > 0)";
     case HPS_AFTC_CONTROLLER_E_SIZE: return "generated code needs larger arrays than hps_aftc_config.h gives";
     case HPS_AFTC_CONTROLLER_E_NAME: return "generated inputs/outputs differ from hps_aftc_config.h";
     case HPS_AFTC_CONTROLLER_E_EVAL: return "generated function failed";
     case HPS_AFTC_CONTROLLER_E_INPUT: return "measurement or time not finite: output held, state unchanged";
     case HPS_AFTC_CONTROLLER_E_RANGE: return "control or next state not finite: output held, state unchanged";
+    case HPS_AFTC_CONTROLLER_E_IMPLAUSIBLE: return "measurement outside the plausibility limits x_max: output held, state unchanged";
     default: return "unknown return code";
     }
 }

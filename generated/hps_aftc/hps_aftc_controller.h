@@ -22,6 +22,17 @@
  * last finite control (0 before the first), the controller state is left as
  * it was, and the next good sample continues normally.
  *
+ * Plausibility limits: a finite measurement outside |x_i| <= x_max[i] is refused
+ * too (HPS_AFTC_CONTROLLER_E_IMPLAUSIBLE, output held, state unchanged, counted in
+ * n_implausible): one glitched sample (x1 = 100 on a plant whose states stay
+ * within 3) would otherwise raise an adaptive estimate for good. Each
+ * controller state is held within |xc_i| <= xc_max[i] (the cap B_HAT_MAX_i of
+ * the estimates b_hat_i; no cap on the other states); a sample that leaves an
+ * estimate at its cap is applied and reported (HPS_AFTC_CONTROLLER_CAPPED, > 0,
+ * counted in n_capped). Defaults HPS_AFTC_X_MAX and HPS_AFTC_XC_MAX of hps_aftc_config.h
+ * (from the plant's box with a margin); set them at init
+ * (hps_aftc_controller_init_limits) or between samples (hps_aftc_controller_set_limits).
+ *
  *     static hps_aftc_controller ctl;
  *     if (hps_aftc_controller_init(&ctl, 1e-3, NULL, NULL) != HPS_AFTC_CONTROLLER_OK) fault();
  *     every Ts:  read x; hps_aftc_controller_step(&ctl, t, x, &u, &s); write u;
@@ -68,14 +79,16 @@ typedef double hps_aftc_real;
 #define HPS_AFTC_TS_MAX 1.0
 #endif
 
-/* Return codes */
+/* Return codes: < 0 the call failed or the sample was refused; >= 0 the sample was applied */
 #define HPS_AFTC_CONTROLLER_OK 0
-#define HPS_AFTC_CONTROLLER_E_ARG (-1)    /* NULL pointer, Ts not in (0, TS_MAX], gains or parameters not finite or out of range */
+#define HPS_AFTC_CONTROLLER_CAPPED 1      /* applied, and an estimate is at its cap xc_max: the controller asks more than the cap */
+#define HPS_AFTC_CONTROLLER_E_ARG (-1)    /* NULL pointer, Ts not in (0, TS_MAX], gains or parameters not finite or out of range, limits not finite and > 0 */
 #define HPS_AFTC_CONTROLLER_E_SIZE (-2)   /* generated work or vector sizes exceed the arrays here */
 #define HPS_AFTC_CONTROLLER_E_NAME (-3)   /* generated inputs/outputs are not the ones configured */
 #define HPS_AFTC_CONTROLLER_E_EVAL (-4)   /* the generated function reported a failure */
 #define HPS_AFTC_CONTROLLER_E_INPUT (-5)  /* a measurement or the time is not finite: output held, state unchanged */
 #define HPS_AFTC_CONTROLLER_E_RANGE (-6)  /* the control or next state would not be finite: output held, state unchanged */
+#define HPS_AFTC_CONTROLLER_E_IMPLAUSIBLE (-7) /* a measurement outside |x_i| <= x_max[i]: output held, state unchanged */
 
 /* Everything the controller needs between samples. Allocate it statically
  * (or on a stack that lives as long as the control loop); it holds no
@@ -87,6 +100,10 @@ typedef struct hps_aftc_controller {
     hps_aftc_real p[HPS_AFTC_NP];                    /* the controller's plant parameters (p_model) */
     hps_aftc_real ts;                            /* sample period, s */
     hps_aftc_real u_held[HPS_AFTC_NU];               /* last finite control, output on a refused sample */
+    hps_aftc_real x_max[HPS_AFTC_NX];                /* plausibility limits |x_i| <= x_max[i] of a measurement */
+    hps_aftc_real xc_max[HPS_AFTC_ATLEAST1(HPS_AFTC_NXC)]; /* caps |xc_i| <= xc_max[i] (B_HAT_MAX_i of the estimates) */
+    unsigned long n_implausible;             /* samples refused as implausible since init or reset */
+    unsigned long n_capped;                  /* samples applied with an estimate at its cap since init or reset */
     /* private: */
     hps_aftc_real xc_next[HPS_AFTC_ATLEAST1(HPS_AFTC_NXC)];
     hps_aftc_real u_new[HPS_AFTC_NU];
@@ -104,18 +121,29 @@ typedef struct hps_aftc_controller {
  * on failure the controller must not be stepped. */
 int hps_aftc_controller_init(hps_aftc_controller *c, hps_aftc_real ts, const hps_aftc_real *k, const hps_aftc_real *p);
 
+/* init with the plausibility limits x_max (HPS_AFTC_NX values, NULL: HPS_AFTC_X_MAX) and the caps
+ * xc_max (HPS_AFTC_NXC values, NULL: HPS_AFTC_XC_MAX), each finite and > 0. init also refuses
+ * parameters p outside the plant's declared bounds (HPS_AFTC_P_BOUNDS, e.g. a length 0). */
+int hps_aftc_controller_init_limits(hps_aftc_controller *c, hps_aftc_real ts, const hps_aftc_real *k, const hps_aftc_real *p,
+                                const hps_aftc_real *x_max, const hps_aftc_real *xc_max);
+
+/* Replace the limits between samples (NULL keeps that set), after the same checks (the old
+ * limits stay on failure). A controller state beyond a new cap is brought to it. */
+int hps_aftc_controller_set_limits(hps_aftc_controller *c, const hps_aftc_real *x_max, const hps_aftc_real *xc_max);
+
 /* Replace the gains between samples after the same checks as init (the old
  * gains stay on failure). */
 int hps_aftc_controller_set_gains(hps_aftc_controller *c, const hps_aftc_real *k);
 
-/* Restart from HPS_AFTC_XC0 (controller state at its initial values, held output 0). */
+/* Restart from HPS_AFTC_XC0 (controller state at its initial values, held output 0, counters 0; the
+ * limits stay). */
 void hps_aftc_controller_reset(hps_aftc_controller *c);
 
 /* One sample at time t with the measured state x = (x1, x2): writes the
  * control input u (HPS_AFTC_NU values, apply it until the next sample) and, if s
  * is not NULL, the sliding variable; then advances the controller state.
- * A refused sample (E_INPUT, E_RANGE) writes the held control to u, NaN to s
- * and leaves the state as it was. */
+ * A refused sample (E_INPUT, E_IMPLAUSIBLE, E_RANGE) writes the held control to u,
+ * NaN to s and leaves the state as it was; CAPPED is an applied sample. */
 int hps_aftc_controller_step(hps_aftc_controller *c, hps_aftc_real t, const hps_aftc_real *x,
                          hps_aftc_real *u, hps_aftc_real *s);
 

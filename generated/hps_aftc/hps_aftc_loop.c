@@ -94,10 +94,10 @@ int hps_aftc_loop_run(FILE *out, const char *source, double t_final, double ts, 
             probe->ticks += (probe->clock() - c0) & probe->mask;
             probe->counted += 1;
         }
-        if (rc == HPS_AFTC_CONTROLLER_E_INPUT || rc == HPS_AFTC_CONTROLLER_E_RANGE) {
+        if (rc == HPS_AFTC_CONTROLLER_E_INPUT || rc == HPS_AFTC_CONTROLLER_E_RANGE || rc == HPS_AFTC_CONTROLLER_E_IMPLAUSIBLE) {
             /* refused: the held output is applied, as the firmware would */
             fprintf(out, "# refused at k = %ld: %s\n", k, hps_aftc_controller_strerror(rc));
-        } else if (rc != HPS_AFTC_CONTROLLER_OK) {
+        } else if (rc < HPS_AFTC_CONTROLLER_OK) {            /* OK and CAPPED are applied samples */
             fprintf(out, "# error: hps_aftc_controller_step at k = %ld: %s\n", k, hps_aftc_controller_strerror(rc));
             return rc;
         }
@@ -144,9 +144,9 @@ int hps_aftc_loop_replay(FILE *out, FILE *in, double ts)
         (void)rm;
         for (i = 0; i < HPS_AFTC_NXC; ++i) xc[i] = ctl.xc[i];
         rc = hps_aftc_controller_step(&ctl, (hps_aftc_real)v[0], xm, u, s);
-        if (rc == HPS_AFTC_CONTROLLER_E_INPUT || rc == HPS_AFTC_CONTROLLER_E_RANGE) {
+        if (rc == HPS_AFTC_CONTROLLER_E_INPUT || rc == HPS_AFTC_CONTROLLER_E_RANGE || rc == HPS_AFTC_CONTROLLER_E_IMPLAUSIBLE) {
             fprintf(out, "# refused at row %ld: %s\n", rows, hps_aftc_controller_strerror(rc));
-        } else if (rc != HPS_AFTC_CONTROLLER_OK) {
+        } else if (rc < HPS_AFTC_CONTROLLER_OK) {
             fprintf(out, "# error: hps_aftc_controller_step: %s\n", hps_aftc_controller_strerror(rc));
             return rc;
         }
@@ -268,7 +268,7 @@ static int hps_aftc_loop_one(long j, long n_samples, double ts, int substeps, in
         (void)rm;
         for (i = 0; i < HPS_AFTC_NXC; ++i) xc_before[i] = ctl.xc[i];
         rc = hps_aftc_controller_step(&ctl, (hps_aftc_real)t, xm, u, s);
-        if (rc != HPS_AFTC_CONTROLLER_OK) ++bad;
+        if (rc < HPS_AFTC_CONTROLLER_OK) ++bad;              /* refused; CAPPED is applied */
         for (i = 0; i < HPS_AFTC_NU; ++i) {
             ud[i] = (double)u[i];
             if (k > 0) chat += fabs(ud[i] - u_prev_cmd[i]);

@@ -3,7 +3,7 @@
  *   ce3a0c7ef14a817c1700863c8e8cc60f7b0d53e63284e760dfcae2ef0d52ea3a
  * Regenerate with `aftc codegen`; `aftc codegen --check DIR` compares. */
 /* pendulum_aftc_config.h -- compile-time sizes of pendulum_aftc_step and the model's values.
- * Written by the firmware generator from the symbolic model; content hash 4792955be6e29b16. */
+ * Written by the firmware generator from the symbolic model; content hash 1b90159e8169688a. */
 #ifndef PENDULUM_AFTC_CONFIG_H
 #define PENDULUM_AFTC_CONFIG_H
 
@@ -44,6 +44,16 @@
 #define PENDULUM_AFTC_P_NOMINAL {9.81, 0.5, 0.8, 0.1, 0.3, 2.0, 0.1}
 #define PENDULUM_AFTC_XC0 {0.0, 0.0, 0.0}
 #define PENDULUM_AFTC_X0 {1.0, 0.0}
+
+/* Plausibility: |x_i| <= X_MAX_i (10 x the plant's box), caps |xc_i| <= XC_MAX_i
+ * (B_HAT_MAX_i = 1000 x max(1, b_hat_i(0), d_bound_i) for the estimates; 3e38: none), and
+ * the plant's declared parameter bounds (P_BOUNDS: 1 a lower bound P_LOW, 2 an upper bound P_HIGH,
+ * 4 the ends excluded; a side without a bound is not checked) */
+#define PENDULUM_AFTC_X_MAX {30.0, 30.0}
+#define PENDULUM_AFTC_XC_MAX {3e+38, 1000.0, 1000.0}
+#define PENDULUM_AFTC_P_LOW {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0}
+#define PENDULUM_AFTC_P_HIGH {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0}
+#define PENDULUM_AFTC_P_BOUNDS {4, 5, 5, 1, 4, 4, 4}
 
 /* Positions in k and in p */
 #define PENDULUM_AFTC_K_K1 0

@@ -26,6 +26,11 @@ static const pendulum_aftc_real pendulum_aftc_k_low[PENDULUM_AFTC_ATLEAST1(PENDU
 static const unsigned char pendulum_aftc_k_strict[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NK)] = PENDULUM_AFTC_K_STRICT;
 static const pendulum_aftc_real pendulum_aftc_p_model[PENDULUM_AFTC_NP] = PENDULUM_AFTC_P_MODEL;
 static const pendulum_aftc_real pendulum_aftc_xc0[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NXC)] = PENDULUM_AFTC_XC0;
+static const pendulum_aftc_real pendulum_aftc_x_max[PENDULUM_AFTC_NX] = PENDULUM_AFTC_X_MAX;
+static const pendulum_aftc_real pendulum_aftc_xc_max[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NXC)] = PENDULUM_AFTC_XC_MAX;
+static const pendulum_aftc_real pendulum_aftc_p_low[PENDULUM_AFTC_NP] = PENDULUM_AFTC_P_LOW;
+static const pendulum_aftc_real pendulum_aftc_p_high[PENDULUM_AFTC_NP] = PENDULUM_AFTC_P_HIGH;
+static const unsigned char pendulum_aftc_p_bounds[PENDULUM_AFTC_NP] = PENDULUM_AFTC_P_BOUNDS;
 
 /* x - x is 0 for every finite x and NaN for NaN and +-inf: a finiteness test
  * that needs no math.h classification macros and works the same in float.
@@ -92,18 +97,51 @@ static int pendulum_aftc_gains_ok(const pendulum_aftc_real *k)
     return 1;
 }
 
+/* The plant's declared parameter bounds (a length or a mass > 0; PENDULUM_AFTC_P_BOUNDS says which sides
+ * exist): a pendulum with l = 0 would
+ * refuse every sample, one with m = 0 would output u = 0 without a word. */
+static int pendulum_aftc_params_ok(const pendulum_aftc_real *p)
+{
+    int i;
+    for (i = 0; i < PENDULUM_AFTC_NP; ++i) {
+        const unsigned char b = pendulum_aftc_p_bounds[i];   /* 1 low, 2 high, 4 ends excluded */
+        if (!pendulum_aftc_finite(p[i])) return 0;
+        if ((b & 1) && ((b & 4) ? !(p[i] > pendulum_aftc_p_low[i]) : !(p[i] >= pendulum_aftc_p_low[i]))) return 0;
+        if ((b & 2) && ((b & 4) ? !(p[i] < pendulum_aftc_p_high[i]) : !(p[i] <= pendulum_aftc_p_high[i]))) return 0;
+    }
+    return 1;
+}
+
+static int pendulum_aftc_limits_ok(const pendulum_aftc_real *v, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i)
+        if (!pendulum_aftc_finite(v[i]) || !(v[i] > 0)) return 0;
+    return 1;
+}
+
 int pendulum_aftc_controller_init(pendulum_aftc_controller *c, pendulum_aftc_real ts, const pendulum_aftc_real *k, const pendulum_aftc_real *p)
+{
+    return pendulum_aftc_controller_init_limits(c, ts, k, p, NULL, NULL);
+}
+
+int pendulum_aftc_controller_init_limits(pendulum_aftc_controller *c, pendulum_aftc_real ts, const pendulum_aftc_real *k, const pendulum_aftc_real *p,
+                                const pendulum_aftc_real *x_max, const pendulum_aftc_real *xc_max)
 {
     int rc;
     if (c == NULL || !pendulum_aftc_finite(ts) || !(ts > 0) || !(ts <= (pendulum_aftc_real)PENDULUM_AFTC_TS_MAX))
         return PENDULUM_AFTC_CONTROLLER_E_ARG;
     if (!pendulum_aftc_gains_ok(k != NULL ? k : pendulum_aftc_k_default)) return PENDULUM_AFTC_CONTROLLER_E_ARG;
-    if (!pendulum_aftc_all_finite(p != NULL ? p : pendulum_aftc_p_model, PENDULUM_AFTC_NP)) return PENDULUM_AFTC_CONTROLLER_E_ARG;
+    if (!pendulum_aftc_params_ok(p != NULL ? p : pendulum_aftc_p_model)) return PENDULUM_AFTC_CONTROLLER_E_ARG;
+    if (!pendulum_aftc_limits_ok(x_max != NULL ? x_max : pendulum_aftc_x_max, PENDULUM_AFTC_NX)) return PENDULUM_AFTC_CONTROLLER_E_ARG;
+    if (!pendulum_aftc_limits_ok(xc_max != NULL ? xc_max : pendulum_aftc_xc_max, PENDULUM_AFTC_NXC)) return PENDULUM_AFTC_CONTROLLER_E_ARG;
     rc = pendulum_aftc_check_generated();
     if (rc != PENDULUM_AFTC_CONTROLLER_OK) return rc;
     memset(c, 0, sizeof *c);
     memcpy(c->k, k != NULL ? k : pendulum_aftc_k_default, sizeof c->k);
     memcpy(c->p, p != NULL ? p : pendulum_aftc_p_model, sizeof c->p);
+    memcpy(c->x_max, x_max != NULL ? x_max : pendulum_aftc_x_max, sizeof c->x_max);
+    memcpy(c->xc_max, xc_max != NULL ? xc_max : pendulum_aftc_xc_max, sizeof c->xc_max);
     c->ts = ts;
     pendulum_aftc_controller_reset(c);
     PENDULUM_AFTC_GEN(_incref)();
@@ -118,11 +156,30 @@ int pendulum_aftc_controller_set_gains(pendulum_aftc_controller *c, const pendul
     return PENDULUM_AFTC_CONTROLLER_OK;
 }
 
+int pendulum_aftc_controller_set_limits(pendulum_aftc_controller *c, const pendulum_aftc_real *x_max, const pendulum_aftc_real *xc_max)
+{
+    if (c == NULL || (x_max != NULL && !pendulum_aftc_limits_ok(x_max, PENDULUM_AFTC_NX)) ||
+        (xc_max != NULL && !pendulum_aftc_limits_ok(xc_max, PENDULUM_AFTC_NXC)))
+        return PENDULUM_AFTC_CONTROLLER_E_ARG;
+    if (x_max != NULL) memcpy(c->x_max, x_max, sizeof c->x_max);
+    if (xc_max != NULL) {
+        int i;
+        memcpy(c->xc_max, xc_max, sizeof c->xc_max);
+        for (i = 0; i < PENDULUM_AFTC_NXC; ++i) {          /* the state obeys its caps from now on */
+            if (c->xc[i] > c->xc_max[i]) c->xc[i] = c->xc_max[i];
+            if (c->xc[i] < -c->xc_max[i]) c->xc[i] = -c->xc_max[i];
+        }
+    }
+    return PENDULUM_AFTC_CONTROLLER_OK;
+}
+
 void pendulum_aftc_controller_reset(pendulum_aftc_controller *c)
 {
     if (c == NULL) return;
     memcpy(c->xc, pendulum_aftc_xc0, sizeof c->xc);
     memset(c->u_held, 0, sizeof c->u_held);
+    c->n_implausible = 0;
+    c->n_capped = 0;
 }
 
 static void pendulum_aftc_refuse(const pendulum_aftc_controller *c, pendulum_aftc_real *u, pendulum_aftc_real *s)
@@ -138,10 +195,18 @@ int pendulum_aftc_controller_step(pendulum_aftc_controller *c, pendulum_aftc_rea
 {
     pendulum_aftc_real s_local[PENDULUM_AFTC_NS];
     pendulum_aftc_real *s_out = s != NULL ? s : s_local;
+    int i, capped = 0;
     if (c == NULL || x == NULL || u == NULL) return PENDULUM_AFTC_CONTROLLER_E_ARG;
     if (!pendulum_aftc_finite(t) || !pendulum_aftc_all_finite(x, PENDULUM_AFTC_NX)) {
         pendulum_aftc_refuse(c, u, s);
         return PENDULUM_AFTC_CONTROLLER_E_INPUT;
+    }
+    for (i = 0; i < PENDULUM_AFTC_NX; ++i) {
+        if (x[i] > c->x_max[i] || x[i] < -c->x_max[i]) {   /* finite, but no state the plant can be in */
+            pendulum_aftc_refuse(c, u, s);
+            ++c->n_implausible;
+            return PENDULUM_AFTC_CONTROLLER_E_IMPLAUSIBLE;
+        }
     }
     /* Pointers are set on every call, so the struct holds none between calls. */
     c->arg[PENDULUM_AFTC_STEP_IN_X] = x;
@@ -161,9 +226,22 @@ int pendulum_aftc_controller_step(pendulum_aftc_controller *c, pendulum_aftc_rea
         pendulum_aftc_refuse(c, u, s);
         return PENDULUM_AFTC_CONTROLLER_E_RANGE;
     }
+    for (i = 0; i < PENDULUM_AFTC_NXC; ++i) {        /* an estimate stops at its cap (a projection), and says so */
+        if (c->xc_next[i] >= c->xc_max[i]) {
+            c->xc_next[i] = c->xc_max[i];
+            capped = 1;
+        } else if (c->xc_next[i] <= -c->xc_max[i]) {
+            c->xc_next[i] = -c->xc_max[i];
+            capped = 1;
+        }
+    }
     memcpy(c->u_held, c->u_new, sizeof c->u_held);
     memcpy(u, c->u_new, sizeof c->u_new);
     if (PENDULUM_AFTC_NXC > 0) memcpy(c->xc, c->xc_next, sizeof c->xc);
+    if (capped) {
+        ++c->n_capped;
+        return PENDULUM_AFTC_CONTROLLER_CAPPED;
+    }
     return PENDULUM_AFTC_CONTROLLER_OK;
 }
 
@@ -178,12 +256,14 @@ const char *pendulum_aftc_controller_strerror(int code)
 {
     switch (code) {
     case PENDULUM_AFTC_CONTROLLER_OK: return "ok";
-    case PENDULUM_AFTC_CONTROLLER_E_ARG: return "invalid argument (NULL pointer, Ts not in (0, TS_MAX], or gains/parameters not finite or out of range)";
+    case PENDULUM_AFTC_CONTROLLER_CAPPED: return "applied; an estimate is at its cap xc_max";
+    case PENDULUM_AFTC_CONTROLLER_E_ARG: return "invalid argument (NULL pointer, Ts not in (0, TS_MAX], gains/parameters not finite or out of range, or limits not finite and > 0)";
     case PENDULUM_AFTC_CONTROLLER_E_SIZE: return "generated code needs larger arrays than pendulum_aftc_config.h gives";
     case PENDULUM_AFTC_CONTROLLER_E_NAME: return "generated inputs/outputs differ from pendulum_aftc_config.h";
     case PENDULUM_AFTC_CONTROLLER_E_EVAL: return "generated function failed";
     case PENDULUM_AFTC_CONTROLLER_E_INPUT: return "measurement or time not finite: output held, state unchanged";
     case PENDULUM_AFTC_CONTROLLER_E_RANGE: return "control or next state not finite: output held, state unchanged";
+    case PENDULUM_AFTC_CONTROLLER_E_IMPLAUSIBLE: return "measurement outside the plausibility limits x_max: output held, state unchanged";
     default: return "unknown return code";
     }
 }
