@@ -51,10 +51,11 @@ def step_count(t_final, dt, *, dt_name: str = "dt") -> int:
     --------
     >>> step_count(0.003, 1e-3)
     3
-    >>> step_count(1e308, 1e-3)
-    Traceback (most recent call last):
-    ...
-    aftc_sym._errors.ParameterError: t_final / dt must be at most 1e+09 steps (MAX_STEPS), got t_final = 1e+308 s / dt = 0.001 s = inf steps
+    >>> try:
+    ...     step_count(1e308, 1e-3)
+    ... except ParameterError as exc:
+    ...     print(str(exc).partition(", got")[0])
+    t_final / dt must be at most 1e+09 steps (MAX_STEPS)
     """
     dt = check_finite_scalar(dt_name, dt, low=0)
     t_final = check_finite_scalar("t_final", t_final, low=0)

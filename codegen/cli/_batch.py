@@ -213,7 +213,8 @@ def register(subparsers) -> None:
     p.add_argument("--t-final", type=positive_float, default=None, metavar="T",
                    help="horizon in seconds, a whole multiple of --dt (default: the model's, hps 10)")
     p.add_argument("--dt", type=positive_float, default=None, metavar="DT",
-                   help=f"RK4 step; not with --sampled, whose plant steps are TS / --substeps (default: {DEFAULT_DT:g})")
+                   help=f"RK4 step; not with --sampled, whose plant steps are TS / --substeps "
+                        f"(default: {DEFAULT_DT:g})")
     p.add_argument("--out", type=path_with(".npz"), required=True, metavar="OUT.npz", help="result file")
     p.add_argument("--params", type=path_with(".npy", ".csv"), default=None, metavar="FILE",
                    help="per-trajectory parameters of the simulated plant: .npy with full rows, or .csv whose "

@@ -19,7 +19,8 @@ from aftc_sym import CONTROLLERS, MODELS, REFERENCES, REGRESSORS, SWITCHES, Mode
 from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int, seed_int
 
 __all__ = ["add_model_options", "add_reference_options", "add_sampled_options", "sampled_from_args", "spec_from_args",
-           "closed_loop_from_args", "check_options_used", "CONTROLLER_OPTIONS", "model_options_given", "reject_model_options"]
+           "closed_loop_from_args", "check_options_used", "CONTROLLER_OPTIONS", "model_options_given",
+           "reject_model_options"]
 
 #: option name -> (argparse kwargs, help); nargs="+" options take one value or one per axis/regressor
 CONTROLLER_OPTIONS = {
@@ -205,7 +206,8 @@ def add_sampled_options(p: argparse.ArgumentParser, *, required: bool = False) -
     g.add_argument("--noise", type=nonnegative_float, nargs="+", default=None, metavar="STD",
                    help="standard deviation of the Gaussian measurement noise, one value or one per state "
                         "(default: none)")
-    g.add_argument("--noise-seed", type=seed_int, default=0, metavar="S", help="seed of the noise (default: %(default)s)")
+    g.add_argument("--noise-seed", type=seed_int, default=0, metavar="S",
+                   help="seed of the noise (default: %(default)s)")
     g.add_argument("--delay", action="store_true",
                    help="one-sample computation delay: the control of a sample is applied from the next one "
                         "(default: none)")

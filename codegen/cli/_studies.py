@@ -46,10 +46,12 @@ def _common(p, noise_help):
     p.add_argument("--noise", type=nonnegative_float, nargs="+", default=[1e-4, 1e-3], metavar="STD",
                    help=noise_help + " (default: 1e-4 1e-3, for the paper's example an encoder of about 1e-4 rad "
                                      "and a rate differentiated from it)")
-    p.add_argument("--noise-seed", type=seed_int, default=0, metavar="S", help="seed of the noise (default: %(default)s)")
+    p.add_argument("--noise-seed", type=seed_int, default=0, metavar="S",
+                   help="seed of the noise (default: %(default)s)")
     p.add_argument("--x0", type=finite_float, nargs="+", default=None, metavar="X",
                    help="initial plant state (default: the model's)")
-    p.add_argument("--threads", type=thread_count, default=None, metavar="K", help="threads, at most 1024 (MAX_THREADS) (default: all CPUs available)")
+    p.add_argument("--threads", type=thread_count, default=None, metavar="K",
+                   help="threads, at most 1024 (MAX_THREADS) (default: all CPUs available)")
     p.add_argument("--quiet", action="store_true", help="print only the files written (default: progress and table)")
 
 

@@ -191,7 +191,8 @@ def memcheck(cl, folder, build_dir, *, fuzz_seconds: float = 20.0, valgrind: boo
                 # a tracking model's step also takes the reference r (NR values) of every sample
                 nr = re.search(rf"#define {m.upper()}_NR (\d+)", (folder / f"{m}_config.h").read_text())
                 flags = ("-std=c99", "-g", "-O1", "-fsanitize=fuzzer,address,undefined",
-                         "-fno-sanitize-recover=all", f"-DAFTC_NR={int(nr.group(1)) if nr else 0}", f"-DAFTC_MODEL_UPPER={m.upper()}")
+                         "-fno-sanitize-recover=all", f"-DAFTC_NR={int(nr.group(1)) if nr else 0}",
+                         f"-DAFTC_MODEL_UPPER={m.upper()}")
                 err = _build(clang, exe, HERE / "fuzz_controller.c", srcp, ("wrapper", "step"), flags, m, precision)
                 if err:
                     if "fuzzer" in err and ("cannot find" in err or "unsupported" in err or "not found" in err):

@@ -258,13 +258,16 @@ const char *arm2_aftc_track_controller_strerror(int code)
     switch (code) {
     case ARM2_AFTC_TRACK_CONTROLLER_OK: return "ok";
     case ARM2_AFTC_TRACK_CONTROLLER_CAPPED: return "applied; an estimate is at its cap xc_max";
-    case ARM2_AFTC_TRACK_CONTROLLER_E_ARG: return "invalid argument (NULL pointer, Ts not in (0, TS_MAX], gains/parameters not finite or out of range, or limits not finite and > 0)";
+    case ARM2_AFTC_TRACK_CONTROLLER_E_ARG:
+        return "invalid argument (NULL pointer, Ts not in (0, TS_MAX], gains/parameters not finite or out of range, "
+               "or limits not finite and > 0)";
     case ARM2_AFTC_TRACK_CONTROLLER_E_SIZE: return "generated code needs larger arrays than arm2_aftc_track_config.h gives";
     case ARM2_AFTC_TRACK_CONTROLLER_E_NAME: return "generated inputs/outputs differ from arm2_aftc_track_config.h";
     case ARM2_AFTC_TRACK_CONTROLLER_E_EVAL: return "generated function failed";
     case ARM2_AFTC_TRACK_CONTROLLER_E_INPUT: return "measurement or time not finite: output held, state unchanged";
     case ARM2_AFTC_TRACK_CONTROLLER_E_RANGE: return "control or next state not finite: output held, state unchanged";
-    case ARM2_AFTC_TRACK_CONTROLLER_E_IMPLAUSIBLE: return "measurement outside the plausibility limits x_max: output held, state unchanged";
+    case ARM2_AFTC_TRACK_CONTROLLER_E_IMPLAUSIBLE:
+        return "measurement outside the plausibility limits x_max: output held, state unchanged";
     default: return "unknown return code";
     }
 }

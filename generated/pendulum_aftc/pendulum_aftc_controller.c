@@ -257,13 +257,16 @@ const char *pendulum_aftc_controller_strerror(int code)
     switch (code) {
     case PENDULUM_AFTC_CONTROLLER_OK: return "ok";
     case PENDULUM_AFTC_CONTROLLER_CAPPED: return "applied; an estimate is at its cap xc_max";
-    case PENDULUM_AFTC_CONTROLLER_E_ARG: return "invalid argument (NULL pointer, Ts not in (0, TS_MAX], gains/parameters not finite or out of range, or limits not finite and > 0)";
+    case PENDULUM_AFTC_CONTROLLER_E_ARG:
+        return "invalid argument (NULL pointer, Ts not in (0, TS_MAX], gains/parameters not finite or out of range, "
+               "or limits not finite and > 0)";
     case PENDULUM_AFTC_CONTROLLER_E_SIZE: return "generated code needs larger arrays than pendulum_aftc_config.h gives";
     case PENDULUM_AFTC_CONTROLLER_E_NAME: return "generated inputs/outputs differ from pendulum_aftc_config.h";
     case PENDULUM_AFTC_CONTROLLER_E_EVAL: return "generated function failed";
     case PENDULUM_AFTC_CONTROLLER_E_INPUT: return "measurement or time not finite: output held, state unchanged";
     case PENDULUM_AFTC_CONTROLLER_E_RANGE: return "control or next state not finite: output held, state unchanged";
-    case PENDULUM_AFTC_CONTROLLER_E_IMPLAUSIBLE: return "measurement outside the plausibility limits x_max: output held, state unchanged";
+    case PENDULUM_AFTC_CONTROLLER_E_IMPLAUSIBLE:
+        return "measurement outside the plausibility limits x_max: output held, state unchanged";
     default: return "unknown return code";
     }
 }

@@ -81,8 +81,9 @@ typedef double pendulum_aftc_real;
 
 /* Return codes: < 0 the call failed or the sample was refused; >= 0 the sample was applied */
 #define PENDULUM_AFTC_CONTROLLER_OK 0
-#define PENDULUM_AFTC_CONTROLLER_CAPPED 1      /* applied, and an estimate is at its cap xc_max: the controller asks more than the cap */
-#define PENDULUM_AFTC_CONTROLLER_E_ARG (-1)    /* NULL pointer, Ts not in (0, TS_MAX], gains or parameters not finite or out of range, limits not finite and > 0 */
+#define PENDULUM_AFTC_CONTROLLER_CAPPED 1      /* applied, and an estimate is at its cap xc_max (the law asks for more) */
+#define PENDULUM_AFTC_CONTROLLER_E_ARG (-1)    /* NULL pointer, Ts not in (0, TS_MAX], gains or parameters not finite or out
+                                         of range, limits not finite and > 0 */
 #define PENDULUM_AFTC_CONTROLLER_E_SIZE (-2)   /* generated work or vector sizes exceed the arrays here */
 #define PENDULUM_AFTC_CONTROLLER_E_NAME (-3)   /* generated inputs/outputs are not the ones configured */
 #define PENDULUM_AFTC_CONTROLLER_E_EVAL (-4)   /* the generated function reported a failure */
