@@ -42,7 +42,7 @@ def resolve_threads(threads) -> int:
     >>> resolve_threads(100000)
     Traceback (most recent call last):
     ...
-    aftc_sym._errors.ParameterError: threads must be an integer in [1, 1024] (MAX_THREADS), got 100000
+    aftc_sym.core._errors.ParameterError: threads must be an integer in [1, 1024] (MAX_THREADS), got 100000
     """
     if threads is None:
         return min(available_cpus(), MAX_THREADS)

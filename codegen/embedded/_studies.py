@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
-from aftc_sym._files import atomic_write
-from aftc_sym._simulate import step_count
+from aftc_sym.core._files import atomic_write
+from aftc_sym.simulation._simulate import step_count
 
 from ._sampled import SampledLoop
 
