@@ -363,7 +363,7 @@ def test_inputs_are_checked(native):
         native.batch(np.zeros((2, 2)), t_final=0.01, dt=1e-3, history={"index": [2]}, progress=False)
     with pytest.raises(ValueError, match="unknown key"):
         native.batch(np.zeros((2, 2)), t_final=0.01, dt=1e-3, history={"index": [0], "stride": 2}, progress=False)
-    with pytest.raises(ValueError, match="threads must be an integer >= 1"):
+    with pytest.raises(ValueError, match=r"threads must be an integer in \[1, 1024\]"):
         native.batch(np.zeros((2, 2)), t_final=0.01, dt=1e-3, threads=0, progress=False)
 
 

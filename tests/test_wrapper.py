@@ -168,7 +168,7 @@ def test_shape_errors_name_argument_expected_and_received(model):
         model.batch(np.array([[np.nan, 0.0]]), t_final=0.1, dt=1e-3)
     with pytest.raises(ParameterError, match="whole multiple of dt"):
         model.batch(np.zeros((1, 2)), t_final=0.10005, dt=1e-3)
-    with pytest.raises(ParameterError, match="threads must be an integer >= 1, got 0"):
+    with pytest.raises(ParameterError, match=r"threads must be an integer in \[1, 1024\] \(MAX_THREADS\), got 0"):
         model.batch(np.zeros((1, 2)), t_final=0.1, dt=1e-3, threads=0)
 
 
