@@ -5,7 +5,7 @@ from __future__ import annotations
 from aftc_sym import CONTROLLERS, METHODS, ParameterError, replace_controller
 
 from ._argtypes import finite_float, positive_float
-from ._options import add_model_options, spec_from_args, x0_from_args
+from ._options import add_model_options, closed_loop_from_args, x0_from_args
 
 __all__ = ["register", "cmd_compare", "split_gains"]
 
@@ -55,7 +55,7 @@ def cmd_compare(args) -> int:
     if args.controller is not None:
         raise ParameterError("--controller picks one controller; aftc compare runs several: use --controllers")
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
-    base = spec_from_args(args).build()
+    base = closed_loop_from_args(args)
     gains = split_gains(items, names, base)
     if args.controllers is None:
         # compare() picks the default set itself (and records and, unless quiet, prints its notes)

@@ -27,6 +27,9 @@ from ._options import x0_from_args, add_model_options, add_sampled_options, clos
 
 __all__ = ["register", "cmd_simulate", "SETTLE_TOL", "REACH_TOL"]
 
+DEFAULT_DT = 1e-4
+
+
 
 def _summary(tr) -> list:
     if not tr.finite:
@@ -67,10 +70,14 @@ def cmd_simulate(args) -> int:
     sampled = sampled_from_args(args)
     if sampled and args.open_loop:
         raise ParameterError("--open-loop has no controller to sample; leave out --sampled or --open-loop")
+    if sampled and args.dt is not None:
+        raise ParameterError(f"--dt {args.dt:g}: the sampled-data loop steps the plant by --sampled TS / --substeps "
+                             f"(here {sampled['ts']:g} s / {sampled['substeps']}); leave out --dt, or set --substeps")
+    dt = DEFAULT_DT if args.dt is None else args.dt
     if args.open_loop:
-        tr = simulate_open_loop(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method,
+        tr = simulate_open_loop(cl, x0=args.x0, t_final=args.t_final, dt=dt, method=args.method,
                                 disturbance=not args.no_disturbance)
-        how = f"{args.method} dt = {args.dt:g} s"
+        how = f"{args.method} dt = {dt:g} s"
     elif sampled:
         if args.method != "rk4":
             raise ParameterError("--sampled runs the discrete controller with an RK4 plant; --method does not "
@@ -79,8 +86,8 @@ def cmd_simulate(args) -> int:
         how = f"sampled Ts = {sampled['ts']:g} s" + (", noise" if sampled["noise"] is not None else "") + \
             (", delay" if sampled["delay"] else "")
     else:
-        tr = simulate(cl, x0=args.x0, t_final=args.t_final, dt=args.dt, method=args.method)
-        how = f"{args.method} dt = {args.dt:g} s"
+        tr = simulate(cl, x0=args.x0, t_final=args.t_final, dt=dt, method=args.method)
+        how = f"{args.method} dt = {dt:g} s"
     what = (f"{cl.plant.name}: {cl.plant.description}; open loop, U = 0" if args.open_loop else cl.describe()) \
         + ("; no disturbance" if args.no_disturbance else "")
     plot = None
@@ -123,8 +130,9 @@ def register(sub) -> None:
     p.add_argument("--method", choices=METHODS, default="rk4",
                    help="integrator: 'rk4' = fixed-step RK4 inside CasADi (handles the sign law), 'cvodes' = "
                         "SUNDIALS CVODES, only with a continuous law such as --switch boundary (default: %(default)s)")
-    p.add_argument("--dt", type=positive_float, default=1e-4, metavar="SEC",
-                   help="RK4 step, or CVODES output spacing, in s (default: %(default)s)")
+    p.add_argument("--dt", type=positive_float, default=None, metavar="SEC",
+                   help=f"RK4 step, or CVODES output spacing, in s; not with --sampled, whose plant steps are "
+                        f"TS / --substeps (default: {DEFAULT_DT:g})")
     p.add_argument("--t-final", type=positive_float, default=None, metavar="SEC",
                    help="horizon in s, a whole multiple of --dt (or of --sampled) (default: the plant's horizon, "
                         "hps 10)")
