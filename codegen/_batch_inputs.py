@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from aftc_sym import ParameterError
+from aftc_sym.simulation._simulate import check_memory as free_memory_check
 
 from ._tables import load_table
 
@@ -21,7 +22,7 @@ _BYTES_PER_VALUE = 8
 def state_box(cl, box) -> np.ndarray:
     """The ``(2n, 2)`` box ``[lo, hi]`` per state: ``box`` as ``LO HI`` for every state or one pair per state.
 
-    None is the plant's own box. Every ``LO`` must be below its ``HI``.
+    None is the plant's own box. Every ``LO`` must be below its ``HI``, and ``HI - LO`` finite.
 
     Examples
     --------
@@ -40,6 +41,12 @@ def state_box(cl, box) -> np.ndarray:
     bx = vals.reshape(cl.nx, 2)
     if not np.all(bx[:, 0] < bx[:, 1]):
         raise ParameterError(f"--box needs LO < HI for every state, got {bx.tolist()}")
+    with np.errstate(over="ignore"):
+        width = bx[:, 1] - bx[:, 0]
+    if not np.all(np.isfinite(width)):
+        # uniform draws need HI - LO as a double: -1e308 1e308 spans 2e308, which is not one
+        raise ParameterError(f"--box needs HI - LO finite (at most {np.finfo(float).max:.4g}) for every state, got "
+                             f"{bx.tolist()}")
     return bx
 
 
@@ -51,16 +58,8 @@ def memory_needed(cl, n_traj: int) -> int:
 
 def check_memory(cl, n_traj: int) -> None:
     """Refuse a batch that would need more than 80 % of the memory this machine has free."""
-    need = memory_needed(cl, n_traj)
-    try:
-        import os
-
-        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return
-    if need > 0.8 * avail:
-        raise ParameterError(f"a batch of {n_traj:,} trajectories needs about {need / 2**30:.1f} GiB, more than "
-                             f"this machine has free ({avail / 2**30:.1f} GiB); run fewer trajectories per call")
+    free_memory_check(memory_needed(cl, n_traj), f"a batch of {n_traj:,} trajectories",
+                      "run fewer trajectories per call")
 
 
 def initial_states(cl, *, x0_file=None, n=None, seed=0, box=None):
