@@ -242,13 +242,15 @@ def test_manifests_record_the_file_and_check_from_another_folder(model_dir, tmp_
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)
-    assert main(["codegen", "--check", str(out), "--all"]) == 0
+    # the manifest's model text is code: run only when trusted (without the flag it is refused, exit 2)
+    assert main(["codegen", "--check", str(out), "--all"]) == 2
+    assert main(["codegen", "--check", str(out), "--all", "--trust-model-files"]) == 0
     # a manifest whose text was edited is refused, not built
     man = out / "triple_aftc" / "MANIFEST.json"
     doc = json.loads(man.read_text())
     doc["layout"]["spec"]["file_text"] = text.replace("0.05", "0.5")
     man.write_text(json.dumps(doc))
-    assert main(["codegen", "--check", str(out), "--all"]) == 2
+    assert main(["codegen", "--check", str(out), "--all", "--trust-model-files"]) == 2
 
 
 def _built_here(spec):
