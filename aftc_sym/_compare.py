@@ -28,7 +28,7 @@ import numpy as np
 from ._baselines import CONTROLLERS
 from ._closed_loop import ClosedLoop
 from ._errors import ModelTypeError, ParameterError
-from ._files import atomic_write, check_writable_dir
+from ._files import atomic_write, check_result_folder, result_folder
 from ._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, settle_time, trajectory_metrics
 from ._simulate import METHODS, simulate
 from ._validate import as_vector, check_finite_scalar
@@ -160,7 +160,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         loops[name] = cl
     if out_dir is not None:
         out_dir = Path(out_dir)
-        check_writable_dir(out_dir / FILES[0], what="--out")
+        check_result_folder(out_dir, files=FILES, what="--out")     # before the runs, not after them
 
     results, singularity, runs = {}, {"x0": xs.tolist()}, {}
     for name, cl in loops.items():
@@ -218,9 +218,10 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
     }
     data = {"controllers": results, "singularity": singularity, "settings": settings}
     if out_dir is not None:
-        atomic_write(out_dir / "comparison.json", (json.dumps(data, indent=2) + "\n").encode())
-        atomic_write(out_dir / "comparison.md", (format_comparison(data) + "\n").encode())
-        _figures(runs, base, settings, out_dir)
+        with result_folder(out_dir, files=FILES, what="--out") as tmp:      # one result: swapped in whole
+            atomic_write(tmp / "comparison.json", (json.dumps(data, indent=2) + "\n").encode())
+            atomic_write(tmp / "comparison.md", (format_comparison(data) + "\n").encode())
+            _figures(runs, base, settings, tmp)
     return data
 
 

@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from ._metrics import REACH_TOL, SETTLE_TOL
-from ._files import atomic_write
+from ._files import atomic_write, result_folder
 from ._models import paper_closed_loop
 from ._lyapunov import largest_lyapunov_exponent, open_loop_trajectory
 from ._simulate import simulate
@@ -35,6 +35,8 @@ FIGURES = (
     "fig4_sliding_surface.png",
     "fig5_estimates.png",
 )
+#: What ``reproduce`` writes into its folder.
+RESULT_FILES = FIGURES + ("summary.json",)
 
 # Open-loop integration for Figs. 1-2: RK4 steps per forcing period 2 pi / w,
 # so that the stroboscopic samples fall exactly on the grid.
@@ -186,17 +188,16 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
     settle = round(tr.first_time_below(tr.x_norm, SETTLE_TOL), 12)
     reach = round(tr.first_time_below(tr.s_norm, REACH_TOL), 12)
 
-    def figures():
+    def figures(folder):
         from . import _figures          # matplotlib is imported only when figures are drawn
-        _figures.fig1_open_loop_phase(t_ol, x_ol, out / FIGURES[0], section=x_sec,
+        _figures.fig1_open_loop_phase(t_ol, x_ol, folder / FIGURES[0], section=x_sec,
                                       section_label="x at t = k 2 pi / w")
-        _figures.fig2_open_loop_states(t_ol, x_ol, out / FIGURES[1])
-        _figures.fig3_states_control(tr, out / FIGURES[2], settle_time=settle)
-        _figures.fig4_sliding_surface(tr, out / FIGURES[3], tol=REACH_TOL, reach_time=reach)
-        _figures.fig5_estimates(tr, out / FIGURES[4], true_bounds=plant.d_bound,
+        _figures.fig2_open_loop_states(t_ol, x_ol, folder / FIGURES[1])
+        _figures.fig3_states_control(tr, folder / FIGURES[2], settle_time=settle)
+        _figures.fig4_sliding_surface(tr, folder / FIGURES[3], tol=REACH_TOL, reach_time=reach)
+        _figures.fig5_estimates(tr, folder / FIGURES[4], true_bounds=plant.d_bound,
                                 labels=cl.law.regressor_labels)
 
-    stages.run("figures", f"figures 1-5 into {out}", figures)
 
     db = np.diff(tr.b_hat, axis=0)
     # |s| once the state has settled: the width of the band s stays in while sliding.
@@ -232,7 +233,11 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
         "figures": list(FIGURES),
         "run_time_s": {k: round(v, 3) for k, v in stages.times.items()},
     }
-    atomic_write(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+    # One result: the figures and summary.json are written beside --out and swapped in whole.
+    with result_folder(out, files=RESULT_FILES, what="--out") as tmp:
+        stages.run("figures", f"figures 1-5 into {out}", lambda: figures(tmp))
+        summary["run_time_s"] = {k: round(v, 3) for k, v in stages.times.items()}
+        atomic_write(tmp / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     if verbose:
         print(format_summary(summary))
     return summary

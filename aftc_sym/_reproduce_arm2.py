@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ._closed_loop import ClosedLoop
-from ._files import atomic_write
+from ._files import atomic_write, result_folder
 from ._models import build_model
 from ._reference import reference_from_json
 from ._sampled import discrete_closed_loop
@@ -54,6 +54,8 @@ ARM2_SCENARIOS = {
                  "x0": (0.3, 1.0, 0.0, 0.0), "t_final": 10.0},
 }
 SETTLE_TOL = 1e-3     # ||E1|| stays below this after settle_time
+#: What ``reproduce_arm2`` writes into its folder.
+RESULT_FILES = tuple(f"arm2_{name}.png" for name in ARM2_SCENARIOS) + ("summary.json",)
 #: sample period of the sampled-data loop (the firmware's: controller step, torque held, plant RK4)
 SAMPLE_PERIOD = 1e-3
 
@@ -238,6 +240,7 @@ def reproduce_arm2(out_dir="out/arm2", *, dt: float = 1e-4, method: str = "rk4",
     summary = {"example": "arm2", "scenarios": list(ARM2_SCENARIOS),
                "plant_mismatch": "plant links 10 % (link 1) and 30 % (link 2) heavier than the controller's "
                                  "model, masses and inertias alike", "figures": []}
+    runs = []
     for name in ARM2_SCENARIOS:
         cl_s, x0, horizon = arm2_scenario(name, cl)
         horizon = horizon if t_final is None else float(t_final)
@@ -256,10 +259,14 @@ def reproduce_arm2(out_dir="out/arm2", *, dt: float = 1e-4, method: str = "rk4",
         s = scenario_summary(cl_s, tr, reference=ARM2_SCENARIOS[name]["reference"])
         s["sampled_data"] = _sampled_summary(cl_s, x0, horizon)
         fig = f"arm2_{name}.png"
-        _figure(cl_s, tr, s, name, out / fig)
+        runs.append((cl_s, tr, s, name, fig))
         summary["figures"].append(fig)
         summary[name] = s
-    atomic_write(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+    # One result: the figures and summary.json are written beside out_dir and swapped in whole.
+    with result_folder(out, files=RESULT_FILES, what="--out") as tmp:
+        for cl_s, tr, s, name, fig in runs:
+            _figure(cl_s, tr, s, name, tmp / fig)
+        atomic_write(tmp / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     if verbose:
         print(format_arm2_summary(summary))
     return summary

@@ -4,6 +4,8 @@ The cache key is the SHA-256 of the sources' bytes, the compiler's identity
 (``cc --version``) and the flags, so a library is rebuilt only when the model,
 the generator output or the flags change. Each build folder keeps
 ``build.json`` with the exact command, so the flags are recorded and shown.
+Where the cache is and the rules that keep it whole under concurrent builders
+are in :mod:`codegen._cache`.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from aftc_sym import AftcError
+
+from ._cache import cache_root, check_trusted, entry_lock, library_problem, say_once, trusted_root
 
 __all__ = ["BuildError", "CompilerNotFound", "Library", "compile_shared", "find_compiler", "cache_root",
            "DEFAULT_CFLAGS", "openmp_flags"]
@@ -56,14 +60,6 @@ def _compiler_id(cc: str) -> str:
     return out.stdout.splitlines()[0] if out.stdout else cc
 
 
-def cache_root() -> Path:
-    """``$AFTC_CACHE_DIR``, else ``$XDG_CACHE_HOME/aftc``, else ``~/.cache/aftc``."""
-    if os.environ.get("AFTC_CACHE_DIR"):
-        return Path(os.environ["AFTC_CACHE_DIR"])
-    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return base / "aftc"
-
-
 @dataclass(frozen=True)
 class Library:
     """A built shared library and how it was built."""
@@ -80,8 +76,17 @@ class Library:
 
 
 def compile_shared(sources, *, name: str, flags=DEFAULT_CFLAGS, ldflags=("-lm",), cc: str | None = None,
-                   include_dirs=(), cache_dir: Path | None = None, force: bool = False) -> Library:
+                   include_dirs=(), cache_dir: Path | None = None, force: bool = False, exports=()) -> Library:
     """Compile ``sources`` into ``lib<name>.so`` in a hash-named cache folder.
+
+    The library is built in a private temporary folder of the cache, checked
+    (a whole shared object that defines ``exports``) and only then renamed
+    into place, under a lock of that cache entry: concurrent builders of one
+    entry wait for a single build and use it, and an interrupted or failed
+    build leaves nothing in the entry. A cached library that is not whole or
+    lacks a symbol is treated as absent and rebuilt (said once on stderr).
+    Libraries are returned only from a cache folder owned by the user and
+    writable by nobody else (:mod:`codegen._cache`).
 
     Parameters
     ----------
@@ -94,21 +99,26 @@ def compile_shared(sources, *, name: str, flags=DEFAULT_CFLAGS, ldflags=("-lm",)
         Compiler flags; ``-fPIC -shared`` are added.
     force : bool
         Rebuild even if a cached library exists.
+    exports : sequence of str
+        Symbols the library must define (a cached one without them is
+        rebuilt); with none named, it must define at least one symbol.
 
     Examples
     --------
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp())
     >>> _ = (d / "one.c").write_text("double one(void) { return 1.0; }\\n")
-    >>> lib = compile_shared([d / "one.c"], name="one", cache_dir=d / "cache")
+    >>> lib = compile_shared([d / "one.c"], name="one", cache_dir=d / "cache", exports=["one"])
     >>> lib.path.name, lib.cached
     ('libone.so', False)
     """
     cc_path = find_compiler(cc)
     sources = [Path(s).resolve() for s in sources]
     flags, ldflags = tuple(flags), tuple(ldflags)
+    exports = tuple(exports)
+    compiler = _compiler_id(cc_path)
     h = hashlib.sha256()
-    h.update(_compiler_id(cc_path).encode())
+    h.update(compiler.encode())
     h.update("\0".join(flags + ldflags).encode())
     h.update(b"fast-math compiled, not linked")  # libraries built before that rule are stale
     seen = set()
@@ -124,7 +134,8 @@ def compile_shared(sources, *, name: str, flags=DEFAULT_CFLAGS, ldflags=("-lm",)
                 seen.add(f)
                 h.update(f.read_bytes())
     key = h.hexdigest()[:16]
-    folder = (Path(cache_dir) if cache_dir is not None else cache_root()) / f"{name}-{key}"
+    root = trusted_root(cache_dir)
+    folder = root / f"{name}-{key}"
     lib = folder / f"lib{name}.so"
 
     incs = [f"-I{Path(i).resolve()}" for i in include_dirs]
@@ -144,21 +155,53 @@ def compile_shared(sources, *, name: str, flags=DEFAULT_CFLAGS, ldflags=("-lm",)
                 [cc_path, *link_flags, "-fPIC", "-shared", *map(str, objs), "-o", str(out), *ldflags]]
 
     cmd = tuple(" ".join(c) for c in commands(lib))
-    if lib.exists() and not force:
-        return Library(lib, cmd, _compiler_id(cc_path), flags, key, cached=True)
-    folder.mkdir(parents=True, exist_ok=True)
-    tmp = lib.with_suffix(f".so.tmp{os.getpid()}")
-    warnings = ""
-    for c in commands(tmp):
-        proc = subprocess.run(c, capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            raise BuildError(f"compilation failed ({' '.join(c)}):\n{proc.stderr}")
-        warnings += proc.stderr
-    os.replace(tmp, lib)  # atomic: a concurrent loader never sees half a library
-    (folder / "build.json").write_text(json.dumps(
-        {"commands": list(cmd), "compiler": _compiler_id(cc_path), "flags": list(flags), "warnings": warnings},
-        indent=2) + "\n")
-    return Library(lib, cmd, _compiler_id(cc_path), flags, key, cached=False)
+
+    def found() -> Library | None:
+        if force:
+            return None
+        problem = library_problem(lib, exports)
+        if problem is None:
+            check_trusted(lib, root)
+            return Library(lib, cmd, compiler, flags, key, cached=True)
+        if problem != "absent":
+            say_once(f"the cached library {lib} {problem}; rebuilding it")
+        return None
+
+    hit = found()                                  # the common case: no lock, no compiler
+    if hit is not None:
+        return hit
+    with entry_lock(root, folder.name):
+        hit = found()                              # a concurrent builder may have finished meanwhile
+        if hit is not None:
+            return hit
+        # Each build has a folder of its own (objects included), so no builder reads another's
+        # half-written object; the entry appears whole, with one rename, or not at all.
+        tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
+        try:
+            out = tmp / lib.name
+            warnings = ""
+            for c in commands(out):
+                proc = subprocess.run(c, capture_output=True, text=True, check=False)
+                if proc.returncode != 0:
+                    raise BuildError(f"compilation failed ({' '.join(c)}):\n{proc.stderr}")
+                warnings += proc.stderr
+            problem = library_problem(out, exports)
+            if problem is not None:
+                raise BuildError(f"the compiler made a library that {problem} ({'; '.join(cmd)}):\n{warnings}")
+            for obj in tmp.glob("*.o"):
+                obj.unlink()
+            (tmp / "build.json").write_text(json.dumps(
+                {"commands": list(cmd), "compiler": compiler, "flags": list(flags), "warnings": warnings},
+                indent=2) + "\n")
+            if folder.exists():                    # a broken entry (or force): moved aside, then removed
+                old = Path(tempfile.mkdtemp(prefix=".old-", dir=root))
+                os.replace(folder, old / "entry")
+                shutil.rmtree(old, ignore_errors=True)
+            os.replace(tmp, folder)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    check_trusted(lib, root)
+    return Library(lib, cmd, compiler, flags, key, cached=False)
 
 
 _OPENMP_PROBE = """#include <omp.h>

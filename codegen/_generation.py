@@ -50,11 +50,11 @@ import casadi as ca
 
 import aftc_sym
 from aftc_sym import AftcError, ClosedLoop, ModelSpec, ParameterError
-from aftc_sym._files import atomic_write
+from aftc_sym._files import atomic_write, result_folder
 
 __all__ = ["GENERATORS", "GeneratedFile", "GenerationContext", "Difference", "StaleGenerated", "generate",
            "check_generated", "model_hash", "model_info", "read_manifest", "spec_of_folder", "model_folders",
-           "cached_folder", "MANIFEST_NAME", "CASADI_INT", "CHUNK"]
+           "cached_folder", "check_folder", "folder_problem", "MANIFEST_NAME", "CASADI_INT", "CHUNK"]
 
 #: Generators run for every model folder, as ``"module:function"``; a module
 #: that is not installed is skipped. Add a line here to plug in another one.
@@ -280,9 +280,12 @@ def generate(cl: ClosedLoop, out_dir="generated", *, name: str | None = None, ch
     generators : sequence, optional
         Override :data:`GENERATORS` (``"module:function"`` strings or callables).
 
-    Each file is written to a temporary name and renamed into place, so an
-    interrupted generation never leaves a half-written file. Files of the
-    folder that no generator produced are kept (and reported by
+    The whole folder is written beside ``out_dir/<name>/`` and swapped in
+    with renames once every file and the manifest are written
+    (:func:`aftc_sym._files.result_folder`): the old folder stays whole until
+    the swap, and a failed or interrupted generation (a full disk, Ctrl-C)
+    leaves the old folder as it was and no new one. Files of the old folder
+    that no generator produced are carried over (and reported by
     :func:`check_generated`).
 
     Examples
@@ -297,12 +300,11 @@ def generate(cl: ClosedLoop, out_dir="generated", *, name: str | None = None, ch
     """
     ctx = _context(cl, name, chunk, cube_roots)
     files, manifest = _render(ctx, generators)
-    parent = Path(out_dir)
-    folder = parent / ctx.name
-    parent.mkdir(parents=True, exist_ok=True)
-    for fname, gf in files.items():
-        atomic_write(folder / fname, gf.text.encode())
-    atomic_write(folder / MANIFEST_NAME, (json.dumps(manifest, indent=2) + "\n").encode())
+    folder = Path(out_dir) / ctx.name
+    with result_folder(folder, what="out_dir") as tmp:
+        for fname, gf in files.items():
+            atomic_write(tmp / fname, gf.text.encode())
+        atomic_write(tmp / MANIFEST_NAME, (json.dumps(manifest, indent=2) + "\n").encode())
     return manifest
 
 
@@ -364,6 +366,57 @@ def read_manifest(folder) -> dict:
         raise StaleGenerated(f"{path} is not valid JSON ({exc}); regenerate the folder with `aftc codegen`") from None
 
 
+def folder_problem(folder) -> str | None:
+    """None if every file the manifest of ``folder`` lists is there with its recorded SHA-256; else the first
+    that is not (absent, or different), as ``"<file> ..."`` for a one-line message."""
+    man = read_manifest(folder)
+    files = man.get("files")
+    if not isinstance(files, dict) or not files:
+        return f"{MANIFEST_NAME} lists no files"
+    for fname, info in sorted(files.items()):
+        want = info.get("sha256") if isinstance(info, dict) else None
+        path = Path(folder) / fname
+        if want is None:
+            return f"{fname} has no hash in {MANIFEST_NAME} (a folder of an older aftc)"
+        if not path.is_file():
+            return f"{fname} is listed in {MANIFEST_NAME} but missing"
+        if hashlib.sha256(path.read_bytes()).hexdigest() != want:
+            return f"{fname} does not match its hash in {MANIFEST_NAME} (edited, or written half)"
+    return None
+
+
+def check_folder(folder) -> dict:
+    """The manifest of ``folder`` once every file it lists matches its hash; else :class:`StaleGenerated`.
+
+    A folder that exists but holds no manifest is the remains of a generation
+    that did not finish (or not a model folder at all): an error too, never a
+    reason to use some other generation instead.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from aftc_sym import paper_closed_loop
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = generate(paper_closed_loop(), d)
+    >>> check_folder(d / "hps_aftc")["model"]
+    'hps_aftc'
+    >>> _ = (d / "hps_aftc" / "hps_aftc_step.c").write_text("/* edited */")
+    >>> try:
+    ...     check_folder(d / "hps_aftc")
+    ... except StaleGenerated as exc:
+    ...     print(str(exc).split(": ")[1].split(";")[0])
+    hps_aftc_step.c does not match its hash in MANIFEST.json (edited, or written half)
+    """
+    folder = Path(folder)
+    if folder.is_dir() and not (folder / MANIFEST_NAME).is_file():
+        raise StaleGenerated(f"{folder} holds no {MANIFEST_NAME}: a generation that did not finish, or not a model "
+                             "folder; regenerate it with `aftc codegen`")
+    problem = folder_problem(folder)
+    if problem is not None:
+        raise StaleGenerated(f"{folder}: {problem}; regenerate it with `aftc codegen`")
+    return read_manifest(folder)
+
+
 def spec_of_folder(folder) -> ModelSpec:
     """The :class:`~aftc_sym.ModelSpec` a model folder was generated from (recorded in its manifest)."""
     man = read_manifest(folder)
@@ -401,7 +454,9 @@ def cached_folder(cl: ClosedLoop, *, generators=None, cache_dir=None) -> Path:
 
     The folder is ``<cache>/models/<hash>-<generators>/<name>/``; it is
     generated into a temporary sibling and moved into place, so a concurrent
-    process (another thread, a Dask worker) never sees half of it.
+    process (another thread, a Dask worker) never sees half of it, and under a
+    lock of that entry, so concurrent processes generate it once. A cached
+    folder whose files do not match its manifest is generated again.
 
     Examples
     --------
@@ -409,26 +464,39 @@ def cached_folder(cl: ClosedLoop, *, generators=None, cache_dir=None) -> Path:
     >>> cached_folder(paper_closed_loop()).name
     'hps_aftc'
     """
-    from ._build import cache_root
+    from ._cache import entry_lock, say_once, subfolder, trusted_root
 
     specs = GENERATORS if generators is None else list(generators)
     gen_key = hashlib.sha256(("\0".join(s if isinstance(s, str) else repr(s) for s in specs) + _code_digest())
                              .encode()).hexdigest()[:8]
     h = model_hash(cl)
-    root = Path(cache_dir) if cache_dir is not None else cache_root()
-    parent = root / "models" / f"{h[:16]}-{gen_key}"
+    root = trusted_root(cache_dir)
+    parent = subfolder(root, "models", f"{h[:16]}-{gen_key}")
     folder = parent / cl.name
-    if (folder / MANIFEST_NAME).is_file() and read_manifest(folder).get("hash") == h:
-        return folder
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=".gen-"))
-    try:
-        generate(cl, tmp, generators=specs)
+
+    def whole() -> bool:
+        if not folder.exists():
+            return False
         try:
-            os.replace(tmp / cl.name, folder)      # atomic; a concurrent twin may have won
-        except OSError:
-            if not (folder / MANIFEST_NAME).is_file():
-                raise
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+            problem = folder_problem(folder) or (None if read_manifest(folder).get("hash") == h else "another hash")
+        except StaleGenerated as exc:
+            problem = str(exc)
+        if problem is None:
+            return True
+        say_once(f"the cached model folder {folder} is broken ({problem}); generating it again")
+        return False
+
+    if whole():
+        return folder
+    with entry_lock(root, f"models-{parent.name}-{cl.name}"):
+        if whole():
+            return folder
+        tmp = Path(tempfile.mkdtemp(dir=parent, prefix=".gen-"))
+        try:
+            generate(cl, tmp, generators=specs)
+            if folder.exists():
+                os.replace(folder, tmp / ".broken")
+            os.replace(tmp / cl.name, folder)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
     return folder

@@ -39,6 +39,8 @@ _C_REAL = {4: (ctypes.c_float, np.float32), 8: (ctypes.c_double, np.float64)}
 #: A batch shows its progress bar only above this many trajectory-steps
 #: (about a second of work); smaller ones finish before a bar is useful.
 PROGRESS_MIN_WORK = 10_000_000
+#: Seconds of computing per call of ``<m>_batch``: the longest Ctrl-C waits for (one trajectory at least).
+CALL_SECONDS = 0.1
 
 
 class ShapeError(ParameterError):
@@ -235,8 +237,10 @@ class CompiledModel:
             flags = tuple(DEFAULT_CFLAGS) + (openmp_flags(cc) if openmp else ())
         flags = tuple(flags)
         ldflags = ("-fopenmp", "-lm") if "-fopenmp" in flags else ("-lm",)
+        exports = [f for f, v in funcs.items() if v.get("kind") != "c"] + \
+            [f"{self.name}_batch_dims", f"{self.name}_batch_openmp"]
         self.library: Library = compile_shared(sources, name=self.name, flags=flags, ldflags=ldflags, cc=cc,
-                                               cache_dir=cache_dir, force=force)
+                                               cache_dir=cache_dir, force=force, exports=exports)
         self._lib = ctypes.CDLL(str(self.library.path))
         self.functions = {}
         for fname, info in funcs.items():
@@ -524,8 +528,10 @@ class CompiledModel:
         settle = np.empty(n_traj)
         work = n_traj * n_steps
         show = bool(progress) and work >= PROGRESS_MIN_WORK
-        # Calls of a bounded size keep Ctrl-C responsive (it is seen between calls) and feed the bar.
-        per_call = max(-(-n_traj // 20), block * threads * 8) if (show or work > 4 * PROGRESS_MIN_WORK) else n_traj
+        # Ctrl-C is seen between calls (the main thread is inside the C call): each call is sized from the
+        # measured speed of the previous ones to last about CALL_SECONDS on this machine under its present
+        # load, starting from one block per thread; the results do not depend on the split.
+        per_call = block * threads
         p_real = ctypes.POINTER(ctypes.c_double)
 
         def ptr(a, offset=0):
@@ -534,17 +540,22 @@ class CompiledModel:
         bar = progress_bar(n_traj, enabled=show, desc=f"{self.name} batch")
         wall = 0.0
         try:
-            for lo in range(0, n_traj, per_call):
+            lo = 0
+            while lo < n_traj:
                 hi = min(n_traj, lo + per_call)
                 t0 = time.perf_counter()
                 status = self._batch(hi - lo, n_steps, 0.0, float(dt), ptr(xa0, lo * self._nxa),
                                      ptr(PP, lo * pp_stride), pp_stride, ptr(PM, lo * pm_stride), pm_stride,
                                      int(shared_time), SETTLE_TOL, block, threads,
                                      ptr(xa, lo * self._nxa), ptr(settle, lo))
-                wall += time.perf_counter() - t0
+                took = time.perf_counter() - t0
+                wall += took
                 if status != 0:
                     raise RuntimeError(f"{self.name}_batch returned status {status}")
                 bar.update(hi - lo)
+                rate = (hi - lo) / max(took, 1e-6)            # trajectories per second, just measured
+                per_call = int(max(block * threads, min(4 * (hi - lo), rate * CALL_SECONDS)))
+                lo = hi
         finally:
             bar.close()
         finite = np.isfinite(xa).all(axis=1)

@@ -40,8 +40,11 @@ def _models(args) -> list:
 def cmd_embedded(args) -> int:
     import sys
 
+    from aftc_sym._files import check_output_file
+
     from ..embedded import ToolNotFound, check_embedded, write_report
 
+    check_output_file(args.report, what="--report")      # before the builds, not after them
     models = _models(args)
     build_root = Path(args.build_dir)
     reports = []
@@ -98,10 +101,11 @@ def cmd_memcheck(args) -> int:
     import json
     import sys
 
-    from aftc_sym._files import atomic_write
+    from aftc_sym._files import atomic_write, check_output_file
 
     from ..embedded._memcheck import memcheck
 
+    check_output_file(args.report, what="--report")      # before the checks, not after them
     models = _models(args)
     reports = []
     for cl, folder in models:

@@ -35,9 +35,9 @@ def parse_spread(text: str) -> dict:
 
 
 def cmd_montecarlo(args) -> int:
-    from aftc_sym._files import check_writable_dir
+    from aftc_sym._files import check_result_folder
 
-    from ..montecarlo import Study, format_statistics, run_study, write_results
+    from ..montecarlo import FILES, Study, format_statistics, run_study, write_results
     from ._batch import _box
     from ._files import load_table
 
@@ -66,7 +66,7 @@ def cmd_montecarlo(args) -> int:
                   disturbance_scales=tuple(args.disturbance_scale), param_spread=args.param_spread or {},
                   t_final=t_final, dt=args.dt, precision=args.precision, chunk=args.chunk)
     study.check()
-    check_writable_dir(args.out / "montecarlo.json", what="--out")
+    check_result_folder(args.out, files=FILES, what="--out")       # before the study, not after it
     t0 = time.perf_counter()
     data, x0_all, spread, info = run_study(study, threads=args.threads, scheduler=args.scheduler,
                                            progress=not args.no_progress)

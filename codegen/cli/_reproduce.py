@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from aftc_sym import METHODS
-from aftc_sym._files import check_writable_dir
+from aftc_sym._files import check_result_folder
 
 from ._argtypes import positive_float, positive_int
 from ._options import add_model_options, spec_from_args
@@ -46,7 +46,11 @@ def cmd_reproduce(args) -> int:
     if args.model not in EXAMPLES:
         raise ParameterError(f"--example must be one of {sorted(EXAMPLES)} (the worked examples), got "
                              f"{args.model!r}; for other models use `aftc simulate`")
-    check_writable_dir(args.out, what="--out")
+    from aftc_sym._reproduce import RESULT_FILES as HPS_FILES
+    from aftc_sym._reproduce_arm2 import RESULT_FILES as ARM2_FILES
+
+    # before the run, not after it; the folder is replaced as a whole at the end
+    check_result_folder(args.out, files={"hps": HPS_FILES, "arm2": ARM2_FILES}[args.model], what="--out")
     cl = spec_from_args(args).build()
     wrote = EXAMPLES[args.model][1](args, cl)
     if not args.quiet:

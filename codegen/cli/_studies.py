@@ -7,7 +7,7 @@ and write a JSON file, a Markdown table and a figure into ``--out``; see
 
 from __future__ import annotations
 
-from aftc_sym._files import check_writable_dir
+from aftc_sym._files import check_result_folder
 
 from ._argtypes import finite_float, nonnegative_float, positive_float
 from ._options import add_model_options, closed_loop_from_args
@@ -16,9 +16,9 @@ __all__ = ["register", "cmd_sampling", "cmd_drift"]
 
 
 def cmd_sampling(args) -> int:
-    from ..embedded._studies import sampling_study, sampling_table
+    from ..embedded._studies import SAMPLING_FILES, sampling_study, sampling_table
 
-    check_writable_dir(args.out, what="--out")
+    check_result_folder(args.out, files=SAMPLING_FILES, what="--out")     # before the study, not after it
     cl = closed_loop_from_args(args)
     data = sampling_study(cl, args.out, ts_values=args.ts, noise=args.noise, t_final=args.t_final, x0=args.x0,
                           seed=args.noise_seed, threads=args.threads, verbose=not args.quiet)
@@ -29,9 +29,9 @@ def cmd_sampling(args) -> int:
 
 
 def cmd_drift(args) -> int:
-    from ..embedded._studies import drift_study, drift_table
+    from ..embedded._studies import DRIFT_FILES, drift_study, drift_table
 
-    check_writable_dir(args.out, what="--out")
+    check_result_folder(args.out, files=DRIFT_FILES, what="--out")
     cl = closed_loop_from_args(args)
     data = drift_study(cl, args.out, hours=args.hours, ts=args.ts, noise=args.noise, dead_zone=args.epsilon,
                        leakage=args.sigma, record=args.record, x0=args.x0, seed=args.noise_seed, threads=args.threads,

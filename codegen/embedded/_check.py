@@ -30,7 +30,7 @@ import numpy as np
 
 from aftc_sym import ClosedLoop, discrete_closed_loop
 
-from .._generation import StaleGenerated, model_hash, read_manifest
+from .._generation import StaleGenerated, check_folder, model_hash
 from ._compare import parse_output, sign_disagreements, trajectory_errors
 from ._toolchain import (build_host, build_m4, object_sizes, run_host, run_qemu, stack_usage,
                          undefined_symbols)
@@ -227,7 +227,7 @@ def check_embedded(cl: ClosedLoop, gen_dir, build_dir, *, m4: bool = True, print
     """
     report = EmbeddedReport(model=cl.name)
     gen_dir, build_dir = Path(gen_dir), Path(build_dir)
-    man = read_manifest(gen_dir)
+    man = check_folder(gen_dir)
     if man["hash"] != model_hash(cl):
         raise StaleGenerated(f"{gen_dir} was generated from another model or generator version (hash "
                              f"{man['hash'][:16]}, the model gives {model_hash(cl)[:16]}); run `aftc codegen`")

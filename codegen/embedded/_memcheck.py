@@ -108,8 +108,11 @@ def _build(cc, out: Path, main: Path, src: dict, keys, flags, m, precision="doub
 def memcheck(cl, folder, build_dir, *, fuzz_seconds: float = 20.0, valgrind: bool = True, fuzz: bool = True,
              cppcheck: bool = True, sanitizers: bool = True) -> MemcheckReport:
     """Run the memory checks on a model folder; see the module docstring."""
+    from .._generation import check_folder
+
     m = cl.name
     folder, build_dir = Path(folder).resolve(), Path(build_dir)
+    check_folder(folder)              # every file as its manifest says, before anything is built from it
     build_dir.mkdir(parents=True, exist_ok=True)
     rep = MemcheckReport(model=m)
     cc = shutil.which("gcc") or shutil.which("cc")

@@ -101,7 +101,8 @@ class SampledLoop:
                                      if d.startswith(f"-D{m.upper()}_F32"))
         ld = ("-fopenmp", "-lm") if "-fopenmp" in flags else ("-lm",)
         self.library = compile_shared(sources, name=f"{m}_loop_{precision}", flags=flags, ldflags=ld, cc=cc,
-                                      include_dirs=[folder], cache_dir=cache_dir)
+                                      include_dirs=[folder], cache_dir=cache_dir,
+                                      exports=[f"{m}_loop_sampled", f"{m}_loop_noise"])
         self.openmp = "-fopenmp" in flags
         lib = ctypes.CDLL(str(self.library.path))
         self._run = getattr(lib, f"{m}_loop_sampled")
@@ -262,7 +263,7 @@ class SampledLoop:
                     bar.update(min(counter.value, total) - shown)
                     shown = min(counter.value, total)
         except BaseException:
-            cancel.value = 1             # Ctrl-C / SIGTERM: every trajectory stops at its next tick
+            cancel.value = 1             # Ctrl-C / SIGTERM: every trajectory stops before its next sample
             worker.join()
             raise
         finally:

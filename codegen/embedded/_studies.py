@@ -23,12 +23,16 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
-from aftc_sym._files import atomic_write
+from aftc_sym._files import atomic_write, result_folder
 from aftc_sym._simulate import time_grid
 
 from ._sampled import SampledLoop
 
 __all__ = ["sampling_study", "drift_study", "DEFAULT_TS", "REALISTIC_NOISE"]
+
+#: What ``sampling_study`` and ``drift_study`` write into their folders.
+SAMPLING_FILES = ("sampling.json", "sampling.md", "sampling.png")
+DRIFT_FILES = ("drift.json", "drift.md", "drift.png")
 
 #: Sample periods of the sampling study, s.
 DEFAULT_TS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2)
@@ -77,10 +81,10 @@ def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=REALI
     data = {"model": cl.name, "controller": cl.controller.describe(), "t_final": t_final, "x0": x0[0].tolist(),
             "noise": list(noise), "seed": seed, "settle_tol": 1e-3, "band_window_s": 1.0, "rows": rows,
             "loop": loop.describe(), "wall_s": round(time.perf_counter() - t_wall, 2)}
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "sampling.json", (json.dumps(data, indent=2) + "\n").encode())
-    atomic_write(out / "sampling.md", sampling_table(data).encode())
-    atomic_write(out / "sampling.png", _sampling_figure(data))
+    with result_folder(out, files=SAMPLING_FILES, what="--out") as tmp:     # one result: swapped in whole
+        atomic_write(tmp / "sampling.json", (json.dumps(data, indent=2) + "\n").encode())
+        atomic_write(tmp / "sampling.md", sampling_table(data).encode())
+        atomic_write(tmp / "sampling.png", _sampling_figure(data))
     return data
 
 
@@ -183,10 +187,10 @@ def drift_study(cl: ClosedLoop, out_dir, *, hours: float = 24.0, ts: float = 1e-
     data = {"model": cl.name, "hours": hours, "ts": ts, "samples": int(round(t_final / ts)), "noise": list(noise),
             "seed": seed, "record_s": record, "x0": x0[0].tolist(), "results": results,
             "wall_s": round(time.perf_counter() - t_wall, 1)}
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "drift.json", (json.dumps(data) + "\n").encode())
-    atomic_write(out / "drift.md", drift_table(data).encode())
-    atomic_write(out / "drift.png", _drift_figure(data))
+    with result_folder(out, files=DRIFT_FILES, what="--out") as tmp:
+        atomic_write(tmp / "drift.json", (json.dumps(data) + "\n").encode())
+        atomic_write(tmp / "drift.md", drift_table(data).encode())
+        atomic_write(tmp / "drift.png", _drift_figure(data))
     return data
 
 

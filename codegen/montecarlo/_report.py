@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from aftc_sym._compare import _COLORS    # one colour per controller in every figure
-from aftc_sym._files import atomic_write
+from aftc_sym._files import atomic_write, result_folder
 from aftc_sym._metrics import SINGULAR_U
 
 from ._study import Study
@@ -74,19 +74,24 @@ def statistics(study: Study, data: dict) -> dict:
 
 def write_results(study: Study, data: dict, x0: np.ndarray, spread: dict, info: dict, out_dir, *,
                   figures: bool = True) -> dict:
-    """Write :data:`FILES` into ``out_dir``; returns the content of ``montecarlo.json``."""
+    """Write :data:`FILES` into ``out_dir``, as one folder swapped in whole; returns ``montecarlo.json``'s content.
+
+    An existing ``out_dir`` that holds other files than :data:`FILES` is refused
+    (:func:`aftc_sym._files.result_folder`).
+    """
     out_dir = Path(out_dir)
     stats = statistics(study, data)
     doc = {"settings": study.settings(), "results": stats, "run": info}
-    atomic_write(out_dir / "montecarlo.json", (json.dumps(doc, indent=2) + "\n").encode())
-    buf = io.BytesIO()
-    arrays = {"x0": x0, "controllers": np.array(study.controllers), "scales": np.array(study.disturbance_scales)}
-    arrays.update({f"param_{k}": v for k, v in spread.items()})
-    arrays.update({k: v for k, v in data.items()})
-    np.savez_compressed(buf, **arrays)
-    atomic_write(out_dir / "trajectories.npz", buf.getvalue())
-    if figures:
-        _figures(study, data, x0, stats, out_dir)
+    with result_folder(out_dir, files=FILES, what="--out") as tmp:
+        atomic_write(tmp / "montecarlo.json", (json.dumps(doc, indent=2) + "\n").encode())
+        buf = io.BytesIO()
+        arrays = {"x0": x0, "controllers": np.array(study.controllers), "scales": np.array(study.disturbance_scales)}
+        arrays.update({f"param_{k}": v for k, v in spread.items()})
+        arrays.update({k: v for k, v in data.items()})
+        np.savez_compressed(buf, **arrays)
+        atomic_write(tmp / "trajectories.npz", buf.getvalue())
+        if figures:
+            _figures(study, data, x0, stats, tmp)
     return doc
 
 

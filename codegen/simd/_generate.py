@@ -757,7 +757,7 @@ const char *{S}_digest(void);
  *             hist[(h*(n_steps/hist_every + 1) + r)*{nxa} + c]; n_hist = 0 for none
  *   n_threads OpenMP threads (<= 0: the runtime's default); block: trajectories per task
  *   progress  if not NULL, trajectory-steps done are added to *progress while running
- *   cancel    if not NULL and *cancel becomes non-zero, every block stops at its next step
+ *   cancel    if not NULL and *cancel becomes non-zero, every block stops before its next step
  * Returns 0; 1 for invalid sizes; 2 when cancelled (the states are then partial). */
 int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R} *p_traj,
     const double *p_shared, const {R} *pm_traj, const double *pm_shared, double settle_tol, {M} *settle{m_args},
@@ -918,12 +918,13 @@ static int {S}_block(long long lo, long long hi, long long n_traj, long long n_s
       ++r;
     }}
     if (k == n_steps) break;
-    if (k > 0 && k % tick == 0) {{
-      if (cancel && *cancel) return 1;
-      if (progress) {{
-        {SU}_ATOMIC
-        *progress += tick*(hi - lo);
-      }}
+    /* The flag is read before every step (one load per step of a whole block), so a cancel waits for one
+       step of one block -- microseconds -- however slow the machine or heavy the model; a block not yet
+       begun stops before its first step. */
+    if (cancel && *cancel) return 1;
+    if (progress && k > 0 && k % tick == 0) {{
+      {SU}_ATOMIC
+      *progress += tick*(hi - lo);
     }}
     {{
       const double t = (double)k*dt;

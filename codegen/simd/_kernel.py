@@ -45,7 +45,8 @@ import numpy as np
 
 from aftc_sym import ParameterError
 
-from .._build import BuildError, Library, cache_root, compile_shared, find_compiler
+from .._build import BuildError, Library, compile_shared, find_compiler
+from .._cache import check_trusted, library_problem, subfolder, trusted_root, write_if_changed
 from .._generation import StaleGenerated
 from . import _record
 from ._generate import PRECISIONS
@@ -211,7 +212,7 @@ class Kernel:
         cc_path = find_compiler(cc)           # a missing compiler is an error, not a reason to fall back
         requested = tuple(flags) if flags is not None else (PORTABLE_FLAGS if portable else NATIVE_FLAGS)
         build = "custom" if flags is not None else ("portable" if portable else "native")
-        root = Path(cache_dir) if cache_dir is not None else cache_root()
+        root = self._root = trusted_root(cache_dir)
         request = {"build": build, "flags": list(requested), "vector_width": vector_width}
         key = _record.record_key(plan, cc_path, request, source_file)
         self.from_record = False
@@ -230,8 +231,13 @@ class Kernel:
         """Load the library a build record names; False (and nothing changed) if it is gone or does not match."""
         try:
             path = Path(rec["library"])
-            if not path.is_file() or rec["digest"] != self.src.digest or rec["stem"] != self.src.stem:
+            if rec["digest"] != self.src.digest or rec["stem"] != self.src.stem:
                 return False
+            if library_problem(path, self._exports()) is not None:
+                return False        # gone or broken: built again (compile_shared says what was wrong)
+            if not path.resolve().is_relative_to(self._root.resolve()):
+                return False        # a record of another cache folder (copied or moved)
+            check_trusted(path, self._root)
             v = rec["vector"]
             vector = VectorChoice(v["width"], v["isa"], tuple(v["flags"]), v["source"])
             library = Library(path, tuple(rec["command"]), rec["compiler"], tuple(rec["flags"]), rec["lib_key"],
@@ -249,14 +255,10 @@ class Kernel:
         notes = []
         if source_file is None:
             src = plan.source()
-            folder = root / "simd-src" / f"{src.name}-{src.digest}"
-            folder.mkdir(parents=True, exist_ok=True)
+            folder = subfolder(trusted_root(root), "simd-src", f"{src.name}-{src.digest}")
             c_path, h_path = folder / src.c_name, folder / src.h_name
             for path, text in ((c_path, src.c), (h_path, src.h)):
-                if not path.exists() or path.read_text() != text:
-                    tmp = path.with_suffix(path.suffix + f".tmp{os.getpid()}")
-                    tmp.write_text(text)
-                    os.replace(tmp, path)
+                write_if_changed(path, text)
         else:
             c_path = source_file
         vec = choose_vectors(cc_path, build, requested, vector_width)
@@ -277,12 +279,13 @@ class Kernel:
                 vec = choose_vectors(cc_path, build, fl)
         lib = None
         try:
-            lib = self._compile(c_path, fl, cc, cache_dir)
+            lib = self._compile(c_path, fl, cc, cache_dir, self._exports())
         except BuildError as exc:
             first_error = exc
         if lib is None and "-fopenmp" in fl:
             try:
-                lib = self._compile(c_path, tuple(f for f in fl if f != "-fopenmp"), cc, cache_dir)
+                lib = self._compile(c_path, tuple(f for f in fl if f != "-fopenmp"), cc, cache_dir,
+                                    self._exports())
                 fl = tuple(f for f in fl if f != "-fopenmp")
                 notes.append("the compiler rejected -fopenmp; built without OpenMP (one thread)")
             except BuildError:
@@ -293,11 +296,11 @@ class Kernel:
             fl, build = PORTABLE_FLAGS, "portable"
             vec = choose_vectors(cc_path, build, fl)
             try:
-                lib = self._compile(c_path, fl, cc, cache_dir)
+                lib = self._compile(c_path, fl, cc, cache_dir, self._exports())
             except BuildError:
                 fl = tuple(f for f in fl if f != "-fopenmp")
                 notes.append("the compiler rejected -fopenmp; built without OpenMP (one thread)")
-                lib = self._compile(c_path, fl, cc, cache_dir)
+                lib = self._compile(c_path, fl, cc, cache_dir, self._exports())
         if lib is None:
             raise first_error
         self.library = lib
@@ -310,28 +313,29 @@ class Kernel:
         self._load(lib.path)
 
     @staticmethod
-    def _compile(c_path, flags, cc, cache_dir):
+    def _compile(c_path, flags, cc, cache_dir, exports):
         ld = ("-fopenmp", "-lm") if "-fopenmp" in flags else ("-lm",)
         return compile_shared([c_path], name=Path(c_path).stem, flags=flags, ldflags=ld, cc=cc,
-                              include_dirs=[Path(c_path).parent], cache_dir=cache_dir)
+                              include_dirs=[Path(c_path).parent], cache_dir=cache_dir, exports=exports)
+
+    def _exports(self) -> list:
+        S = self.src.stem
+        return [f"{S}_dims", f"{S}_digest", f"{S}_batch", f"{S}_nonfinite"]
 
     def _probe(self, flags, cc, cache_dir) -> tuple:
         """``(built, vector-math symbols)`` of a small loop of sin and cos in the kernel's precision."""
         single = self.precision == "single"
         text = _PROBE.format(real="float" if single else "double", sin="sinf" if single else "sin",
                              cos="cosf" if single else "cos", two="2.0f" if single else "2.0")
-        folder = (Path(cache_dir) if cache_dir is not None else cache_root()) / "simd-probe"
-        folder.mkdir(parents=True, exist_ok=True)
+        folder = subfolder(trusted_root(cache_dir), "simd-probe")
         probe = folder / f"aftc_simd_probe{PRECISIONS[self.precision][2]}.c"
-        if not probe.exists() or probe.read_text() != text:
-            tmp = probe.with_suffix(f".c.tmp{os.getpid()}")
-            tmp.write_text(text)
-            os.replace(tmp, probe)
+        write_if_changed(probe, text)
         try:
-            lib = Kernel._compile(probe, flags, cc, cache_dir)
+            lib = Kernel._compile(probe, flags, cc, cache_dir, ["aftc_simd_probe"])
         except BuildError:
             try:
-                lib = Kernel._compile(probe, tuple(f for f in flags if f != "-fopenmp"), cc, cache_dir)
+                lib = Kernel._compile(probe, tuple(f for f in flags if f != "-fopenmp"), cc, cache_dir,
+                                      ["aftc_simd_probe"])
             except BuildError:
                 return False, []
         return True, vector_symbols(lib.path)

@@ -86,7 +86,7 @@ def _path(root: Path, key: str) -> Path:
 
 
 def read(root, key: str) -> dict | None:
-    """The record stored under ``key``, or None (none, unreadable, or of another key)."""
+    """The record stored under ``key``, or None (none, unreadable, or of another key: treated as absent)."""
     try:
         rec = json.loads(_path(root, key).read_text())
     except (OSError, ValueError):
@@ -96,11 +96,12 @@ def read(root, key: str) -> dict | None:
 
 def write(root, key: str, record: dict) -> None:
     """Store ``record`` under ``key`` (atomically; a cache that cannot be written is not an error)."""
-    path = _path(root, key)
+    from aftc_sym._files import atomic_write
+
+    from .._cache import subfolder
+
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps({**record, "key": key}, indent=1))
-        os.replace(tmp, path)
+        subfolder(root, _FOLDER)
+        atomic_write(_path(root, key), json.dumps({**record, "key": key}, indent=1).encode())
     except OSError:
         pass

@@ -16,7 +16,7 @@ from pathlib import Path
 import aftc_sym
 from aftc_sym import ClosedLoop
 
-from .._generation import MANIFEST_NAME, StaleGenerated, model_hash, read_manifest
+from .._generation import StaleGenerated, check_folder, model_hash
 from ..casadi_c._wrapper import CompiledModel
 from ._common import VerifyContext, VerifyReport
 
@@ -54,8 +54,9 @@ def run_verify(cl: ClosedLoop | None = None, *, points: int = 100, seed: int = 0
         Random points per function (the awkward points come on top).
     generated : path or None
         Parent of the committed model folders. Its ``<model>/`` is verified if
-        present; a folder whose hash disagrees with the model is an error
-        (regenerate it). None, or no folder: generate into the cache.
+        present; a folder whose hash disagrees with the model, without a
+        manifest, or with a file that does not match the manifest's hash is
+        an error (regenerate it). None, or no folder: generate into the cache.
     sections : sequence, optional
         Override :data:`VERIFIERS`.
     cvodes : bool
@@ -67,9 +68,11 @@ def run_verify(cl: ClosedLoop | None = None, *, points: int = 100, seed: int = 0
     """
     cl = aftc_sym.paper_closed_loop() if cl is None else cl
     folder = Path(generated) / cl.name if generated is not None else None
-    if folder is not None and (folder / MANIFEST_NAME).is_file():
+    if folder is not None and folder.exists():
+        # A folder that is there is what is verified: an unfinished or edited one is an error, not a
+        # reason to verify a fresh generation instead.
+        have = check_folder(folder).get("hash", "")
         want = model_hash(cl)
-        have = read_manifest(folder).get("hash", "")
         if have != want:
             raise StaleGenerated(f"{folder} was generated from a different model or generator (hash "
                                  f"{have[:16]}, expected {want[:16]}); run `aftc codegen --out {generated}` "

@@ -30,7 +30,8 @@ import numpy as np
 from aftc_sym import ParameterError, paper_closed_loop
 
 from .._batch_result import SETTLE_TOL
-from .._build import DEFAULT_CFLAGS, cache_root, compile_shared
+from .._build import DEFAULT_CFLAGS, compile_shared
+from .._cache import subfolder, trusted_root, write_if_changed
 from ..simd._batch import SimdBatch, available_cpus
 from ._common import Comparison, VerifyContext
 
@@ -119,19 +120,15 @@ def _run_generated(f: ca.Function, s0: np.ndarray, p: np.ndarray, dt: float, thr
     chunk = -(-n_traj // threads)
     name = f"{f.name()}_map{chunk}"
     fm = f.map(name, "serial", chunk, [2], [])      # dt shared by every column
-    folder = (cache_root() if cache_dir is None else __import__("pathlib").Path(cache_dir)) / "simd-ref"
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = subfolder(trusted_root(cache_dir), "simd-ref")
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "casadi_int": "long long int",
                                         "casadi_real": "double"})
     cg.add(fm)
     text = cg.dump()
     c_path = folder / f"{name}-{hashlib.sha256(text.encode()).hexdigest()[:16]}.c"
-    if not c_path.exists():
-        tmp = c_path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(text)
-        os.replace(tmp, c_path)
+    write_if_changed(c_path, text)
     lib = ctypes.CDLL(str(compile_shared([c_path], name=c_path.stem.replace("-", "_"), flags=DEFAULT_CFLAGS,
-                                         cache_dir=cache_dir).path))
+                                         cache_dir=cache_dir, exports=[name, f"{name}_work"]).path))
     fn, work = getattr(lib, name), getattr(lib, f"{name}_work")
     LL = ctypes.c_longlong
     sz = [LL() for _ in range(4)]

@@ -245,13 +245,12 @@ static int arm2_aftc_loop_one(long j, long n_samples, double ts, int substeps, i
         const double t = (double)k * ts;
         arm2_aftc_real xm[ARM2_AFTC_NX], u[ARM2_AFTC_NU], s[ARM2_AFTC_NS], rm[ARM2_AFTC_ATLEAST1(ARM2_AFTC_NR)], xc_before[ARM2_AFTC_ATLEAST1(ARM2_AFTC_NXC)];
         double n2 = 0;
-        if (k % tick == 0 && k > 0) {
-            if (cancel != NULL && *cancel) return 1;
-            if (progress != NULL) {
-                ARM2_AFTC_LOOP_ATOMIC
-                *progress += k - done;
-                done = k;
-            }
+        /* read before every sample: a cancel waits for one sample of one trajectory, on any machine */
+        if (cancel != NULL && *cancel) return 1;
+        if (k % tick == 0 && k > 0 && progress != NULL) {
+            ARM2_AFTC_LOOP_ATOMIC
+            *progress += k - done;
+            done = k;
         }
         for (i = 0; i < ARM2_AFTC_NX; ++i) {
             n2 += x[i] * x[i];

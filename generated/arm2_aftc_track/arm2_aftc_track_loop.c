@@ -245,13 +245,12 @@ static int arm2_aftc_track_loop_one(long j, long n_samples, double ts, int subst
         const double t = (double)k * ts;
         arm2_aftc_track_real xm[ARM2_AFTC_TRACK_NX], u[ARM2_AFTC_TRACK_NU], s[ARM2_AFTC_TRACK_NS], rm[ARM2_AFTC_TRACK_ATLEAST1(ARM2_AFTC_TRACK_NR)], xc_before[ARM2_AFTC_TRACK_ATLEAST1(ARM2_AFTC_TRACK_NXC)];
         double n2 = 0;
-        if (k % tick == 0 && k > 0) {
-            if (cancel != NULL && *cancel) return 1;
-            if (progress != NULL) {
-                ARM2_AFTC_TRACK_LOOP_ATOMIC
-                *progress += k - done;
-                done = k;
-            }
+        /* read before every sample: a cancel waits for one sample of one trajectory, on any machine */
+        if (cancel != NULL && *cancel) return 1;
+        if (k % tick == 0 && k > 0 && progress != NULL) {
+            ARM2_AFTC_TRACK_LOOP_ATOMIC
+            *progress += k - done;
+            done = k;
         }
         for (i = 0; i < ARM2_AFTC_TRACK_NX; ++i) {
             n2 += x[i] * x[i];

@@ -44,7 +44,7 @@ const char *arm2_aftc_track_simd_digest(void);
  *             hist[(h*(n_steps/hist_every + 1) + r)*9 + c]; n_hist = 0 for none
  *   n_threads OpenMP threads (<= 0: the runtime's default); block: trajectories per task
  *   progress  if not NULL, trajectory-steps done are added to *progress while running
- *   cancel    if not NULL and *cancel becomes non-zero, every block stops at its next step
+ *   cancel    if not NULL and *cancel becomes non-zero, every block stops before its next step
  * Returns 0; 1 for invalid sizes; 2 when cancelled (the states are then partial). */
 int arm2_aftc_track_simd_batch(long long n_traj, long long n_steps, double dt, double *xa, const double *p_traj,
     const double *p_shared, const double *pm_traj, const double *pm_shared, double settle_tol, double *settle,

@@ -245,13 +245,12 @@ static int hps_aftc_loop_one(long j, long n_samples, double ts, int substeps, in
         const double t = (double)k * ts;
         hps_aftc_real xm[HPS_AFTC_NX], u[HPS_AFTC_NU], s[HPS_AFTC_NS], rm[HPS_AFTC_ATLEAST1(HPS_AFTC_NR)], xc_before[HPS_AFTC_ATLEAST1(HPS_AFTC_NXC)];
         double n2 = 0;
-        if (k % tick == 0 && k > 0) {
-            if (cancel != NULL && *cancel) return 1;
-            if (progress != NULL) {
-                HPS_AFTC_LOOP_ATOMIC
-                *progress += k - done;
-                done = k;
-            }
+        /* read before every sample: a cancel waits for one sample of one trajectory, on any machine */
+        if (cancel != NULL && *cancel) return 1;
+        if (k % tick == 0 && k > 0 && progress != NULL) {
+            HPS_AFTC_LOOP_ATOMIC
+            *progress += k - done;
+            done = k;
         }
         for (i = 0; i < HPS_AFTC_NX; ++i) {
             n2 += x[i] * x[i];

@@ -115,12 +115,13 @@ static int hps_aftc_simd_block(long long lo, long long hi, long long n_traj, lon
       ++r;
     }
     if (k == n_steps) break;
-    if (k > 0 && k % tick == 0) {
-      if (cancel && *cancel) return 1;
-      if (progress) {
-        HPS_AFTC_SIMD_ATOMIC
-        *progress += tick*(hi - lo);
-      }
+    /* The flag is read before every step (one load per step of a whole block), so a cancel waits for one
+       step of one block -- microseconds -- however slow the machine or heavy the model; a block not yet
+       begun stops before its first step. */
+    if (cancel && *cancel) return 1;
+    if (progress && k > 0 && k % tick == 0) {
+      HPS_AFTC_SIMD_ATOMIC
+      *progress += tick*(hi - lo);
     }
     {
       const double t = (double)k*dt;

@@ -245,13 +245,12 @@ static int pendulum_aftc_loop_one(long j, long n_samples, double ts, int substep
         const double t = (double)k * ts;
         pendulum_aftc_real xm[PENDULUM_AFTC_NX], u[PENDULUM_AFTC_NU], s[PENDULUM_AFTC_NS], rm[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NR)], xc_before[PENDULUM_AFTC_ATLEAST1(PENDULUM_AFTC_NXC)];
         double n2 = 0;
-        if (k % tick == 0 && k > 0) {
-            if (cancel != NULL && *cancel) return 1;
-            if (progress != NULL) {
-                PENDULUM_AFTC_LOOP_ATOMIC
-                *progress += k - done;
-                done = k;
-            }
+        /* read before every sample: a cancel waits for one sample of one trajectory, on any machine */
+        if (cancel != NULL && *cancel) return 1;
+        if (k % tick == 0 && k > 0 && progress != NULL) {
+            PENDULUM_AFTC_LOOP_ATOMIC
+            *progress += k - done;
+            done = k;
         }
         for (i = 0; i < PENDULUM_AFTC_NX; ++i) {
             n2 += x[i] * x[i];
