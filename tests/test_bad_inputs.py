@@ -27,6 +27,30 @@ import aftc_sym as A
 from codegen.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def wait_until_computing(proc, *, settle: float = 1.0, limit: float = 600.0) -> bool:
+    """Wait until ``proc`` has loaded a library of the build cache (its kernel), then ``settle`` seconds more.
+
+    Reads ``/proc/<pid>/maps``; where there is none, waits 8 s. False if the process ended first.
+    """
+    from codegen._cache import cache_root
+
+    root = str(cache_root().resolve())
+    maps = Path(f"/proc/{proc.pid}/maps")
+    if not maps.exists():
+        time.sleep(8)
+        return proc.poll() is None
+    t0 = time.monotonic()
+    while proc.poll() is None and time.monotonic() - t0 < limit:
+        try:
+            if any(root in ln and ".so" in ln for ln in maps.read_text().splitlines()):
+                time.sleep(settle)
+                return proc.poll() is None
+        except OSError:
+            pass
+        time.sleep(0.1)
+    return False
 pytestmark = pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
                                 reason="no C compiler on PATH")
 
@@ -209,11 +233,45 @@ def test_an_interrupted_batch_leaves_the_earlier_result_and_no_half_written_file
     proc = subprocess.Popen([sys.executable, "-m", "codegen", "batch", "--n", "400000", "--t-final", "20",
                              "--out", str(out), "--no-progress"], cwd=REPO, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    time.sleep(8)
-    assert proc.poll() is None, proc.stderr.read()
+    # Signalled once it computes, however long the start takes on a loaded machine (a fixed sleep
+    # could land in the imports, before the handlers are installed).
+    assert wait_until_computing(proc), proc.stderr.read()
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert out.read_bytes() == before                                   # the earlier result survives
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mc.npz"]     # and nothing half-written is left
+
+
+@pytest.fixture
+def loaded_cpu():
+    """One busy loop per CPU for the duration of the test: the machine of a user who runs other work."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]
+    try:
+        yield
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+
+
+@pytest.mark.parametrize("backend", ["simd", "casadi"])
+def test_ctrl_c_stops_a_large_batch_promptly_on_a_loaded_cpu(backend, loaded_cpu, tmp_path):
+    # 400,000 trajectories x 20,000 steps: minutes of work. The interrupt is seen within about 0.1 s of
+    # compute on either back end; the bound on the exit is generous (the load slows the exit too).
+    out = tmp_path / "big.npz"
+    proc = subprocess.Popen([sys.executable, "-m", "codegen", "batch", "--n", "400000", "--t-final", "20",
+                             "--backend", backend, "--out", str(out), "--no-progress"], cwd=REPO,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        assert wait_until_computing(proc, settle=2.0), proc.stderr.read()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
