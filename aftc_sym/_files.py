@@ -207,6 +207,8 @@ def result_folder(path, *, files=None, what: str = "--out"):
     (['res'], ['a.json'])
     """
     path = Path(path)
+    if path.is_symlink():
+        path = path.resolve()           # the folder it names is replaced, not the link
     check_result_folder(path, files=files, what=what)
     parent = path.parent
     parent.mkdir(parents=True, exist_ok=True)

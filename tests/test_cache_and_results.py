@@ -301,6 +301,27 @@ def test_a_write_killed_with_sigkill_leaves_nothing_after_the_next_write(tmp_pat
     assert target.read_bytes() == b"done"
 
 
+_KILLED_FOLDER = textwrap.dedent("""
+    import os, signal, sys
+    from aftc_sym._files import result_folder
+    with result_folder(sys.argv[1], files=["*.json"]) as tmp:
+        (tmp / "a.json").write_text("{}")
+        os.kill(os.getpid(), signal.SIGKILL)
+""")
+
+
+def test_a_result_folder_killed_with_sigkill_is_swept_at_the_next_write(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    target = tmp_path / "res"
+    assert subprocess.run([sys.executable, "-c", _KILLED_FOLDER, str(target)], env=env).returncode == -signal.SIGKILL
+    (left,) = tmp_path.iterdir()
+    assert left.name.startswith(".aftc-") and (left / "a.json").exists()
+    subprocess.run([sys.executable, "-c", "import sys; from aftc_sym._files import result_folder\n"
+                    "with result_folder(sys.argv[1], files=['*.json']) as t: (t / 'b.json').write_text('1')",
+                    str(target)], env=env, check=True)
+    assert [p.name for p in tmp_path.iterdir()] == ["res"] and [p.name for p in target.iterdir()] == ["b.json"]
+
+
 def test_a_temporary_of_a_live_writer_is_not_swept(tmp_path):
     from aftc_sym._files import _temp_name, sweep_stale
 
