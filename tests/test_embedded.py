@@ -18,6 +18,7 @@ import os
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -255,6 +256,16 @@ def test_wrapper_passes_gains_and_parameters_in_the_functions_order(tmp_path):
 
 
 # -- the command line -----------------------------------------------------------
+def _as_generated(folder, name: str) -> None:
+    """Record an edited file's hash in the manifest, as a generator that wrote it so would have: the folder is
+    whole, and the check under test (not the manifest's) has to catch the fault."""
+    import hashlib
+
+    man_path = Path(folder) / "MANIFEST.json"
+    man = json.loads(man_path.read_text())
+    man["files"][name]["sha256"] = hashlib.sha256((Path(folder) / name).read_bytes()).hexdigest()
+    man_path.write_text(json.dumps(man, indent=2) + "\n")
+
 
 @needs_cc
 def test_embedded_command_host_only(capsys, tmp_path):
@@ -276,6 +287,7 @@ def test_embedded_command_fails_on_a_perturbed_controller(tmp_path, capsys):
     code = step.read_text()
     assert code.count("res[0][0]=") == 1
     step.write_text(code.replace("res[0][0]=", "res[0][0]=1e-9+"))
+    _as_generated(gen / "hps_aftc", "hps_aftc_step.c")
     assert aftc_main(["embedded", "--host-only", "--generated", str(gen), "--report",
                       str(tmp_path / "r.json")]) == 1
     assert "host double vs Python: u relative error" in capsys.readouterr().out

@@ -7,6 +7,7 @@ non-finite value on the actuator (the fuzzer's contract checks).
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -37,6 +38,17 @@ def test_the_committed_code_passes_every_check_that_can_run_here(tmp_path):
             assert v["findings"] == 0
 
 
+def _as_generated(folder, name: str) -> None:
+    """Record an edited file's hash in the manifest, as a generator that wrote it so would have: the folder is
+    whole, and the check under test (not the manifest's) has to catch the fault."""
+    import hashlib
+
+    man_path = Path(folder) / "MANIFEST.json"
+    man = json.loads(man_path.read_text())
+    man["files"][name]["sha256"] = hashlib.sha256((Path(folder) / name).read_bytes()).hexdigest()
+    man_path.write_text(json.dumps(man, indent=2) + "\n")
+
+
 def _broken_copy(tmp_path, old: str, new: str) -> Path:
     folder = tmp_path / "hps_aftc"
     shutil.copytree(GEN, folder)
@@ -44,6 +56,7 @@ def _broken_copy(tmp_path, old: str, new: str) -> Path:
     text = wrapper.read_text()
     assert text.count(old) == 1
     wrapper.write_text(text.replace(old, new))
+    _as_generated(folder, "hps_aftc_controller.c")
     return folder
 
 
