@@ -188,7 +188,7 @@ def library_problem(path, exports=()) -> str | None:
 
 def write_if_changed(path, text: str) -> Path:
     """Write ``text`` to ``path`` (atomically) unless the file already holds exactly it."""
-    from aftc_sym._files import atomic_write
+    from aftc_sym.core._files import atomic_write
 
     path = Path(path)
     try:

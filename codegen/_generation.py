@@ -50,7 +50,7 @@ import casadi as ca
 
 import aftc_sym
 from aftc_sym import AftcError, ClosedLoop, ModelSpec, ParameterError
-from aftc_sym._files import atomic_write, result_folder
+from aftc_sym.core._files import atomic_write, result_folder
 
 __all__ = ["GENERATORS", "GeneratedFile", "GenerationContext", "Difference", "StaleGenerated", "generate",
            "check_generated", "model_hash", "model_info", "read_manifest", "spec_of_folder", "model_folders",
@@ -282,7 +282,7 @@ def generate(cl: ClosedLoop, out_dir="generated", *, name: str | None = None, ch
 
     The whole folder is written beside ``out_dir/<name>/`` and swapped in
     with renames once every file and the manifest are written
-    (:func:`aftc_sym._files.result_folder`): the old folder stays whole until
+    (:func:`aftc_sym.core._files.result_folder`): the old folder stays whole until
     the swap, and a failed or interrupted generation (a full disk, Ctrl-C)
     leaves the old folder as it was and no new one. Files of the old folder
     that no generator produced are carried over (and reported by

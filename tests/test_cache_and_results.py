@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from aftc_sym import paper_closed_loop
-from aftc_sym._files import atomic_write
+from aftc_sym.core._files import atomic_write
 from codegen import compile_shared, generate
 from codegen._cache import UntrustedCache, cache_root
 from codegen.cli import main
@@ -217,7 +217,7 @@ def test_a_half_written_fresh_folder_is_an_error_not_a_fresh_generation(tmp_path
 
 
 def test_an_interrupted_compare_leaves_the_earlier_result_whole(tmp_path, monkeypatch):
-    import aftc_sym._compare as cmp
+    import aftc_sym.studies._compare as cmp
 
     out = tmp_path / "cmp"
     args = ["compare", "--controllers", "aftc,smc", "--t-final", "0.2", "--dt", "1e-3", "--out", str(out), "--quiet"]
@@ -279,7 +279,7 @@ def test_out_of_the_wrong_kind_is_refused_before_any_computation(command, tmp_pa
 
 _KILLED_WRITE = textwrap.dedent("""
     import os, signal, sys
-    from aftc_sym._files import atomic_write
+    from aftc_sym.core._files import atomic_write
     def write(fh):
         fh.write(b"x" * 1_000_000)
         fh.flush()
@@ -295,7 +295,7 @@ def test_a_write_killed_with_sigkill_leaves_nothing_after_the_next_write(tmp_pat
     assert proc.returncode == -signal.SIGKILL
     left = list(tmp_path.iterdir())
     assert len(left) == 1 and left[0].stat().st_size == 1_000_000       # a full-size temporary, no target
-    subprocess.run([sys.executable, "-c", "import sys; from aftc_sym._files import atomic_write; "
+    subprocess.run([sys.executable, "-c", "import sys; from aftc_sym.core._files import atomic_write; "
                     "atomic_write(sys.argv[1], b'done')", str(target)], env=env, check=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.npz"]
     assert target.read_bytes() == b"done"
@@ -303,7 +303,7 @@ def test_a_write_killed_with_sigkill_leaves_nothing_after_the_next_write(tmp_pat
 
 _KILLED_FOLDER = textwrap.dedent("""
     import os, signal, sys
-    from aftc_sym._files import result_folder
+    from aftc_sym.core._files import result_folder
     with result_folder(sys.argv[1], files=["*.json"]) as tmp:
         (tmp / "a.json").write_text("{}")
         os.kill(os.getpid(), signal.SIGKILL)
@@ -316,14 +316,14 @@ def test_a_result_folder_killed_with_sigkill_is_swept_at_the_next_write(tmp_path
     assert subprocess.run([sys.executable, "-c", _KILLED_FOLDER, str(target)], env=env).returncode == -signal.SIGKILL
     (left,) = tmp_path.iterdir()
     assert left.name.startswith(".aftc-") and (left / "a.json").exists()
-    subprocess.run([sys.executable, "-c", "import sys; from aftc_sym._files import result_folder\n"
+    subprocess.run([sys.executable, "-c", "import sys; from aftc_sym.core._files import result_folder\n"
                     "with result_folder(sys.argv[1], files=['*.json']) as t: (t / 'b.json').write_text('1')",
                     str(target)], env=env, check=True)
     assert [p.name for p in tmp_path.iterdir()] == ["res"] and [p.name for p in target.iterdir()] == ["b.json"]
 
 
 def test_a_temporary_of_a_live_writer_is_not_swept(tmp_path):
-    from aftc_sym._files import _temp_name, sweep_stale
+    from aftc_sym.core._files import _temp_name, sweep_stale
 
     live = tmp_path / _temp_name("run.npz")                  # this process's own: alive
     live.write_bytes(b"half")
@@ -336,7 +336,7 @@ def test_temporary_names_do_not_make_a_long_name_fail(tmp_path):
     atomic_write(tmp_path / name, b"long")
     assert (tmp_path / name).read_bytes() == b"long"
     folder = tmp_path / ("f" * 255)
-    from aftc_sym._files import result_folder
+    from aftc_sym.core._files import result_folder
 
     with result_folder(folder, files=["*.json"]) as tmp:
         atomic_write(tmp / "a.json", b"{}")

@@ -40,7 +40,7 @@ def _models(args) -> list:
 def cmd_embedded(args) -> int:
     import sys
 
-    from aftc_sym._files import check_output_file
+    from aftc_sym.core._files import check_output_file
 
     from ..embedded import ToolNotFound, check_embedded, write_report
 
@@ -101,7 +101,7 @@ def cmd_memcheck(args) -> int:
     import json
     import sys
 
-    from aftc_sym._files import atomic_write, check_output_file
+    from aftc_sym.core._files import atomic_write, check_output_file
 
     from ..embedded._memcheck import memcheck
 

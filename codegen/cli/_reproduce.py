@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from aftc_sym import METHODS
-from aftc_sym._files import check_result_folder
+from aftc_sym.core._files import check_result_folder
 
 from ._argtypes import positive_float, positive_int
 from ._options import add_model_options, spec_from_args
@@ -24,7 +24,7 @@ def _run_hps(args, cl) -> str:
 
 
 def _run_arm2(args, cl) -> str:
-    from aftc_sym._reproduce_arm2 import reproduce_arm2
+    from aftc_sym.studies._reproduce_arm2 import reproduce_arm2
 
     s = reproduce_arm2(args.out, cl=cl, method=args.method, dt=args.dt, t_final=args.t_final,
                        verbose=not args.quiet)
@@ -46,8 +46,8 @@ def cmd_reproduce(args) -> int:
     if args.model not in EXAMPLES:
         raise ParameterError(f"--example must be one of {sorted(EXAMPLES)} (the worked examples), got "
                              f"{args.model!r}; for other models use `aftc simulate`")
-    from aftc_sym._reproduce import RESULT_FILES as HPS_FILES
-    from aftc_sym._reproduce_arm2 import RESULT_FILES as ARM2_FILES
+    from aftc_sym.studies._reproduce import RESULT_FILES as HPS_FILES
+    from aftc_sym.studies._reproduce_arm2 import RESULT_FILES as ARM2_FILES
 
     # before the run, not after it; the folder is replaced as a whole at the end
     check_result_folder(args.out, files={"hps": HPS_FILES, "arm2": ARM2_FILES}[args.model], what="--out")

@@ -8,16 +8,18 @@ from pathlib import Path
 
 import numpy as np
 
-from aftc_sym._compare import _COLORS    # one colour per controller in every figure
-from aftc_sym._files import atomic_write, result_folder
-from aftc_sym._metrics import SINGULAR_U
+from aftc_sym.studies._compare import _COLORS    # one colour per controller in every figure
+from aftc_sym.core._files import atomic_write, result_folder
+from aftc_sym.core._schema import schema_meta
+from aftc_sym.simulation._metrics import SINGULAR_U
 
 from ._study import Study
 
-__all__ = ["statistics", "write_results", "FILES"]
+__all__ = ["statistics", "write_results", "FILES", "SCHEMA"]
 
 FILES = ("montecarlo.json", "trajectories.npz", "settle_map.png", "histograms.png", "success_vs_scale.png")
-
+#: The kind of ``trajectories.npz``; its keys are listed in the README's "Result files".
+SCHEMA = "aftc.montecarlo"
 
 
 def _num(v):
@@ -77,7 +79,7 @@ def write_results(study: Study, data: dict, x0: np.ndarray, spread: dict, info: 
     """Write :data:`FILES` into ``out_dir``, as one folder swapped in whole; returns ``montecarlo.json``'s content.
 
     An existing ``out_dir`` that holds other files than :data:`FILES` is refused
-    (:func:`aftc_sym._files.result_folder`).
+    (:func:`aftc_sym.core._files.result_folder`).
     """
     out_dir = Path(out_dir)
     stats = statistics(study, data)
@@ -85,7 +87,11 @@ def write_results(study: Study, data: dict, x0: np.ndarray, spread: dict, info: 
     with result_folder(out_dir, files=FILES, what="--out") as tmp:
         atomic_write(tmp / "montecarlo.json", (json.dumps(doc, indent=2) + "\n").encode())
         buf = io.BytesIO()
-        arrays = {"x0": x0, "controllers": np.array(study.controllers), "scales": np.array(study.disturbance_scales)}
+        # meta: the schema (the README's "Result files" lists the keys) and the settings, so that the file says
+        # what it holds without montecarlo.json beside it
+        meta = json.dumps({**schema_meta(SCHEMA), "settings": study.settings()}, sort_keys=True)
+        arrays = {"meta": meta, "x0": x0, "controllers": np.array(study.controllers),
+                  "scales": np.array(study.disturbance_scales)}
         arrays.update({f"param_{k}": v for k, v in spread.items()})
         arrays.update({k: v for k, v in data.items()})
         np.savez_compressed(buf, **arrays)
@@ -116,7 +122,7 @@ def format_statistics(doc: dict) -> str:
 def _figures(study: Study, data: dict, x0: np.ndarray, stats: dict, out_dir: Path) -> None:
     from matplotlib.figure import Figure
 
-    from aftc_sym._figures import _save
+    from aftc_sym.studies._figures import _save
 
     ok, _, singular = success(study, data)
     C = len(study.controllers)

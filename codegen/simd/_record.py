@@ -96,7 +96,7 @@ def read(root, key: str) -> dict | None:
 
 def write(root, key: str, record: dict) -> None:
     """Store ``record`` under ``key`` (atomically; a cache that cannot be written is not an error)."""
-    from aftc_sym._files import atomic_write
+    from aftc_sym.core._files import atomic_write
 
     from .._cache import subfolder
 
