@@ -8,7 +8,7 @@ from aftc_sym import METHODS
 from aftc_sym.core._files import check_result_folder
 
 from ._argtypes import positive_float, positive_int
-from ._options import add_model_options, spec_from_args
+from ._options import add_model_options, closed_loop_from_args
 
 __all__ = ["register", "cmd_reproduce", "EXAMPLES"]
 
@@ -51,7 +51,7 @@ def cmd_reproduce(args) -> int:
 
     # before the run, not after it; the folder is replaced as a whole at the end
     check_result_folder(args.out, files={"hps": HPS_FILES, "arm2": ARM2_FILES}[args.model], what="--out")
-    cl = spec_from_args(args).build()
+    cl = closed_loop_from_args(args)
     wrote = EXAMPLES[args.model][1](args, cl)
     if not args.quiet:
         print(f"wrote {wrote}")
