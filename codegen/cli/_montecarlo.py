@@ -37,11 +37,11 @@ def parse_spread(text: str) -> dict:
 
 
 def cmd_montecarlo(args) -> int:
-    from aftc_sym.core._files import check_writable_dir
+    from aftc_sym.core._files import check_result_folder
 
     from .._batch_inputs import state_box
     from .._tables import load_table
-    from ..montecarlo import Study, format_statistics, run_study, write_results
+    from ..montecarlo import FILES, Study, format_statistics, run_study, write_results
 
     names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
     if args.controller is not None:
@@ -83,7 +83,7 @@ def cmd_montecarlo(args) -> int:
     from ..montecarlo._report import check_map_axes
 
     map_axes = check_map_axes(args.map_axes, cl.nx, name="--map-axes")
-    check_writable_dir(args.out / "montecarlo.json", what="--out")
+    check_result_folder(args.out, files=FILES, what="--out")       # before the study, not after it
     t0 = time.perf_counter()
     levels = {}
     if args.scheduler is not None:
