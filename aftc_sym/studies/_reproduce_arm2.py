@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..loop._closed_loop import ClosedLoop
-from ..core._files import atomic_write
+from ..core._files import atomic_write, result_folder
 from ..simulation._metrics import check_dwell, check_settle_tol, describe_settle_tol, settle_time, settle_tol_json
 from ..models._models import build_model
 from ..plants._reference import reference_from_json
@@ -55,6 +55,8 @@ ARM2_SCENARIOS = {
                  "x0": (0.3, 1.0, 0.0, 0.0), "t_final": 10.0},
 }
 SETTLE_TOL = 1e-3     # ||E1|| stays below this after settle_time
+#: What ``reproduce_arm2`` writes into its folder.
+RESULT_FILES = tuple(f"arm2_{name}.png" for name in ARM2_SCENARIOS) + ("summary.json",)
 #: sample period of the sampled-data loop (the firmware's: controller step, torque held, plant RK4)
 SAMPLE_PERIOD = 1e-3
 
@@ -269,6 +271,7 @@ def reproduce_arm2(out_dir="out/arm2", *, dt: float = 1e-4, method: str = "rk4",
     summary = {"example": "arm2", "scenarios": list(ARM2_SCENARIOS),
                "plant_mismatch": "plant links 10 % (link 1) and 30 % (link 2) heavier than the controller's "
                                  "model, masses and inertias alike", "figures": []}
+    runs = []
     for name in ARM2_SCENARIOS:
         cl_s, x0, horizon = arm2_scenario(name, cl)
         horizon = horizon if t_final is None else float(t_final)
@@ -288,10 +291,14 @@ def reproduce_arm2(out_dir="out/arm2", *, dt: float = 1e-4, method: str = "rk4",
                              dwell=dwell)
         s["sampled_data"] = _sampled_summary(cl_s, x0, horizon, settle_tol, dwell)
         fig = f"arm2_{name}.png"
-        _figure(cl_s, tr, s, name, out / fig)
+        runs.append((cl_s, tr, s, name, fig))
         summary["figures"].append(fig)
         summary[name] = s
-    atomic_write(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+    # One result: the figures and summary.json are written beside out_dir and swapped in whole.
+    with result_folder(out, files=RESULT_FILES, what="--out") as tmp:
+        for cl_s, tr, s, name, fig in runs:
+            _figure(cl_s, tr, s, name, tmp / fig)
+        atomic_write(tmp / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     if verbose:
         print(format_arm2_summary(summary))
     return summary
