@@ -26,8 +26,10 @@ import numpy as np
 from aftc_sym import ClosedLoop, ParameterError
 from aftc_sym.core._files import atomic_write, result_folder
 from aftc_sym.core._validate import as_vector, check_nonnegative
+from aftc_sym.simulation._metrics import describe_settle_tol, settle_tol_json
 from aftc_sym.simulation._simulate import step_count
 
+from .._batch_result import settle_options
 from ._sampled import SampledLoop
 
 __all__ = ["sampling_study", "drift_study", "study_noise", "DEFAULT_TS", "REALISTIC_NOISE"]
@@ -74,12 +76,15 @@ def _fmt(v, spec=".3g"):
 
 
 def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=None, t_final: float = 10.0,
-                   x0=None, seed: int = 0, threads=None, verbose: bool = True) -> dict:
+                   x0=None, seed: int = 0, threads=None, verbose: bool = True, settle_tol=None,
+                   dwell=None) -> dict:
     """Run the loop at every ``Ts`` without noise, with noise, and with noise and a one-sample delay.
 
     Writes ``sampling.json``, ``sampling.md`` and ``sampling.png`` into ``out_dir``. ``noise`` is one
-    standard deviation for every plant state or one per state (default :func:`study_noise`). Every
-    argument is checked before the first run.
+    standard deviation for every plant state or one per state (default :func:`study_noise`).
+    ``settle_tol`` (one number on ``||x||``, two on ``||x1||`` and ``||x2||``; default the plant's,
+    else 1e-3) and ``dwell`` (default :func:`aftc_sym.default_dwell` of ``t_final``) define the settle
+    time. Every argument is checked before the first run.
     """
     out = Path(out_dir)
     ts_values = [float(v) for v in ts_values]
@@ -90,16 +95,18 @@ def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=None,
     noise = study_noise(cl, noise).tolist()
     x0 = _study_x0(cl, x0)
     loop = SampledLoop(cl)
+    tol, dwell = settle_options(cl, settle_tol, dwell, t_final)
     variants = [("no noise", None, False), ("noise", noise, False), ("noise, delay", noise, True)]
     rows = []
     t_wall = time.perf_counter()
     for ts in ts_values:
         for label, nz, delay in variants:
             res = loop.run(x0, t_final=t_final, ts=ts, noise=nz, seed=seed, delay=delay, threads=threads,
-                           progress=False)
+                           progress=False, settle_tol=tol, dwell=dwell)
             finite = bool(res.finite[0])
             rows.append({"ts": ts, "variant": label, "noise": nz, "delay": delay, "finite": finite,
                          "settle_time": float(res.settle_time[0]) if finite else None,
+                         "late": bool(res.late[0]), "marginal": bool(res.marginal[0]),
                          "band": float(res.metrics["band"][0]) if finite else None,
                          "chatter": float(res.metrics["chatter"][0]) if finite else None,
                          "b_hat_final": res.b_hat_final[0].tolist() if finite else None,
@@ -109,7 +116,8 @@ def sampling_study(cl: ClosedLoop, out_dir, *, ts_values=DEFAULT_TS, noise=None,
                 print(f"  Ts = {ts:g} s, {label}: settle {_fmt(r['settle_time'], '.3f')} s, band {_fmt(r['band'])}",
                       flush=True)
     data = {"model": cl.name, "controller": cl.controller.describe(), "t_final": t_final, "x0": x0[0].tolist(),
-            "noise": list(noise), "seed": seed, "settle_tol": 1e-3, "band_window_s": 1.0, "rows": rows,
+            "noise": list(noise), "seed": seed, "settle_tol": settle_tol_json(tol), "settle_dwell": dwell,
+            "band_window_s": 1.0, "rows": rows,
             "loop": loop.describe(), "wall_s": round(time.perf_counter() - t_wall, 2)}
     with result_folder(out, files=SAMPLING_FILES, what="--out") as tmp:     # one result: swapped in whole
         atomic_write(tmp / "sampling.json", (json.dumps(data, indent=2) + "\n").encode())
@@ -125,7 +133,8 @@ def sampling_table(data: dict) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in data["rows"]:
         b = r["b_hat_final"] or [None] * nb
-        lines.append("| " + " | ".join([f"{r['ts']:g}", r["variant"], _fmt(r["settle_time"], ".3f"), _fmt(r["band"]),
+        settle = "late" if r.get("late") else _fmt(r["settle_time"], ".3f")     # below at the end, too briefly
+        lines.append("| " + " | ".join([f"{r['ts']:g}", r["variant"], settle, _fmt(r["band"]),
                                           _fmt(r["chatter"])] + [_fmt(v, ".4f") for v in b]) + " |")
     return "\n".join(lines) + "\n"
 
@@ -160,7 +169,7 @@ def _sampling_figure(data: dict) -> bytes:
         axes[1, 1].semilogx(ts, [r["b_hat_final"][0] for r in rs], "o-", label=label)
     axes[0, 0].axhline(1e-3, color="k", lw=0.6, ls=":")
     axes[0, 0].set_ylabel("max ||x|| over the last 1 s")
-    axes[0, 1].set_ylabel(f"settle time (||x|| < 1e-3 to {data['t_final']:g} s), s")
+    axes[0, 1].set_ylabel(f"settle time ({describe_settle_tol(data['settle_tol'])} to {data['t_final']:g} s), s")
     axes[1, 0].set_ylabel("chattering: sum |u_k - u_(k-1)| / T")
     axes[1, 1].set_ylabel(f"b0_hat at {data['t_final']:g} s")
     if not any(r["finite"] and np.isfinite(r["settle_time"]) for r in data["rows"]):
