@@ -90,6 +90,16 @@ class Controller:
         """``xc(0)``, the blocks of :meth:`state_blocks` concatenated."""
         return np.zeros(0)
 
+    def state_ranges(self, box) -> np.ndarray:
+        """``(n_state, 2)``: the range of each controller state element that checks draw from.
+
+        ``box`` is the plant's ``(2n, 2)`` box of ``(X1, X2)``. The default is
+        ``[-m, m]`` with ``m`` the box's largest magnitude; a law whose states
+        have a meaning (an integral, an estimate) declares its own.
+        """
+        m = float(np.max(np.abs(np.asarray(box, dtype=float))))
+        return np.tile([-m, m], (self.n_state, 1))
+
     def control(self, ci: ControlInputs):
         """``(U, S)`` at the instant described by ``ci`` (before saturation)."""
         raise NotImplementedError

@@ -153,6 +153,16 @@ class AFTCLaw(Controller):
     def state_blocks(self) -> tuple:
         return (Block("z", self.n, axis_names("z", self.n)), estimate_block(self.n_estimates))
 
+    def state_ranges(self, box) -> np.ndarray:
+        """``Z`` over the mirror of the ``X2`` box (so ``S = X2 + Z`` of Eq. 16 takes both signs and 0);
+        each estimate over ``[b_hat0_i, b_hat0_i + 2]`` (Eqs. 30-31 only raise them, without leakage)."""
+        bx = np.asarray(box, dtype=float)[self.n: 2 * self.n]
+        rows = [np.column_stack([-bx[:, 1], -bx[:, 0]])]
+        for b in self.state_blocks()[1:]:
+            b0 = self.b_hat0 if b.name == "b_hat" else np.zeros(b.size)
+            rows.append(np.column_stack([b0, b0 + 2.0]))
+        return np.vstack(rows)
+
     def gain_layout(self) -> tuple:
         n, nb = self.n, self.n_estimates
         layout = (("k1", n), ("k2", n), ("k3", n), ("k4", n), ("eta", n), ("kappa", nb), ("rho", 1))

@@ -85,6 +85,13 @@ class Plant:
         ends (``{"m": (0, None), "c": (0, None, False)}``: a mass > 0, a
         friction >= 0). A value outside is refused wherever parameters are
         set (``--param``, ``--model-param``, per-trajectory tables).
+    magnitudes : tuple of float, optional
+        State magnitudes beyond the ``box`` at which the model is still valid
+        and ``aftc verify`` may evaluate it (points with every state at
+        ``+-m``, all sign combinations of ``X1`` and ``X2``). Off (empty) by
+        default: a model valid only near its box (Euler angles, which are
+        singular at ``|pitch| = pi/2``) is never evaluated beyond it. Each
+        must be finite and > 0.
 
     Examples
     --------
@@ -106,6 +113,7 @@ class Plant:
     box: tuple = (-3.0, 3.0)
     horizon: float = 10.0
     bounds: Mapping = field(default_factory=dict)
+    magnitudes: tuple = ()
     _sym: dict = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -143,6 +151,10 @@ class Plant:
             lo, hi = (None if v is None else float(v) for v in b[:2])
             bounds[k] = (lo, hi, bool(b[2]) if len(b) == 3 else True)
         object.__setattr__(self, "bounds", bounds)
+        if isinstance(self.magnitudes, (str, bytes)) or np.ndim(self.magnitudes) != 1:
+            raise ParameterError(f"magnitudes must be a sequence of numbers > 0, got {self.magnitudes!r}")
+        object.__setattr__(self, "magnitudes", tuple(check_finite_scalar("magnitudes", m, low=0)
+                                                     for m in self.magnitudes))
         for k, v in params.items():
             self.check_values(k, v, what="nominal parameter")
         # Build the expressions once, on fixed symbols, and check their shapes.
@@ -269,6 +281,8 @@ def hps() -> Plant:
         d_bound=(0.1, 0.2),
         description="chaotic horizontal platform system, Eq. (50)",
         units=("rad", "rad/s", "rad/s^2"),
+        # sin, cos and polynomials: the model holds at any state, so verify also tries |x| = 1e3, 1e6
+        magnitudes=(1e3, 1e6),
     )
 
 
@@ -298,6 +312,7 @@ def pendulum() -> Plant:
         description="damped pendulum with input gain 1/(m l^2)",
         units=("rad", "rad/s", "N m"),
         bounds={"l": (0, None), "m": (0, None), "c": (0, None, False)},
+        magnitudes=(1e3, 1e6),     # as hps: valid at any state
     )
 
 

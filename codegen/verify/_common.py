@@ -8,10 +8,16 @@ own Functions (``controller_step_function``, ``rk4_step_function``,
 
 Error measures
 --------------
-Functions, at random and awkward points: an element passes when
-``|a - b| <= rtol |b| + atol`` (``rtol = 1e-12``, ``atol = 1e-14`` in double;
-the ``atol`` floor only matters for values near zero). ``max_rel`` is the
-largest ``|a - b| / |b|`` over elements with ``b != 0``.
+Functions, at points of the plant's own domain (:mod:`codegen.verify._points`):
+an element passes when ``|a - b| <= max(rtol |b|, SENS_FACTOR * sens) + atol``
+(``rtol = 1e-12``, ``atol = 1e-14`` in double; the ``atol`` floor only
+matters for values near zero), ``sens`` the reference's own sensitivity to
+a few ulps of its inputs (:mod:`codegen.verify._error_model`). ``max_rel``
+is the largest ``|a - b| / |b|`` over elements with ``b != 0``.
+
+A row that fails names its worst element (:attr:`Comparison.worst`: the
+point, the output, the value, the reference) and the options of an ``aftc
+verify`` command that reproduces it (:attr:`Comparison.repro`).
 
 Trajectories: per signal, ``max_abs`` over the grid and ``max_rel`` =
 ``max_abs`` over the signal's largest magnitude (trajectories pass through
@@ -61,6 +67,10 @@ class Comparison:
     passed: bool
     tolerance: str
     note: str = ""
+    #: The worst element of a failing (or any) row: what, where, value and reference (JSON types).
+    worst: dict | None = None
+    #: ``aftc verify`` options (after the model's) that reproduce this row, e.g. ``--only functions``.
+    repro: str = ""
 
 
 @dataclass
@@ -91,8 +101,13 @@ class VerifyReport:
 
 
 def compare_arrays(section: str, name: str, a, b, *, rtol: float = RTOL, atol: float = ATOL,
-                   note: str = "") -> Comparison:
-    """Elementwise ``|a - b| <= rtol |b| + atol``; NaN must meet NaN.
+                   note: str = "", sens=None, factor: float = 4.0) -> Comparison:
+    """Elementwise ``|a - b| <= max(rtol |b|, factor sens) + atol``; NaN must meet NaN.
+
+    ``sens`` (same size, default 0) is the reference's sensitivity to rounding
+    of its inputs. ``worst`` holds the index of the element furthest beyond
+    (or nearest to) its tolerance, its value, reference and tolerance, and
+    ``widened``, how many elements the error model widened past ``rtol |b|``.
 
     Examples
     --------
@@ -115,8 +130,21 @@ def compare_arrays(section: str, name: str, a, b, *, rtol: float = RTOL, atol: f
     nz = (b != 0) & np.isfinite(b)
     max_abs = float(diff.max()) if diff.size else 0.0
     max_rel = float((diff[nz] / np.abs(b[nz])).max()) if nz.any() else 0.0
-    ok = bool(np.all(diff <= rtol * np.where(np.isfinite(b), np.abs(b), 0) + atol))
-    return Comparison(section, name, int(a.size), max_abs, max_rel, ok, f"{rtol:g}|b|+{atol:g}", note)
+    fixed = rtol * np.where(np.isfinite(b), np.abs(b), 0)
+    if sens is None:
+        tol, widened, label = fixed + atol, 0, f"{rtol:g}|b|+{atol:g}"
+    else:
+        model = factor * np.asarray(sens, dtype=float).ravel()
+        tol = np.maximum(fixed, model) + atol
+        widened, label = int(np.sum(model > fixed)), f"max({rtol:g}|b|,{factor:g}sens)"
+    ok = bool(np.all(diff <= tol))
+    worst = None
+    if diff.size:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = np.where(diff == 0, 0.0, diff / tol)
+        i = int(np.nanargmax(np.where(np.isnan(ratio), np.inf, ratio)))
+        worst = dict(index=i, value=float(a[i]), reference=float(b[i]), tolerance=float(tol[i]), widened=widened)
+    return Comparison(section, name, int(a.size), max_abs, max_rel, ok, label, note, worst=worst)
 
 
 def compare_signals(section: str, name: str, a, b, *, rtol: float = RTOL, note: str = "") -> Comparison:
@@ -137,5 +165,10 @@ def compare_signals(section: str, name: str, a, b, *, rtol: float = RTOL, note: 
         max_abs = math.inf
     scale = float(np.max(np.abs(b))) if b.size else 0.0
     max_rel = max_abs / scale if scale > 0 else (0.0 if max_abs == 0 else math.inf)
+    worst = None
+    if diff.size:
+        i = np.unravel_index(int(np.argmax(np.where(np.isnan(diff), np.inf, diff))), diff.shape)
+        worst = dict(index=tuple(int(v) for v in i), value=float(a[i]), reference=float(b[i]),
+                     tolerance=rtol * scale)
     return Comparison(section, name, int(a.size), max_abs, max_rel, bool(max_rel <= rtol), f"{rtol:g} of max|b|",
-                      note)
+                      note, worst=worst)

@@ -19,8 +19,12 @@ from aftc_sym import ClosedLoop
 from .._generation import MANIFEST_NAME, StaleGenerated, model_hash, read_manifest
 from ..casadi_c._wrapper import CompiledModel
 from ._common import VerifyContext, VerifyReport
+from ._points import state_box
 
-__all__ = ["VERIFIERS", "run_verify"]
+__all__ = ["VERIFIERS", "SECTIONS", "run_verify"]
+
+#: Section names ``only`` may select: the CasADi code's four, the SIMD double kernels, the single-precision one.
+SECTIONS = ("functions", "trajectory", "batch", "cvodes", "simd", "f32")
 
 VERIFIERS = [
     "codegen.verify._casadi:casadi_sections",
@@ -43,7 +47,8 @@ def _load(spec):
 
 def run_verify(cl: ClosedLoop | None = None, *, points: int = 100, seed: int = 0, generated="generated",
                sections=None, cvodes: bool = True, simd_trajectories: int = 10000,
-               t_final: float | None = None) -> VerifyReport:
+               t_final: float | None = None, box=None, only=None, point_index: int | None = None,
+               portable: bool = False, vector_width: int | None = None) -> VerifyReport:
     """Compile the model (the committed folder when it exists, else a fresh generation) and verify it.
 
     Parameters
@@ -64,8 +69,26 @@ def run_verify(cl: ClosedLoop | None = None, *, points: int = 100, seed: int = 0
         Trajectories of the SIMD kernel's comparison (0 skips it).
     t_final : float, optional
         Horizon of the trajectory comparisons (default: the plant's ``horizon``).
+    box : optional
+        The box of ``(X1, X2)`` points and initial states are drawn from: one
+        ``(lo, hi)`` pair or one per state (default: the plant's ``box``).
+    only : iterable of str, optional
+        Run only these of :data:`SECTIONS` (default: all).
+    point_index : int, optional
+        Evaluate the functions at this one point of the point list alone.
+    portable, vector_width
+        The SIMD kernels' build: :data:`codegen.simd.PORTABLE_FLAGS` instead
+        of the native build, or the native build's vector width (bits).
     """
     cl = aftc_sym.paper_closed_loop() if cl is None else cl
+    if only is not None:
+        only = set(only)
+        unknown = sorted(only - set(SECTIONS))
+        if unknown:
+            raise aftc_sym.ParameterError(f"only must name sections among {', '.join(SECTIONS)}, got "
+                                          f"{', '.join(unknown)}")
+    if box is not None:
+        box = state_box(cl, box)
     folder = Path(generated) / cl.name if generated is not None else None
     if folder is not None and (folder / MANIFEST_NAME).is_file():
         want = model_hash(cl)
@@ -80,7 +103,8 @@ def run_verify(cl: ClosedLoop | None = None, *, points: int = 100, seed: int = 0
         model = CompiledModel.for_closed_loop(cl)
         source = f"fresh generation in {model.folder}"
     options = {"cvodes": cvodes, "simd_trajectories": simd_trajectories,
-               "t_final": cl.plant.horizon if t_final is None else float(t_final)}
+               "t_final": cl.plant.horizon if t_final is None else float(t_final), "box": box, "only": only,
+               "point_index": point_index, "portable": bool(portable), "vector_width": vector_width}
     ctx = VerifyContext(cl=cl, model=model, points=points, seed=seed, source=source, options=options)
     rows = []
     for spec in VERIFIERS if sections is None else sections:

@@ -8,12 +8,10 @@ turns them into rows of ``aftc verify``. The kernel verified is the committed
 one when the model folder holds it, so ``aftc verify`` checks what
 ``generated/`` ships.
 
-The single-precision kernel is checked against the same double-precision
-reference (:func:`single_precision_rows`): over one step and over 100 steps
-its error must stay within one float epsilon of the trajectory's scale per
-step (rounding that accumulates, nothing more), and over the whole horizon
-every trajectory must keep its settled / not-settled verdict unless it is
-still converging at the horizon (see :data:`MARGINAL`).
+The single-precision kernel is checked against the double-precision
+reference (:func:`single_precision_rows`): step by step from the same float
+state (:mod:`codegen.verify._f32_steps`), and by its settled verdicts where
+they are clear (:mod:`codegen.verify._verdicts`).
 """
 
 from __future__ import annotations
@@ -33,55 +31,57 @@ from .._batch_result import SETTLE_TOL
 from .._build import DEFAULT_CFLAGS, cache_root, compile_shared
 from ..simd._batch import SimdBatch, available_cpus
 from ._common import Comparison, VerifyContext
+from ._f32_steps import step_rows
+from ._points import state_box
+from ._verdicts import SETTLE_TOLS, final_window, verdict_rows
 
 __all__ = ["reference_batch", "verify_simd", "SimdVerifyReport", "simd_sections", "single_precision_rows", "SECTION",
-           "SECTION_F32", "F32_STEPS"]
+           "SECTION_F32"]
 
 SECTION = "simd kernel vs casadi"
 #: The single-precision rows are in the same section, named ``<m>_simd_f32: ...``.
 SECTION_F32 = SECTION
-#: Horizons (RK4 steps) of the single-precision error checks; each allows one float epsilon per step.
-F32_STEPS = (1, 100)
-EPS_F32 = float(np.finfo(np.float32).eps)
-#: A trajectory whose final ``||x||`` (reference) lies within these factors of the settle tolerance is
-#: still converging at the horizon: under the sign law its state then sits in the sliding band, where
-#: float and double chatter differently and ``||x||`` differs by up to a factor of about 2 (measured on
-#: the test suite's Duffing model, 10,000 trajectories of 5 s: 0.26 to 1.9). Its verdict may change with
-#: the precision; it is counted, not failed.
-MARGINAL = (0.5, 2.0)
 _P = ctypes.c_void_p
 
-def _reference_function(cl, n_steps: int, settle_tol: float) -> ca.Function:
-    """One trajectory over ``n_steps`` RK4 steps, settle index carried along, with CasADi's step.
+def _reference_function(cl, n_steps: int, settle_tols, window_from: int = 0) -> ca.Function:
+    """One trajectory over ``n_steps`` RK4 steps, settle indices carried along, with CasADi's step.
 
-    State ``(xa, settle, k)``; ``settle`` follows the kernel's definition (1 + the
-    last step index with ``||x|| >= tol``), ``t = k dt`` as on the kernel's grid.
+    State ``(xa, settle_1, ..., settle_m, wmin, k)``, one settle index per
+    tolerance of ``settle_tols``; each follows the kernel's definition (1 +
+    the last step index with ``||x|| >= tol``), ``t = k dt`` as on the
+    kernel's grid; ``wmin`` is the smallest ``||x||`` from step
+    ``window_from`` on (the final window of the verdicts).
     """
+    tols = tuple(np.atleast_1d(np.asarray(settle_tols, dtype=float)))
+    m = len(tols) + 1
     step = cl.rk4_step_function()
-    s = ca.SX.sym("s", cl.nxa + 2)
+    s = ca.SX.sym("s", cl.nxa + m + 1)
     n_p = cl.n_params
     p = ca.SX.sym("p", 2 * n_p)             # p_plant, then p_model
     dt = ca.SX.sym("dt")
-    xa, idx, k = s[: cl.nxa], s[cl.nxa], s[cl.nxa + 1]
+    xa, k = s[: cl.nxa], s[cl.nxa + m]
     xn = step(k * dt, xa, p[:n_p], p[n_p:], dt)
     n2 = ca.sumsqr(cl.layout.get(xn, "x"))
     # not (n2 < tol^2): a NaN norm counts as not settled, as in the kernel
-    g = ca.Function("g", [s, p, dt], [ca.vertcat(xn, ca.if_else(n2 < settle_tol ** 2, idx, k + 2), k + 1)],
-                    ["s", "p", "dt"], ["s_next"])
+    idx = [ca.if_else(n2 < tol ** 2, s[cl.nxa + i], k + 2) for i, tol in enumerate(tols)]
+    wmin = ca.if_else(k + 1 >= window_from, ca.fmin(s[cl.nxa + m - 1], ca.sqrt(n2)), s[cl.nxa + m - 1])
+    g = ca.Function("g", [s, p, dt], [ca.vertcat(xn, *idx, wmin, k + 1)], ["s", "p", "dt"], ["s_next"])
     acc = g.fold(n_steps)
-    S, Pm, D = ca.MX.sym("s", cl.nxa + 2), ca.MX.sym("p", 2 * n_p), ca.MX.sym("dt")
+    S, Pm, D = ca.MX.sym("s", cl.nxa + m + 1), ca.MX.sym("p", 2 * n_p), ca.MX.sym("dt")
     return ca.Function(f"{cl.name}_ref", [S, Pm, D], [acc(S, ca.repmat(Pm, 1, n_steps), ca.repmat(D, 1, n_steps))],
                        ["s0", "p", "dt"], ["s_final"])
 
 
 def reference_batch(cl, x0, *, t_final, dt, params=None, model_params=None, compiled=False, threads=None,
-                    cache_dir=None):
+                    cache_dir=None, settle_tol=None, window_from=None):
     """Final augmented states and settle times by CasADi (its VM, or its generated C when ``compiled``).
 
     ``params`` / ``model_params``: ``p_plant`` / ``p_model`` as one row or one
     row per trajectory (default: the model's). Returns ``(xa_final (N, nxa),
     settle_time (N,))``; the settle time follows :data:`codegen.SETTLE_TOL`
-    like the kernel's.
+    like the kernel's, or ``settle_tol``: one tolerance, or a sequence of
+    them for settle times ``(N, m)`` from the same run. With ``window_from``
+    (a step index) a third array: the smallest ``||x||`` from that step on.
     """
     x0 = np.asarray(x0, dtype=float)
     n_traj = x0.shape[0]
@@ -92,20 +92,27 @@ def reference_batch(cl, x0, *, t_final, dt, params=None, model_params=None, comp
         return np.tile(P, (n_traj, 1)) if P.ndim == 1 else P
 
     p = np.hstack([rows(params, cl.p_plant), rows(model_params, cl.p_model)])
-    f = _reference_function(cl, n_steps, SETTLE_TOL)
+    tols = np.atleast_1d(np.asarray(SETTLE_TOL if settle_tol is None else settle_tol, dtype=float))
+    m = tols.size + 1
+    f = _reference_function(cl, n_steps, tols, 0 if window_from is None else int(window_from))
     threads = threads or available_cpus()
-    s0 = np.zeros((n_traj, cl.nxa + 2))
+    s0 = np.zeros((n_traj, cl.nxa + m + 1))
     for j in range(n_traj):
         s0[j, : cl.nxa] = cl.initial_state(x0[j])
-    s0[:, cl.nxa] = (~(np.sum(x0 ** 2, axis=1) < SETTLE_TOL ** 2)).astype(float)
+    for i, tol in enumerate(tols):
+        s0[:, cl.nxa + i] = (~(np.sum(x0 ** 2, axis=1) < tol ** 2)).astype(float)
+    s0[:, cl.nxa + m - 1] = np.linalg.norm(x0, axis=1) if window_from in (None, 0) else np.inf
     if compiled:
         out = _run_generated(f, s0, p, float(dt), threads, cache_dir)
     else:
         out = np.asarray(f.map(n_traj, "thread", threads)(s0.T, p.T, float(dt)))
     out = out.T
-    idx = out[:, cl.nxa]
+    idx = out[:, cl.nxa: cl.nxa + m - 1]
     settle = np.where(idx <= n_steps, idx * float(dt), np.nan)
-    return out[:, : cl.nxa], settle
+    settle = settle[:, 0] if np.ndim(settle_tol) == 0 else settle
+    if window_from is None:
+        return out[:, : cl.nxa], settle
+    return out[:, : cl.nxa], settle, out[:, cl.nxa + m - 1]
 
 
 def _run_generated(f: ca.Function, s0: np.ndarray, p: np.ndarray, dt: float, threads: int, cache_dir) -> np.ndarray:
@@ -267,9 +274,13 @@ def verify_simd(n_traj: int = 10000, *, cl=None, t_final: float | None = None, d
     scale = np.maximum(np.abs(want), np.linalg.norm(x0, axis=1)[:, None])
     scaled = err / scale
     beyond, beyond_scaled = rel > rtol, scaled > rtol
+    # the worst trajectory of every quantity (relative to its scale; a NaN is the worst of all)
+    wi = np.argmax(np.where(np.isnan(scaled), np.inf, scaled), axis=0)
     quantities = {lab: dict(max_abs=float(err[:, i].max()), max_rel=float(rel[:, i].max()),
                             n_beyond=int(beyond[:, i].sum()), max_scaled=float(scaled[:, i].max()),
-                            n_beyond_scaled=int(beyond_scaled[:, i].sum())) for i, lab in enumerate(labels)}
+                            n_beyond_scaled=int(beyond_scaled[:, i].sum()), worst_index=int(wi[i]),
+                            worst_value=float(got[wi[i], i]), worst_reference=float(want[wi[i], i]))
+                  for i, lab in enumerate(labels)}
     any_beyond = beyond.any(axis=1)
     same_settle = (res.settle_time == ref_settle) | (np.isnan(res.settle_time) & np.isnan(ref_settle))
     diff_settle = np.abs(res.settle_time - ref_settle)
@@ -280,7 +291,7 @@ def verify_simd(n_traj: int = 10000, *, cl=None, t_final: float | None = None, d
         settle_equal=int(same_settle.sum()),
         verdict_equal=int((np.isnan(res.settle_time) == np.isnan(ref_settle)).sum()),
         settle_max_diff=float(np.nanmax(diff_settle)) if np.any(~np.isnan(diff_settle)) else 0.0,
-        all_finite=bool(res.finite.all()), kernel_build=res.info["build"], kernel_flags=res.info["flags"],
+        all_finite=bool(res.finite.all()), x0=x0, kernel_build=res.info["build"], kernel_flags=res.info["flags"],
         kernel_wall_s=res.info["wall_s"], reference=reference, reference_wall_s=t_ref, tied=res.info["tied"],
     )
     report["ok"] = bool(report["all_finite"] and report["n_beyond_scaled"] == 0)
@@ -290,21 +301,30 @@ def verify_simd(n_traj: int = 10000, *, cl=None, t_final: float | None = None, d
 def simd_sections(ctx: VerifyContext) -> list:
     """Rows for two kernels: the model folder's (its own ``p_model``, as ``generated/`` ships it) and the
     one batches run when ``p_model = p_plant`` (tied); each final quantity relative to the trajectory's
-    scale, and the settle times."""
+    scale, and the settle times; then the single-precision kernel (:func:`single_precision_rows`).
+
+    ``ctx.options``: ``only`` (``"simd"``, ``"f32"``), ``box``, and the build (``portable``,
+    ``vector_width``).
+    """
     n_traj = int(ctx.options.get("simd_trajectories", 10000))
-    if n_traj == 0:
+    only = ctx.options.get("only")
+    if n_traj == 0 or (only is not None and not {"simd", "f32"} & set(only)):
         return []
     folder = getattr(ctx.model, "folder", None)
     committed = folder is not None and (folder / f"{ctx.model.name}_simd.c").is_file()
     dt = 1e-3
     t_final = ctx.options.get("t_final", ctx.cl.plant.horizon)
+    box = ctx.options.get("box")
+    build = dict(portable=bool(ctx.options.get("portable", False)), vector_width=ctx.options.get("vector_width"))
     cache: dict = {}
     rows = []
-    kernels = [("general", SimdBatch(ctx.cl, source=folder if committed else None, tie=False))]
-    if np.array_equal(ctx.cl.p_plant, ctx.cl.p_model):
-        kernels.append(("tied", SimdBatch(ctx.cl, tie=True)))
+    kernels = []
+    if only is None or "simd" in only:
+        kernels.append(("general", SimdBatch(ctx.cl, source=folder if committed else None, tie=False, **build)))
+        if np.array_equal(ctx.cl.p_plant, ctx.cl.p_model):
+            kernels.append(("tied", SimdBatch(ctx.cl, tie=True, **build)))
     for label, kernel in kernels:
-        rep = verify_simd(n_traj, cl=ctx.cl, t_final=t_final, dt=dt, rtol=1e-12, seed=ctx.seed,
+        rep = verify_simd(n_traj, cl=ctx.cl, t_final=t_final, dt=dt, rtol=1e-12, seed=ctx.seed, box=box,
                           reference="compiled-model", kernel=kernel, reference_cache=cache)
         xs = ctx.cl.layout.labels("x")
         x_abs = max(rep["quantities"][q]["max_abs"] for q in xs)
@@ -315,9 +335,13 @@ def simd_sections(ctx: VerifyContext) -> list:
                 f"{rep['n_beyond']} trajectories differ beyond 1e-12 relative to the value itself, by at most "
                 f"{x_abs:.1e} absolute in the states")
         sfx = "" if label == "general" else " (tied)"
-        rows += [Comparison(SECTION, f"{ctx.model.name}_simd{sfx}: {q}", n_traj, r["max_abs"], r["max_scaled"],
-                            r["n_beyond_scaled"] == 0, "rel 1e-12 of scale", note)
-                 for q, r in rep["quantities"].items()]
+        for q, r in rep["quantities"].items():
+            j = r["worst_index"]
+            worst = dict(where=f"trajectory {j}", x=[float(v) for v in rep["x0"][j]], t=float(t_final),
+                         output=f"{q} at the end", value=r["worst_value"], reference=r["worst_reference"])
+            rows.append(Comparison(SECTION, f"{ctx.model.name}_simd{sfx}: {q}", n_traj, r["max_abs"],
+                                   r["max_scaled"], r["n_beyond_scaled"] == 0, "rel 1e-12 of scale", note,
+                                   worst=worst, repro="--only simd"))
         # settle times are grid times: any difference is a whole step, so they must be equal -- except for a
         # controller that amplifies rounding near the origin (TSM's |x1|^(q/p-1)): there two correct
         # implementations part once the state is within ~1e-8 of 0, and only the verdicts must agree
@@ -327,100 +351,47 @@ def simd_sections(ctx: VerifyContext) -> list:
                                    rep["settle_max_diff"] / max(t_final, 1e-300),
                                    rep["verdict_equal"] == n_traj, "same verdicts",
                                    note + f"; {ctrl.rounding_note}: settle times equal for {rep['settle_equal']} of "
-                                          f"{n_traj}, verdicts (settled or not) compared"))
+                                          f"{n_traj}, verdicts (settled or not) compared", repro="--only simd"))
         else:
             rows.append(Comparison(SECTION, f"{ctx.model.name}_simd{sfx}: settle_time", n_traj,
                                    rep["settle_max_diff"], rep["settle_max_diff"] / max(t_final, 1e-300),
-                                   rep["settle_equal"] == n_traj and rep["all_finite"], "equal, all finite", note))
-    rows += single_precision_rows(ctx.cl, n_traj, t_final=t_final, dt=dt, seed=ctx.seed, reference_cache=cache,
-                                  name=ctx.model.name)
+                                   rep["settle_equal"] == n_traj and rep["all_finite"], "equal, all finite", note,
+                                   repro="--only simd"))
+    if only is None or "f32" in only:
+        rows += single_precision_rows(ctx.cl, n_traj, t_final=t_final, dt=dt, seed=ctx.seed, box=box,
+                                      name=ctx.model.name, **build)
     return rows
 
 
-def _scaled_max(got, want, x0) -> tuple:
-    err = np.abs(got - want)
-    scale = np.maximum(np.abs(want), np.linalg.norm(x0, axis=1)[:, None])
-    return float(np.max(err)), float(np.max(err / scale))
-
-
 def single_precision_rows(cl, n_traj: int, *, t_final: float, dt: float = 1e-3, seed: int = 0, box=None,
-                          threads=None, kernel: SimdBatch | None = None, reference_cache: dict | None = None,
-                          name: str | None = None, cache_dir=None) -> list:
-    """Rows for the single-precision kernel against CasADi's double-precision code (the compiled batch).
+                          threads=None, kernel: SimdBatch | None = None, name: str | None = None, cache_dir=None,
+                          portable: bool = False, vector_width=None) -> list:
+    """Rows for the single-precision kernel against CasADi's double-precision code.
 
-    * ``1 step``, ``100 steps``: from initial states that are floats (so both
-      start from the same numbers), the largest difference of any final
-      quantity relative to the trajectory's scale ``max(|reference|, ||x0||)``
-      must be at most ``n_steps`` float epsilons (``2**-23`` each): one
-      rounding of the scale per step, accumulated.
-    * ``settled``: over the whole horizon from the same initial states as the
-      double-precision rows, the settled / not-settled verdict of every
-      trajectory must equal the reference's, except where the reference's
-      final ``||x||`` is within :data:`MARGINAL` of the tolerance (those
-      changes are counted in the note); the note also gives how many settle
-      times are equal, the largest difference, and the largest difference of
-      the final controller state.
+    * ``steps``: every step of some trajectories from the same float state
+      (:mod:`codegen.verify._f32_steps`), steps near a switching surface
+      counted, not failed;
+    * ``settled``: over the whole horizon from the double rows' initial
+      states, the verdicts compared where they are clear, or the settled
+      fractions where most are marginal (:mod:`codegen.verify._verdicts`).
     """
-    from ..casadi_c._wrapper import CompiledModel
-
     name = cl.name if name is None else name
-    sb = kernel or SimdBatch(cl, precision="single", cache_dir=cache_dir)
-    ref_model = CompiledModel.for_closed_loop(cl, cache_dir=cache_dir)
+    sb = kernel or SimdBatch(cl, precision="single", cache_dir=cache_dir, portable=portable,
+                             vector_width=vector_width)
     rng = np.random.default_rng(seed)
-    bx = np.asarray(cl.plant.box if box is None else (box if np.ndim(box) == 2 else [box] * cl.nx), dtype=float)
+    bx = state_box(cl, box)
     x0 = rng.uniform(bx[:, 0], bx[:, 1], size=(n_traj, cl.nx))      # as verify_simd draws them
     x0f = x0.astype(np.float32).astype(np.float64)
     flags = f"{sb.kernel.build} ({' '.join(sb.flags)}), {sb.vector.width}-bit vectors"
-    rows = []
-
-    def finals(res):
-        return np.hstack([res.x_final, *res.xc_final.values()])
-
-    for steps in F32_STEPS:
-        got = sb.batch(x0f, t_final=steps * dt, dt=dt, threads=threads, progress=False)
-        ref = ref_model.batch(x0f, t_final=steps * dt, dt=dt, threads=threads, progress=False)
-        worst_abs, worst = _scaled_max(finals(got), finals(ref), x0f)
-        rows.append(Comparison(SECTION_F32, f"{name}_simd_f32: {steps} step{'s' if steps > 1 else ''}", n_traj,
-                               worst_abs, worst, bool(got.finite.all() and worst <= steps * EPS_F32),
-                               f"{steps} eps32 of scale",
-                               f"{n_traj} trajectories from float initial states, {steps} RK4 step(s) of dt={dt:g}, "
-                               f"kernel {flags}; every final quantity relative to max(|reference|, ||x0||); "
-                               f"largest {worst / EPS_F32:.2f} float epsilons ({EPS_F32:.3g} each)"))
-    key = (cl.name, n_traj, float(t_final), float(dt), seed, bx.tobytes(), "compiled-model")
-    if reference_cache is not None and key in reference_cache:
-        want, ref_settle, _ = reference_cache[key]
-    else:
-        ref = ref_model.batch(x0, t_final=t_final, dt=dt, threads=threads, progress=False)
-        want, ref_settle = finals(ref), ref.settle_time
-        if reference_cache is not None:
-            reference_cache[key] = (want, ref_settle, 0.0)
+    rows = step_rows(cl, sb, x0f, t_final=t_final, dt=dt, name=name, note=f"kernel {flags}", threads=threads,
+                     cache_dir=cache_dir, repro="--only f32")
+    n_steps = SimdBatch._steps(float(t_final), float(dt))
+    _, ref_settle, ref_wmin = reference_batch(
+        cl, x0, t_final=t_final, dt=dt, compiled=True, threads=threads, cache_dir=cache_dir, settle_tol=SETTLE_TOLS,
+        window_from=n_steps - int(round(final_window(t_final) / dt)))
     got = sb.batch(x0, t_final=t_final, dt=dt, threads=threads, progress=False)
-    settled, settled_ref = ~np.isnan(got.settle_time), ~np.isnan(ref_settle)
-    final_norm = np.linalg.norm(want[:, cl.layout.slice("x")], axis=1)
-    marginal = (final_norm >= MARGINAL[0] * SETTLE_TOL) & (final_norm <= MARGINAL[1] * SETTLE_TOL)
-    flipped = settled != settled_ref
-    differ = int(np.sum(flipped & ~marginal))
-    both = settled & settled_ref
-    equal = int(np.sum(got.settle_time[both] == ref_settle[both]))
-    d_settle = float(np.max(np.abs(got.settle_time[both] - ref_settle[both]))) if both.any() else 0.0
-    rel = []
-    for b in cl.controller.state_blocks():
-        sl = cl.layout.slice(b.name)
-        rel.append(f"{b.name} {_scaled_max(finals(got)[:, sl], want[:, sl], x0)[1]:.2g}")
-    band = f"final ||x|| within {MARGINAL[0]:g}-{MARGINAL[1]:g} x {SETTLE_TOL:g}"
-    if not flipped.any():
-        changed = f"no verdict changed ({int(marginal.sum())} trajectories with a {band})"
-    elif differ == 0:
-        changed = (f"verdicts changed: {int(flipped.sum())}, all of them among the {int(marginal.sum())} still "
-                   f"converging at the horizon ({band})")
-    else:
-        changed = f"verdicts changed: {int(flipped.sum())}, {differ} of them clear (not {band})"
-    rows.append(Comparison(
-        SECTION_F32, f"{name}_simd_f32: settled", n_traj, float(differ), differ / max(n_traj, 1),
-        bool(differ == 0 and got.finite.all()), "same verdict, all finite",
-        f"{n_traj} trajectories, {t_final:g} s, dt={dt:g}, the double rows' initial states; settled "
-        f"{int(settled.sum())} (reference {int(settled_ref.sum())}); {changed}; settle times equal for {equal} of "
-        f"{int(both.sum())}, differ by at most {d_settle:.3g} s; largest difference of the final controller state "
-        f"relative to max(|reference|, ||x0||): {', '.join(rel) or '-'}; the max abs column counts clear verdicts "
-        "that changed"))
+    rows += verdict_rows(SECTION_F32, f"{name}_simd_f32", got.settle_time, got.finite, ref_settle, ref_wmin,
+                         t_final=t_final,
+                         note=f"{n_traj} trajectories, {t_final:g} s, dt={dt:g}, the double rows' initial states, "
+                              f"kernel {flags}", repro="--only f32", x0=x0)
     return rows
