@@ -35,24 +35,27 @@ def test_verify_covers_every_generated_function_and_section(report):
             "hps_aftc_rk4_time", "hps_aftc_rk4_core", "hps_aftc_batch", "hps_aftc_simd"} <= names
     assert {r.section for r in report.rows} == {"functions", "trajectory", "batch", "rk4 vs cvodes",
                                                  "simd kernel vs casadi"}
-    notes = {r.note for r in report.rows if r.section == "functions"}
-    assert "awkward points" in notes and "random points" in notes
-    # double precision rows hold the 1e-12 tolerance; the trajectory is the full 10 s run
+    notes = " ".join(r.note for r in report.rows if r.section == "functions")
+    for group in ("random points", "corners and faces", "special points", "magnitude points"):
+        assert group in notes
+    # double precision rows hold the 1e-12 tolerance (the functions' widened where the reference is
+    # ill-conditioned); the trajectory is the full 10 s run
     for r in report.rows:
         if r.section in ("functions", "trajectory", "batch") and "_f32" not in r.name:
-            assert r.tolerance.startswith(f"{RTOL:g}")
+            assert r.tolerance.startswith(f"{RTOL:g}") or r.tolerance.startswith(f"max({RTOL:g}|b|")
     assert max(r.n for r in report.rows if r.section == "trajectory") == 2 * 10001
 
 
 def test_awkward_points_are_awkward():
     cl = paper_closed_loop()
-    pts = {label: (x, xc) for label, x, _, xc in function_points(cl, 0)}
+    pts = {p.label: (p.x, p.xc) for p in function_points(cl, 0)}
     assert np.all(pts["x = 0"][0] == 0)
     assert pts["x1 = 0"][0][0] == 0 and pts["x2 = 0"][0][1] == 0
     x, xc = pts["s = 0"]
     assert x[1] + xc[0] == 0          # s = x2 + z, Eq. (16)
-    assert np.all(pts["t = 0, b_hat = 0"][1][1:] == 0)
-    assert max(np.max(np.abs(x)) for label, x, *_ in function_points(cl, 0) if label.startswith("|x|")) == 1e6
+    assert np.all(pts["t = 0, xc(0)"][1] == 0)
+    # hps declares its model valid at any state: the magnitude points go up to 1e6
+    assert max(np.max(np.abs(p.x)) for p in function_points(cl, 0) if p.group == "magnitude") == 1e6
 
 
 def test_verify_fails_on_code_of_a_different_model(tmp_path):
