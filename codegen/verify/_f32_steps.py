@@ -33,6 +33,7 @@ import casadi as ca
 import numpy as np
 
 from ._common import Comparison
+from ..simd._batch import available_cpus
 from ._error_model import EPS32
 
 __all__ = ["STEP_EPS", "NEAR_S", "STEP_BUDGET", "STEP_PERTURBATIONS", "STEP_SENS_FACTOR", "step_function",
@@ -100,8 +101,8 @@ def step_rows(cl, sb, x0: np.ndarray, *, t_final: float, dt: float, name: str, n
     for _ in range(STEP_PERTURBATIONS):
         s_all.append(s0 * (1 + rng.choice((-1.0, 1.0), s0.shape) * EPS32 * keep_t))
         p_all.append(p * (1 + rng.choice((-1.0, 1.0), p.shape) * EPS32))
-    out = _run_generated(step_function(cl), np.vstack(s_all), np.vstack(p_all), float(dt), threads or 1,
-                         cache_dir).T.reshape(STEP_PERTURBATIONS + 1, s0.shape[0], cl.nxa + 1)
+    out = _run_generated(step_function(cl), np.vstack(s_all), np.vstack(p_all), float(dt), threads or available_cpus(),
+                         cache_dir, chunk=4096).T.reshape(STEP_PERTURBATIONS + 1, s0.shape[0], cl.nxa + 1)
     ref, near_rel = out[0, :, : cl.nxa], out[0, :, cl.nxa]
     with np.errstate(invalid="ignore"):
         sens = np.max(np.abs(out[1:, :, : cl.nxa] - ref[None]), axis=0)

@@ -115,15 +115,17 @@ def reference_batch(cl, x0, *, t_final, dt, params=None, model_params=None, comp
     return out[:, : cl.nxa], settle, out[:, cl.nxa + m - 1]
 
 
-def _run_generated(f: ca.Function, s0: np.ndarray, p: np.ndarray, dt: float, threads: int, cache_dir) -> np.ndarray:
-    """Evaluate ``f`` over the columns of ``s0``/``p`` in CasADi's generated C, one chunk per thread.
+def _run_generated(f: ca.Function, s0: np.ndarray, p: np.ndarray, dt: float, threads: int, cache_dir,
+                   chunk: int = 64) -> np.ndarray:
+    """Evaluate ``f`` over the columns of ``s0``/``p`` in CasADi's generated C, in blocks of ``chunk`` columns.
 
     CasADi's ``map`` with OpenMP needs a CasADi built with it; instead the
-    generated serial ``map`` is called through ctypes from ``threads`` Python
-    threads (ctypes releases the GIL), each with its own work arrays.
+    generated serial ``map`` of ``chunk`` columns is called through ctypes
+    from ``threads`` Python threads (ctypes releases the GIL), each with its
+    own work arrays and every ``threads``-th block. The chunk is fixed, so
+    the library is built once per Function whatever the number of columns.
     """
     n_traj = s0.shape[0]
-    chunk = -(-n_traj // threads)
     name = f"{f.name()}_map{chunk}"
     fm = f.map(name, "serial", chunk, [2], [])      # dt shared by every column
     folder = (cache_root() if cache_dir is None else __import__("pathlib").Path(cache_dir)) / "simd-ref"
@@ -149,22 +151,26 @@ def _run_generated(f: ca.Function, s0: np.ndarray, p: np.ndarray, dt: float, thr
     fn.restype = ctypes.c_int
     nxs = s0.shape[1]
     out = np.zeros((n_traj, nxs))
-    sp = np.vstack([s0, np.repeat(s0[:1], chunk * threads - n_traj, axis=0)])
-    pp = np.vstack([p, np.repeat(p[:1], chunk * threads - n_traj, axis=0)])
-    res_all = np.zeros((chunk * threads, nxs))
+    blocks = -(-n_traj // chunk)
+    pad = blocks * chunk - n_traj
+    sp = np.vstack([s0, np.repeat(s0[:1], pad, axis=0)])
+    pp = np.vstack([p, np.repeat(p[:1], pad, axis=0)])
+    res_all = np.zeros((blocks * chunk, nxs))
     dt_arr = np.array([dt])
     status = []
+    threads = max(1, min(int(threads), blocks))
 
     def run(c):
-        lo = c * chunk
-        s_c, p_c = np.ascontiguousarray(sp[lo:lo + chunk]), np.ascontiguousarray(pp[lo:lo + chunk])
-        r_c = np.zeros_like(s_c)
-        arg = (_P * max(n_arg, 3))(s_c.ctypes.data, p_c.ctypes.data, dt_arr.ctypes.data)
-        res = (_P * max(n_res, 1))(r_c.ctypes.data)
         iw = np.zeros(max(n_iw, 1), dtype=np.int64)
         w = np.zeros(max(n_w, 1))
-        status.append(fn(arg, res, iw.ctypes.data, w.ctypes.data, 0))
-        res_all[lo:lo + chunk] = r_c
+        for b in range(c, blocks, threads):
+            lo = b * chunk
+            s_c, p_c = np.ascontiguousarray(sp[lo:lo + chunk]), np.ascontiguousarray(pp[lo:lo + chunk])
+            r_c = np.zeros_like(s_c)
+            arg = (_P * max(n_arg, 3))(s_c.ctypes.data, p_c.ctypes.data, dt_arr.ctypes.data)
+            res = (_P * max(n_res, 1))(r_c.ctypes.data)
+            status.append(fn(arg, res, iw.ctypes.data, w.ctypes.data, 0))
+            res_all[lo:lo + chunk] = r_c
 
     workers = [threading.Thread(target=run, args=(c,)) for c in range(threads)]
     for t in workers:

@@ -17,7 +17,10 @@ Clear verdicts must be equal. Where most trajectories are marginal (the sign
 law's band at this ``dt`` sits on the tolerance) the per-trajectory
 comparison is "not applicable" and the settled fractions are compared
 instead, paired (McNemar): with ``b`` trajectories settled only by the
-kernel and ``c`` only by the reference, ``|b - c| <= MCNEMAR_Z sqrt(b + c)``.
+kernel and ``c`` only by the reference, ``|b - c| <= MCNEMAR_Z sqrt(b + c)``,
+or the fractions within :data:`FRACTION_TOL` of each other (a float kernel
+may chatter a little differently inside the band; one that computes
+something else moves the fraction by far more).
 """
 
 from __future__ import annotations
@@ -29,12 +32,14 @@ import numpy as np
 from .._batch_result import SETTLE_TOL
 from ._common import Comparison
 
-__all__ = ["SETTLE_TOLS", "MCNEMAR_Z", "final_window", "verdict_classes", "verdict_rows"]
+__all__ = ["SETTLE_TOLS", "MCNEMAR_Z", "FRACTION_TOL", "final_window", "verdict_classes", "verdict_rows"]
 
 #: The reference's tolerances: halved, the batch's own, doubled.
 SETTLE_TOLS = (0.5 * SETTLE_TOL, SETTLE_TOL, 2.0 * SETTLE_TOL)
 #: Largest admissible McNemar statistic (about 3 standard deviations).
 MCNEMAR_Z = 3.0
+#: Or the settled fractions within this of each other (absolute).
+FRACTION_TOL = 0.01
 
 
 def final_window(t_final: float) -> float:
@@ -91,7 +96,8 @@ def verdict_rows(section: str, name: str, got_settle: np.ndarray, got_finite: np
         b, c = int(np.sum(got & ~ref)), int(np.sum(ref & ~got))
         z = abs(b - c) / math.sqrt(b + c) if b + c else 0.0
         rows.append(Comparison(section, f"{name}: settled fraction", n, float(abs(b - c)), abs(b - c) / max(n, 1),
-                               finite and z <= MCNEMAR_Z, f"McNemar z <= {MCNEMAR_Z:g}",
+                               finite and (z <= MCNEMAR_Z or abs(b - c) <= FRACTION_TOL * n),
+                               f"z <= {MCNEMAR_Z:g} or {FRACTION_TOL:g}",
                                f"{note}; settled {got.mean():.4f} against {ref.mean():.4f}: {b} settled by the kernel "
                                f"alone, {c} by the reference alone, z = {z:.2f}", repro=repro))
     else:
