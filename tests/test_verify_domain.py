@@ -235,4 +235,4 @@ def test_attitude_model_is_euler_s_equation_in_euler_angles(attitude):
         k3 = np.asarray(rhs(xs + dt / 2 * k2)).ravel()
         k4 = np.asarray(rhs(xs + dt * k3)).ravel()
         xs = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    assert np.max(np.abs(xs[:3] - want)) < 1e-9
+    assert np.max(np.abs(xs[:3] - want)) < 1e-12           # measured: 8.9e-16 rad
