@@ -10,7 +10,7 @@ import shlex
 
 from aftc_sym import EXIT_FAILED
 
-from ._argtypes import finite_float, nonnegative_int, positive_float, positive_int
+from ._argtypes import finite_float, nonnegative_int, positive_float
 from ._options import CONTROLLER_OPTIONS, add_model_options, closed_loop_from_args
 
 __all__ = ["register", "cmd_verify", "format_table", "format_failure", "reproduce_command"]

@@ -18,7 +18,7 @@ from aftc_sym import ClosedLoop, ParameterError
 
 from ..casadi_c._functions import model_functions, reference_functions
 from ..casadi_c._wrapper import CompiledModel
-from ._common import (ATOL, ATOL_F32, RTOL, RTOL_CVODES, RTOL_F32, Comparison, VerifyContext, compare_arrays,
+from ._common import (ATOL, ATOL_F32, RTOL, RTOL_CVODES, RTOL_F32, VerifyContext, compare_arrays,
                       compare_signals)
 from ._error_model import EPS32, EPS64, SENS_FACTOR, PerturbedReference
 from ._points import GROUPS, function_points, state_box

@@ -35,6 +35,7 @@ import numpy as np
 from ._common import Comparison
 from ..simd._batch import available_cpus
 from ._error_model import EPS32
+from ._generated_map import run_generated as _run_generated
 
 __all__ = ["STEP_EPS", "NEAR_S", "STEP_BUDGET", "STEP_PERTURBATIONS", "STEP_SENS_FACTOR", "step_function",
            "step_rows"]
@@ -76,8 +77,6 @@ def step_function(cl) -> ca.Function:
 def step_rows(cl, sb, x0: np.ndarray, *, t_final: float, dt: float, name: str, note: str, threads=None,
               cache_dir=None, repro: str = "") -> list:
     """The step-by-step row of the float kernel ``sb`` over the trajectories from ``x0`` (float values)."""
-    from ._simd import _run_generated
-
     n_steps = int(round(t_final / dt))
     width = cl.nxa + 2 * cl.n
     m = int(min(x0.shape[0], max(8, STEP_BUDGET // ((n_steps + 1) * width))))

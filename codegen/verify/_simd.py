@@ -16,10 +16,6 @@ they are clear (:mod:`codegen.verify._verdicts`).
 
 from __future__ import annotations
 
-import ctypes
-import hashlib
-import os
-import threading
 import time
 
 import casadi as ca
@@ -28,10 +24,10 @@ import numpy as np
 from aftc_sym import ParameterError, paper_closed_loop
 
 from .._batch_result import SETTLE_TOL
-from .._build import DEFAULT_CFLAGS, cache_root, compile_shared
 from ..simd._batch import SimdBatch, available_cpus
 from ._common import Comparison, VerifyContext
 from ._f32_steps import step_rows
+from ._generated_map import run_generated as _run_generated
 from ._points import state_box
 from ._verdicts import SETTLE_TOLS, final_window, verdict_rows
 
@@ -41,7 +37,6 @@ __all__ = ["reference_batch", "verify_simd", "SimdVerifyReport", "simd_sections"
 SECTION = "simd kernel vs casadi"
 #: The single-precision rows are in the same section, named ``<m>_simd_f32: ...``.
 SECTION_F32 = SECTION
-_P = ctypes.c_void_p
 
 def _reference_function(cl, n_steps: int, settle_tols, window_from: int = 0) -> ca.Function:
     """One trajectory over ``n_steps`` RK4 steps, settle indices carried along, with CasADi's step.
@@ -113,74 +108,6 @@ def reference_batch(cl, x0, *, t_final, dt, params=None, model_params=None, comp
     if window_from is None:
         return out[:, : cl.nxa], settle
     return out[:, : cl.nxa], settle, out[:, cl.nxa + m - 1]
-
-
-def _run_generated(f: ca.Function, s0: np.ndarray, p: np.ndarray, dt: float, threads: int, cache_dir,
-                   chunk: int = 64) -> np.ndarray:
-    """Evaluate ``f`` over the columns of ``s0``/``p`` in CasADi's generated C, in blocks of ``chunk`` columns.
-
-    CasADi's ``map`` with OpenMP needs a CasADi built with it; instead the
-    generated serial ``map`` of ``chunk`` columns is called through ctypes
-    from ``threads`` Python threads (ctypes releases the GIL), each with its
-    own work arrays and every ``threads``-th block. The chunk is fixed, so
-    the library is built once per Function whatever the number of columns.
-    """
-    n_traj = s0.shape[0]
-    name = f"{f.name()}_map{chunk}"
-    fm = f.map(name, "serial", chunk, [2], [])      # dt shared by every column
-    folder = (cache_root() if cache_dir is None else __import__("pathlib").Path(cache_dir)) / "simd-ref"
-    folder.mkdir(parents=True, exist_ok=True)
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "casadi_int": "long long int",
-                                        "casadi_real": "double"})
-    cg.add(fm)
-    text = cg.dump()
-    c_path = folder / f"{name}-{hashlib.sha256(text.encode()).hexdigest()[:16]}.c"
-    if not c_path.exists():
-        tmp = c_path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(text)
-        os.replace(tmp, c_path)
-    lib = ctypes.CDLL(str(compile_shared([c_path], name=c_path.stem.replace("-", "_"), flags=DEFAULT_CFLAGS,
-                                         cache_dir=cache_dir).path))
-    fn, work = getattr(lib, name), getattr(lib, f"{name}_work")
-    LL = ctypes.c_longlong
-    sz = [LL() for _ in range(4)]
-    work.argtypes = [ctypes.POINTER(LL)] * 4
-    work(*[ctypes.byref(v) for v in sz])
-    n_arg, n_res, n_iw, n_w = (v.value for v in sz)
-    fn.argtypes = [_P, _P, _P, _P, ctypes.c_int]
-    fn.restype = ctypes.c_int
-    nxs = s0.shape[1]
-    out = np.zeros((n_traj, nxs))
-    blocks = -(-n_traj // chunk)
-    pad = blocks * chunk - n_traj
-    sp = np.vstack([s0, np.repeat(s0[:1], pad, axis=0)])
-    pp = np.vstack([p, np.repeat(p[:1], pad, axis=0)])
-    res_all = np.zeros((blocks * chunk, nxs))
-    dt_arr = np.array([dt])
-    status = []
-    threads = max(1, min(int(threads), blocks))
-
-    def run(c):
-        iw = np.zeros(max(n_iw, 1), dtype=np.int64)
-        w = np.zeros(max(n_w, 1))
-        for b in range(c, blocks, threads):
-            lo = b * chunk
-            s_c, p_c = np.ascontiguousarray(sp[lo:lo + chunk]), np.ascontiguousarray(pp[lo:lo + chunk])
-            r_c = np.zeros_like(s_c)
-            arg = (_P * max(n_arg, 3))(s_c.ctypes.data, p_c.ctypes.data, dt_arr.ctypes.data)
-            res = (_P * max(n_res, 1))(r_c.ctypes.data)
-            status.append(fn(arg, res, iw.ctypes.data, w.ctypes.data, 0))
-            res_all[lo:lo + chunk] = r_c
-
-    workers = [threading.Thread(target=run, args=(c,)) for c in range(threads)]
-    for t in workers:
-        t.start()
-    for t in workers:
-        t.join()
-    if any(status):
-        raise RuntimeError(f"{name} returned {status}")
-    out[:] = res_all[:n_traj]
-    return out.T
 
 
 class SimdVerifyReport(dict):
