@@ -19,7 +19,7 @@ __all__ = ["register", "cmd_verify", "format_table", "format_failure", "reproduc
 def format_table(rows) -> str:
     """The verification rows as a fixed-width text table, one block per section and note."""
     width = max([len(r.name) for r in rows] + [20])
-    head = f"  {'check':{width}s} {'n':>7s} {'max abs':>10s} {'max rel':>10s}  {'tolerance':18s} result"
+    head = f"  {'check':{width}s} {'n':>7s} {'max abs':>10s} {'max rel':>10s}  {'tolerance':20s} result"
     out = []
     group = None
     for r in rows:
@@ -29,7 +29,7 @@ def format_table(rows) -> str:
         result = "ok" if r.passed else "FAIL"
         if r.tolerance == "not applicable":
             result += " (not applicable: see the note)"
-        out.append(f"  {r.name:{width}s} {r.n:7d} {r.max_abs:10.2e} {r.max_rel:10.2e}  {r.tolerance:18s} {result}")
+        out.append(f"  {r.name:{width}s} {r.n:7d} {r.max_abs:10.2e} {r.max_rel:10.2e}  {r.tolerance:20s} {result}")
     return "\n".join(out).lstrip("\n")
 
 
