@@ -119,6 +119,9 @@ def _cli(tmp, f):
         ("model name", ["codegen", "--name", "Bad-Name", "--out", str(tmp / "g")], ("name", "Bad-Name")),
         ("stale generated folder", ["verify", "--generated", str(f / "stale"), "--simd-trajectories", "0"],
          ("stale", "hps_aftc", "aftc codegen")),
+        ("verify box", ["verify", "--box", "1", "2", "3", "--simd-trajectories", "0"],
+         ("box", "2 pairs", "[1.0, 2.0, 3.0]")),
+        ("verify section", ["verify", "--only", "nothing"], ("only", "functions", "nothing")),
         ("no model folders", ["embedded", "--generated", str(f / "nomodels")], ("nomodels", "no model folders")),
         ("example name", ["reproduce", "--example", "pendulum", "--out", str(tmp / "r")], ("--example", "hps")),
         ("sampled with another back end", ["batch", "--sampled", "1e-3", "--backend", "simd", "--n", "2", "--out",
@@ -132,7 +135,7 @@ def test_the_catalogue_is_large_enough(tmp_path, files):
     assert len(_cli(tmp_path, files)) >= 45
 
 
-@pytest.mark.parametrize("case", range(50))
+@pytest.mark.parametrize("case", range(56))
 def test_bad_command_line_input(case, tmp_path, files, capsys):
     cases = _cli(tmp_path, files)
     if case >= len(cases):
