@@ -217,6 +217,9 @@ def verify_simd(n_traj: int = 10000, *, cl=None, t_final: float | None = None, d
     any_beyond = beyond.any(axis=1)
     same_settle = (res.settle_time == ref_settle) | (np.isnan(res.settle_time) & np.isnan(ref_settle))
     diff_settle = np.abs(res.settle_time - ref_settle)
+    # the worst trajectory of the settle times: a changed verdict (NaN on one side) before any difference
+    key = np.where(np.isnan(res.settle_time) != np.isnan(ref_settle), np.inf, np.nan_to_num(diff_settle, nan=0.0))
+    js = int(np.argmax(key)) if key.size else 0
     report = SimdVerifyReport(
         model=cl.name, n_traj=n_traj, t_final=t_final, dt=dt, switch=cl.controller.switch, rtol=rtol,
         quantities=quantities, n_beyond=int(any_beyond.sum()), n_beyond_scaled=int(beyond_scaled.any(axis=1).sum()),
@@ -224,6 +227,8 @@ def verify_simd(n_traj: int = 10000, *, cl=None, t_final: float | None = None, d
         settle_equal=int(same_settle.sum()),
         verdict_equal=int((np.isnan(res.settle_time) == np.isnan(ref_settle)).sum()),
         settle_max_diff=float(np.nanmax(diff_settle)) if np.any(~np.isnan(diff_settle)) else 0.0,
+        settle_worst=dict(where=f"trajectory {js}", x=[float(v) for v in x0[js]], t=float(t_final),
+                          output="settle time", value=float(res.settle_time[js]), reference=float(ref_settle[js])),
         all_finite=bool(res.finite.all()), x0=x0, kernel_build=res.info["build"], kernel_flags=res.info["flags"],
         kernel_wall_s=res.info["wall_s"], reference=reference, reference_wall_s=t_ref, tied=res.info["tied"],
     )
@@ -284,12 +289,13 @@ def simd_sections(ctx: VerifyContext) -> list:
                                    rep["settle_max_diff"] / max(t_final, 1e-300),
                                    rep["verdict_equal"] == n_traj, "same verdicts",
                                    note + f"; {ctrl.rounding_note}: settle times equal for {rep['settle_equal']} of "
-                                          f"{n_traj}, verdicts (settled or not) compared", repro="--only simd"))
+                                          f"{n_traj}, verdicts (settled or not) compared",
+                                   worst=rep["settle_worst"], repro="--only simd"))
         else:
             rows.append(Comparison(SECTION, f"{ctx.model.name}_simd{sfx}: settle_time", n_traj,
                                    rep["settle_max_diff"], rep["settle_max_diff"] / max(t_final, 1e-300),
                                    rep["settle_equal"] == n_traj and rep["all_finite"], "equal, all finite", note,
-                                   repro="--only simd"))
+                                   worst=rep["settle_worst"], repro="--only simd"))
     if only is None or "f32" in only:
         rows += single_precision_rows(ctx.cl, n_traj, t_final=t_final, dt=dt, seed=ctx.seed, box=box,
                                       name=ctx.model.name, **build)
