@@ -342,5 +342,5 @@ def test_committed_code_against_the_symbolic_model(reference):
     assert rep.passed, [r for r in rep.failures()]
     sections = {r.section for r in rep.rows}
     assert {"functions", "trajectory", "batch"} <= sections and any("simd" in s for s in sections)
-    step = next(r for r in rep.rows if r.name == f"{cl.name}_step: u" and r.note.startswith("random"))
+    step = next(r for r in rep.rows if r.name == f"{cl.name}_step: u" and "random points" in r.note)
     assert step.max_rel <= 1e-12
