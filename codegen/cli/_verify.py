@@ -147,7 +147,8 @@ def register(subparsers) -> None:
                    help="run only these sections: functions, trajectory, batch, cvodes, simd, f32 (repeatable; "
                         "default: all)")
     p.add_argument("--point-index", type=nonnegative_int, default=None, metavar="I",
-                   help="evaluate the functions at point I of the point list alone (as a failing row prints it)")
+                   help="evaluate the functions at point I of the point list alone, as a failing row prints it "
+                        "(default: every point)")
     p.add_argument("--portable", action="store_true",
                    help="build the SIMD kernels for any CPU of this architecture, without fast-math (default: "
                         "-march=native -ffast-math)")
