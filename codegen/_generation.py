@@ -20,7 +20,8 @@ returns, plus ``MANIFEST.json``:
 
 Every file starts with a comment naming the generator (aftc and CasADi
 versions) and the model hash: SHA-256 of the symbolic Functions of the model
-(``serialize()`` text), its layout and defaults, and the generation options.
+(``serialize()`` text), its layout and defaults (with its spec; a model file
+by its name and text, not its folder), and the generation options.
 Generation is deterministic, so ``check_generated`` can regenerate into a
 temporary folder and demand identical bytes. The manifest records the model's
 :class:`~aftc_sym.ModelSpec`, so a folder can be regenerated or checked from
@@ -51,9 +52,11 @@ import casadi as ca
 import aftc_sym
 from aftc_sym import AftcError, ClosedLoop, ModelSpec, ParameterError
 from aftc_sym.core._files import atomic_write
+from aftc_sym.models._models import parse_model
 
 __all__ = ["GENERATORS", "GeneratedFile", "GenerationContext", "Difference", "StaleGenerated", "generate",
-           "check_generated", "model_hash", "model_info", "read_manifest", "spec_of_folder", "model_folders",
+           "check_generated", "model_hash", "model_info", "read_manifest", "spec_of_folder", "model_file_of_folder",
+           "model_folders",
            "cached_folder", "MANIFEST_NAME", "CASADI_INT", "CHUNK"]
 
 #: Generators run for every model folder, as ``"module:function"``; a module
@@ -170,8 +173,18 @@ def _symbolic_functions(cl: ClosedLoop) -> list:
     return [cl.rk4_step_function(), cl.output_function(), cl.controller_step_function(), cl.plant_step_function()]
 
 
+def _hashed_spec(spec):
+    """The spec as hashed: a model file by its name and text, not by the folder it happens to be in, so that
+    the same file checked out elsewhere (another machine, another working copy) is the same model."""
+    if not spec or spec.get("file_sha256") is None:
+        return spec
+    path, _, fn = spec["model"].rpartition(":")
+    return {**spec, "model": f"{Path(path).name}:{fn}"}
+
+
 def _hash(cl: ClosedLoop, model: dict, options: dict) -> str:
     h = hashlib.sha256()
+    model = {**model, "spec": _hashed_spec(model.get("spec"))}
     h.update(json.dumps({"model": model, "options": options}, sort_keys=True).encode())
     for f in _symbolic_functions(cl):
         h.update(b"\0" + f.name().encode() + b"\0" + f.serialize().encode())
@@ -372,6 +385,16 @@ def spec_of_folder(folder) -> ModelSpec:
         raise StaleGenerated(f"{folder}/{MANIFEST_NAME} records no model spec (it was generated from a Python "
                              "object); regenerate it with `aftc codegen --model ...`")
     return ModelSpec.from_json(spec)
+
+
+def model_file_of_folder(folder) -> str | None:
+    """The model file (``PATH.py:FUNCTION``, the path resolved) a folder's manifest names, or None for a built-in.
+
+    Reading it imports nothing: a manifest is data, and the file it names is code that runs on import.
+    """
+    spec = spec_of_folder(folder)
+    kind, *rest = parse_model(spec.model)
+    return None if kind == "builtin" else f"{rest[0]}:{rest[1]}"
 
 
 def model_folders(out_dir) -> list:

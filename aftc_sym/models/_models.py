@@ -29,7 +29,7 @@ from typing import Callable
 from ..controllers._baselines import CONTROLLERS, make_controller
 from ._arm2 import arm2_model
 from ..loop._closed_loop import ClosedLoop
-from ..core._errors import ModelError
+from ..core._errors import ModelError, ModelTypeError
 from ..controllers._law import paper_law
 from ..plants._plants import hps, pendulum
 from ..plants._reference import reference_from_json
@@ -46,8 +46,12 @@ class ModelEntry:
     description: str
 
 
-def replace_controller(cl: ClosedLoop, name: str) -> ClosedLoop:
+def replace_controller(cl: ClosedLoop, name: str, *, options=None) -> ClosedLoop:
     """The same plant under the controller ``name`` of :data:`~aftc_sym.CONTROLLERS`.
+
+    ``options`` are the new controller's own, applied as it is built
+    (``replace_controller(cl, "aftc_fixed", options={"bounds": (0.1, 0.2)})``
+    on a plant without ``d_bound``) and recorded in the spec.
 
     The controller is built for ``cl``'s plant with the current controller's
     reaching gain, switch and limits (:func:`~aftc_sym.make_controller`); the
@@ -65,10 +69,11 @@ def replace_controller(cl: ClosedLoop, name: str) -> ClosedLoop:
     if not isinstance(name, str):
         raise ModelError(f"controller name must be a str (one of {', '.join(CONTROLLERS)}), got "
                          f"{type(name).__name__}; a Controller object goes to ClosedLoop.with_controller")
-    ctrl = make_controller(name, cl.controller, cl.plant)
+    options = dict(options or {})
+    ctrl = make_controller(name, cl.controller, cl.plant, options=options)
     # the options the new controller shares with the old (eta, switch, limits) come along
     kept = {k: v for k, v in (cl.spec.options if cl.spec is not None else {}).items() if k in ctrl.option_names}
-    return cl._derive({"controller": name, "options": kept}, controller=ctrl)
+    return cl._derive({"controller": name, "options": {**kept, **options}}, controller=ctrl)
 
 
 def _hps_model() -> ClosedLoop:
@@ -125,23 +130,48 @@ def parse_model(text: str) -> tuple:
 _FILE_CACHE: dict = {}
 
 
-def _load_file(path: str, fn: str):
+def file_digest(text: str) -> str:
+    """SHA-256 (hex) of a model file's text, as a :class:`ModelSpec` records it.
+
+    Examples
+    --------
+    >>> file_digest("")[:16]
+    'e3b0c44298fc1c14'
+    """
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _read_file(path: str) -> str:
     p = Path(path)
-    where = f"{path}:{fn}"
     if not p.is_file():
         raise ModelError(f"model file {path} does not exist" if not p.exists() else
                          f"model file {path} is not a file")
-    key = (path, p.stat().st_mtime_ns)
+    try:
+        return p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ModelError(f"model file {path} cannot be read: {exc}") from None
+
+
+def _load_file(path: str, fn: str, text: str | None = None):
+    """The builder ``fn`` of the model file ``path``, executed from ``text`` (default: the file's text).
+
+    The module is keyed by path and text, so the same text is imported once per process, wherever the
+    text came from (the file, or a spec that carried it to a machine without the file).
+    """
+    where = f"{path}:{fn}"
+    if text is None:
+        text = _read_file(path)
+    key = (path, file_digest(text))
     module = _FILE_CACHE.get(key)
     if module is None:
-        name = "aftc_model_" + hashlib.sha256(path.encode()).hexdigest()[:16]
-        spec = importlib.util.spec_from_file_location(name, p)
-        if spec is None or spec.loader is None:
-            raise ModelError(f"model file {path} cannot be imported as Python")
+        name = "aftc_model_" + hashlib.sha256("\0".join(key).encode()).hexdigest()[:16]
+        spec = importlib.util.spec_from_loader(name, loader=None, origin=path)
         module = importlib.util.module_from_spec(spec)
+        module.__file__ = path
         sys.modules[name] = module          # dataclasses and pickle look modules up by name
         try:
-            spec.loader.exec_module(module)
+            code = compile(text, path, "exec")
+            exec(code, module.__dict__)
         except Exception as exc:
             sys.modules.pop(name, None)
             raise ModelError(f"model file {path} raised {type(exc).__name__} while being imported: {exc}") from exc
@@ -187,6 +217,12 @@ class ModelSpec:
         ``{"kind": "sine", "params": {...}}`` (:func:`~aftc_sym.make_reference`):
         the reference to track in place of the model's own; ``{"kind": "none"}``
         is regulation. None (default) keeps what the model defines.
+    file_sha256, file_text : str, optional
+        For a model file: SHA-256 and text of the file. Read from the file
+        when not given; ``model`` is made absolute. The model is built from
+        the recorded text, so a process that does not have the file (a Dask
+        worker on another machine, another working folder) builds the same
+        model, and a text that does not match its hash is refused.
 
     Examples
     --------
@@ -204,9 +240,15 @@ class ModelSpec:
     model_params: dict = field(default_factory=dict)
     controller: str | None = None
     reference: dict | None = None
+    file_sha256: str | None = None
+    file_text: str | None = field(default=None, repr=False)
 
     def __post_init__(self):
-        parse_model(self.model)          # fail early on an unknown name
+        kind, *rest = parse_model(self.model)          # fail early on an unknown name
+        if kind == "file":
+            self._record_file(*rest)
+        elif self.file_sha256 is not None or self.file_text is not None:
+            raise ModelError(f"model {self.model!r} is built in: file_sha256 and file_text apply to model files only")
         for attr in ("options", "plant_params", "model_params"):
             object.__setattr__(self, attr, dict(getattr(self, attr) or {}))
         if self.controller is not None and self.controller not in CONTROLLERS:
@@ -215,17 +257,42 @@ class ModelSpec:
             reference_from_json(self.reference)      # fail early on an unknown kind or parameter
             object.__setattr__(self, "reference", _jsonable(self.reference))
 
+    def _record_file(self, path: str, fn: str) -> None:
+        # absolute, so that the spec means the same file from any working folder
+        object.__setattr__(self, "model", f"{path}:{fn}")
+        text, digest = self.file_text, self.file_sha256
+        if text is None:
+            if digest is not None:
+                raise ModelError(f"model {self.model}: file_sha256 given without file_text")
+            if not Path(path).is_file():
+                return          # build() says the file does not exist
+            text = _read_file(path)
+        if not isinstance(text, str):
+            raise ModelTypeError(f"file_text must be a string, got {type(text).__name__}")
+        object.__setattr__(self, "file_text", text)
+        object.__setattr__(self, "file_sha256", file_digest(text) if digest is None else digest)
+        self._check_text()
+
+    def _check_text(self) -> None:
+        actual = file_digest(self.file_text)
+        if actual != self.file_sha256:
+            raise ModelError(f"model {self.model}: the recorded text does not match its SHA-256 (recorded "
+                             f"{str(self.file_sha256)[:16]}..., the text gives {actual[:16]}...); refusing to "
+                             "build it")
+
     def build(self) -> ClosedLoop:
         """The closed loop this spec describes."""
         kind, *rest = parse_model(self.model)
         if kind == "builtin":
             cl = _call(MODELS[rest[0]].builder, rest[0])
         else:
-            builder, where = _load_file(*rest)
+            if self.file_text is not None:
+                self._check_text()      # here too: an unpickled spec (a Dask worker's) skips __post_init__
+            builder, where = _load_file(*rest, text=self.file_text)
             cl = _call(builder, where)
         if self.controller is not None:
-            cl = replace_controller(cl, self.controller)
-        if self.options:
+            cl = replace_controller(cl, self.controller, options=self.options)
+        elif self.options:
             cl = cl.with_options(**self.options)
         if self.plant_params or self.model_params:
             cl = cl.with_params(plant=self.plant_params, model=self.model_params)
@@ -268,13 +335,17 @@ class ModelSpec:
             d["controller"] = self.controller
         if self.reference is not None:      # absent, not null: specs of regulation models stay as they were
             d["reference"] = self.reference
+        if self.file_text is not None:      # absent for built-in models: their specs (and hashes) stay
+            d["file_sha256"] = self.file_sha256
+            d["file_text"] = self.file_text
         return d
 
     @classmethod
     def from_json(cls, d: dict) -> "ModelSpec":
         return cls(model=d["model"], options=d.get("options") or {}, name=d.get("name"),
                    plant_params=d.get("plant_params") or {}, model_params=d.get("model_params") or {},
-                   controller=d.get("controller"), reference=d.get("reference"))
+                   controller=d.get("controller"), reference=d.get("reference"),
+                   file_sha256=d.get("file_sha256"), file_text=d.get("file_text"))
 
 
 def _jsonable(v):

@@ -16,10 +16,11 @@ import argparse
 
 from aftc_sym import CONTROLLERS, MODELS, REFERENCES, REGRESSORS, SWITCHES, ModelSpec, ParameterError
 
-from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int
+from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int, seed_int
 
 __all__ = ["add_model_options", "add_reference_options", "add_sampled_options", "sampled_from_args", "spec_from_args",
-           "closed_loop_from_args", "CONTROLLER_OPTIONS", "model_options_given", "reject_model_options"]
+           "closed_loop_from_args", "check_options_used", "CONTROLLER_OPTIONS", "model_options_given",
+           "reject_model_options"]
 
 #: option name -> (argparse kwargs, help); nargs="+" options take one value or one per axis/regressor
 CONTROLLER_OPTIONS = {
@@ -178,9 +179,43 @@ def spec_from_args(args) -> ModelSpec:
                      controller=getattr(args, "controller", None), reference=_reference(args))
 
 
+def check_options_used(args, cl) -> None:
+    """Refuse an option the built closed loop would ignore: ``--rho`` is the boundary layer's width, and the
+    sign law of Eq. (29) has none (a ``--rho`` there changed nothing, silently)."""
+    if getattr(args, "ctl_rho", None) is not None and getattr(cl.controller, "switch", None) == "sign":
+        raise ParameterError(f"--rho {args.ctl_rho:g}: the boundary-layer width applies to --switch boundary only; "
+                             f"the switching law of {cl.name} is sign (give --switch boundary, or leave out --rho)")
+
+
 def closed_loop_from_args(args):
     """Build the closed loop the model options describe (model errors become clear messages)."""
-    return spec_from_args(args).build()
+    cl = spec_from_args(args).build()
+    check_options_used(args, cl)
+    return cl
+
+
+def x0_from_args(args, cl):
+    """``--x0`` checked against the model's plant state (None: the model's own ``x0``)."""
+    x0 = getattr(args, "x0", None)
+    if x0 is None:
+        return None
+    labels = cl.layout.labels("x")
+    if len(x0) != len(labels):
+        raise ParameterError(f"--x0: expected {len(labels)} values (2n, n = {cl.n}: {' '.join(labels)}), "
+                             f"received {len(x0)}")
+    return list(x0)
+
+
+def noise_from_args(args, cl):
+    """``--noise``: one value for every state, or one per state (checked against the model)."""
+    noise = getattr(args, "noise", None)
+    if noise is None:
+        return None
+    labels = cl.layout.labels("x")
+    if len(noise) not in (1, len(labels)):
+        raise ParameterError(f"--noise: expected 1 value (for every state) or {len(labels)} (one per state: "
+                             f"{' '.join(labels)}), received {len(noise)}")
+    return noise[0] if len(noise) == 1 else list(noise)
 
 
 def add_sampled_options(p: argparse.ArgumentParser, *, required: bool = False) -> None:
@@ -195,7 +230,8 @@ def add_sampled_options(p: argparse.ArgumentParser, *, required: bool = False) -
     g.add_argument("--noise", type=nonnegative_float, nargs="+", default=None, metavar="STD",
                    help="standard deviation of the Gaussian measurement noise, one value or one per state "
                         "(default: none)")
-    g.add_argument("--noise-seed", type=int, default=0, metavar="S", help="seed of the noise (default: %(default)s)")
+    g.add_argument("--noise-seed", type=seed_int, default=0, metavar="S",
+                   help="seed of the noise (default: %(default)s)")
     g.add_argument("--delay", action="store_true",
                    help="one-sample computation delay: the control of a sample is applied from the next one "
                         "(default: none)")

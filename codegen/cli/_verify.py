@@ -10,7 +10,7 @@ import shlex
 
 from aftc_sym import EXIT_FAILED
 
-from ._argtypes import finite_float, nonnegative_int, positive_float
+from ._argtypes import finite_float, nonnegative_int, positive_float, seed_int
 from ._options import CONTROLLER_OPTIONS, add_model_options, closed_loop_from_args
 
 __all__ = ["register", "cmd_verify", "format_table", "format_failure", "reproduce_command"]
@@ -134,7 +134,7 @@ def register(subparsers) -> None:
     p.add_argument("--box", type=finite_float, nargs="+", default=None, metavar="LO HI",
                    help="the box of (X1, X2) the points and initial states come from: LO HI for every state, or "
                         "one LO HI pair per state (default: the model's box)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=seed_int, default=0, help="random seed (default 0)")
     p.add_argument("--generated", default="generated", metavar="DIR",
                    help="verify DIR/<model> when present (default: generated); otherwise a fresh generation")
     p.add_argument("--no-cvodes", action="store_true", help="skip the comparison with CVODES (default: compare)")

@@ -22,6 +22,7 @@ import numpy as np
 
 from aftc_sym import CONTROLLERS, ModelSpec, ParameterError, replace_controller
 from aftc_sym.simulation._metrics import SINGULAR_U
+from aftc_sym.simulation._simulate import check_memory, step_count
 
 __all__ = ["Study", "Task", "run_task", "PRECISIONS"]
 
@@ -65,6 +66,9 @@ class Study:
     precision : {"double", "single"}
     chunk : int
         Trajectories per chunk (a multiple of 16, the kernel's block).
+    gains : dict
+        ``{controller: {option: value}}`` on top of each controller's defaults
+        (``{"aftc_fixed": {"bounds": (0.1, 0.2)}}``, needed on a plant without ``d_bound``).
     """
 
     spec: ModelSpec
@@ -79,6 +83,7 @@ class Study:
     dt: float = 1e-3
     precision: str = "double"
     chunk: int = 4096
+    gains: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if not isinstance(self.spec, ModelSpec):
@@ -92,6 +97,11 @@ class Study:
         if len(set(ctrls)) != len(ctrls):
             raise ParameterError(f"controllers must not repeat a name, got {list(ctrls)}")
         object.__setattr__(self, "controllers", ctrls)
+        gains = {k: dict(v) for k, v in dict(self.gains or {}).items() if v}
+        for c in gains:
+            if c not in ctrls:
+                raise ParameterError(f"gains for {c!r}, which is not among the controllers {list(ctrls)}")
+        object.__setattr__(self, "gains", gains)
         if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
             raise ParameterError(f"n must be an integer >= 1, got {self.n!r}")
         object.__setattr__(self, "n", int(self.n))
@@ -140,7 +150,15 @@ class Study:
             if len(box) != m:
                 raise ParameterError(f"box must have {m} (lo, hi) pairs, one per state, got {len(box)}")
         for c in self.controllers:
-            replace_controller(cl, c)
+            replace_controller(cl, c, options=self.gains.get(c))
+        step_count(self.t_final, self.dt)
+        n_traj = self.n * len(self.controllers) * len(self.disturbance_scales)
+        # per trajectory: its draws, metrics, final state and estimates, held by the chunk results, the
+        # assembled arrays and the written npz (about three copies)
+        per = 3 * 8 * (2 * m + len(self.param_spread) + 8 + 2 * cl.n)
+        check_memory(n_traj * per, f"a study of {n_traj:,} trajectories ({len(self.controllers)} controllers x "
+                                   f"{len(self.disturbance_scales)} disturbance scales x {self.n:,})",
+                     "run fewer with --n, or split the study by --seed")
         return cl
 
     def state_box(self, cl) -> tuple:
@@ -186,7 +204,7 @@ class Study:
                 "x0_from_file": self.x0 is not None, "seed": self.seed,
                 "disturbance_scales": list(self.disturbance_scales), "param_spread": dict(self.param_spread),
                 "t_final": self.t_final, "dt": self.dt, "precision": self.precision, "chunk": self.chunk,
-                "singular_u": SINGULAR_U}
+                "singular_u": SINGULAR_U, **({"gains": self.gains} if self.gains else {})}
 
 
 @dataclass(frozen=True)
@@ -213,11 +231,13 @@ def _kernel(study: Study, controller: str):
 
     import json
 
-    key = (json.dumps(study.spec.to_json(), sort_keys=True), controller, tuple(sorted(study.param_spread)),
-           study.precision)
+    gains = study.gains.get(controller)
+    key = (json.dumps(study.spec.to_json(), sort_keys=True), controller, json.dumps(gains, sort_keys=True,
+                                                                                   default=str),
+           tuple(sorted(study.param_spread)), study.precision)
     if key not in _KERNELS:
         base = study.spec.build()
-        cl = replace_controller(base, controller).with_disturbance_scale()
+        cl = replace_controller(base, controller, options=gains).with_disturbance_scale()
         varying = tuple(sorted(study.param_spread)) + ("d_scale",)
         _KERNELS[key] = (cl, SimdBatch(cl, varying=varying, tie=False, precision=study.precision, metrics=True))
     return _KERNELS[key]

@@ -47,7 +47,10 @@ int pendulum_aftc_loop_run(FILE *out, const char *source, double t_final, double
                   long print_every, pendulum_aftc_loop_probe *probe);
 
 /* The controller alone on measured samples read from in, one line
- * "t,x1,x2" each (other lines are skipped); prints as pendulum_aftc_loop_run. */
+ * "t,x1,x2" each, 1 + NX + NR numbers (lines that do not start with a
+ * number are skipped); prints as pendulum_aftc_loop_run. A line with fewer numbers stops
+ * the replay with "# error: row ..." and returns -1: a short row is a wrong file,
+ * never a sample to skip. */
 int pendulum_aftc_loop_replay(FILE *out, FILE *in, double ts);
 
 /* Columns of a record row of pendulum_aftc_loop_sampled: t, x, u, xc. */
@@ -58,7 +61,7 @@ int pendulum_aftc_loop_replay(FILE *out, FILE *in, double ts);
  * between them by substeps RK4 steps with the input held). The controller reads x_k + n_k,
  * n_k Gaussian with standard deviations noise_std (NULL: none) from pendulum_aftc_loop_noise's stream
  * of (seed, trajectory); with delay != 0 the control of sample k is applied from t_{k+1}
- * (0 over the first sample). A refused sample (pendulum_aftc_controller_step not OK) applies the held
+ * (0 over the first sample). A refused sample (pendulum_aftc_controller_step < 0) applies the held
  * control and is counted.
  *   x0 [n_traj][NX]; p_plant rows of NP with pp_stride (NULL: PENDULUM_AFTC_P_PLANT for all);
  *   p_model likewise (NULL: PENDULUM_AFTC_P_MODEL); gains NK values (NULL: PENDULUM_AFTC_K_DEFAULT)
