@@ -8,6 +8,8 @@ rigid body for the attitude model's physics, and a bit flipped in generated C fo
 
 from __future__ import annotations
 
+import hashlib
+import json
 import re
 import shlex
 import shutil
@@ -130,7 +132,11 @@ def test_verify_simd_passes_on_other_builds(which, build):
 # -- and fails on wrong code -----------------------------------------------------------------------------
 
 def _plant_a_bit(folder: Path, function: str) -> str:
-    """Flip the lowest bit of the first digit of the first floating literal in ``function``'s C body."""
+    """Flip the lowest bit of the first digit of the first floating literal in ``function``'s C body.
+
+    The edited file's hash goes into the manifest, as a generator that wrote it so would have: the folder
+    is whole, and the comparison under test (not the manifest check) has to catch the fault.
+    """
     for c_file in folder.glob("*.c"):
         text = c_file.read_text()
         head = text.find(f"/* {function}:(")
@@ -140,6 +146,10 @@ def _plant_a_bit(folder: Path, function: str) -> str:
         i = m.start(1)
         flipped = chr(ord(text[i]) ^ 1)                       # '6' -> '7': one bit of the source
         c_file.write_text(text[:i] + flipped + text[i + 1:])
+        man_path = folder / "MANIFEST.json"
+        man = json.loads(man_path.read_text())
+        man["files"][c_file.name]["sha256"] = hashlib.sha256(c_file.read_bytes()).hexdigest()
+        man_path.write_text(json.dumps(man, indent=2) + "\n")
         return f"{m.group(0)} -> ={flipped}{m.group(0)[2:]}"
     raise AssertionError(f"no {function} in {folder}")
 

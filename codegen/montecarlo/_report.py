@@ -10,7 +10,7 @@ import numpy as np
 
 from aftc_sym.studies._compare import _COLORS    # one colour per controller in every figure
 from aftc_sym.core._errors import ParameterError
-from aftc_sym.core._files import atomic_write
+from aftc_sym.core._files import atomic_write, result_folder
 from aftc_sym.core._schema import schema_meta
 from aftc_sym.simulation._metrics import SINGULAR_U
 
@@ -101,28 +101,30 @@ def check_map_axes(map_axes, nx: int, *, name: str = "map_axes") -> tuple:
 
 def write_results(study: Study, data: dict, x0: np.ndarray, spread: dict, info: dict, out_dir, *,
                   figures: bool = True, map_axes=None) -> dict:
-    """Write :data:`FILES` into ``out_dir``; returns the content of ``montecarlo.json``.
+    """Write :data:`FILES` into ``out_dir``, as one folder swapped in whole; returns ``montecarlo.json``'s content.
 
     ``map_axes`` ``(I, J)``: the initial states ``x0[I]``, ``x0[J]`` the settle map is drawn over
-    (:func:`check_map_axes`).
+    (:func:`check_map_axes`). An existing ``out_dir`` that holds other files than :data:`FILES` is refused
+    (:func:`aftc_sym.core._files.result_folder`).
     """
     map_axes = check_map_axes(map_axes, x0.shape[1])
     out_dir = Path(out_dir)
     stats = statistics(study, data)
     doc = {"settings": study.settings(), "results": stats, "run": info}
-    atomic_write(out_dir / "montecarlo.json", (json.dumps(doc, indent=2) + "\n").encode())
-    buf = io.BytesIO()
-    # meta: the schema (the README's "Result files" lists the keys) and the settings, so that the file says
-    # what it holds without montecarlo.json beside it
-    meta = json.dumps({**schema_meta(SCHEMA), "settings": study.settings()}, sort_keys=True)
-    arrays = {"meta": meta, "x0": x0, "controllers": np.array(study.controllers),
-              "scales": np.array(study.disturbance_scales)}
-    arrays.update({f"param_{k}": v for k, v in spread.items()})
-    arrays.update({k: v for k, v in data.items()})
-    np.savez_compressed(buf, **arrays)
-    atomic_write(out_dir / "trajectories.npz", buf.getvalue())
-    if figures:
-        _figures(study, data, x0, stats, out_dir, map_axes)
+    with result_folder(out_dir, files=FILES, what="--out") as tmp:
+        atomic_write(tmp / "montecarlo.json", (json.dumps(doc, indent=2) + "\n").encode())
+        buf = io.BytesIO()
+        # meta: the schema (the README's "Result files" lists the keys) and the settings, so that the file says
+        # what it holds without montecarlo.json beside it
+        meta = json.dumps({**schema_meta(SCHEMA), "settings": study.settings()}, sort_keys=True)
+        arrays = {"meta": meta, "x0": x0, "controllers": np.array(study.controllers),
+                  "scales": np.array(study.disturbance_scales)}
+        arrays.update({f"param_{k}": v for k, v in spread.items()})
+        arrays.update({k: v for k, v in data.items()})
+        np.savez_compressed(buf, **arrays)
+        atomic_write(tmp / "trajectories.npz", buf.getvalue())
+        if figures:
+            _figures(study, data, x0, stats, tmp, map_axes)
     return doc
 
 

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import os
 import threading
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from .._build import DEFAULT_CFLAGS, cache_root, compile_shared
+from .._build import DEFAULT_CFLAGS, compile_shared
+from .._cache import subfolder, trusted_root, write_if_changed
 
 __all__ = ["run_generated"]
 
@@ -36,19 +35,15 @@ def run_generated(f: ca.Function, s0: np.ndarray, p: np.ndarray, dt: float, thre
     n_traj = s0.shape[0]
     name = f"{f.name()}_map{chunk}"
     fm = f.map(name, "serial", chunk, [2], [])      # dt shared by every column
-    folder = (cache_root() if cache_dir is None else Path(cache_dir)) / "simd-ref"
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = subfolder(trusted_root(cache_dir), "simd-ref")
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False, "casadi_int": "long long int",
                                         "casadi_real": "double"})
     cg.add(fm)
     text = cg.dump()
     c_path = folder / f"{name}-{hashlib.sha256(text.encode()).hexdigest()[:16]}.c"
-    if not c_path.exists():
-        tmp = c_path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(text)
-        os.replace(tmp, c_path)
+    write_if_changed(c_path, text)
     lib = ctypes.CDLL(str(compile_shared([c_path], name=c_path.stem.replace("-", "_"), flags=DEFAULT_CFLAGS,
-                                         cache_dir=cache_dir).path))
+                                         cache_dir=cache_dir, exports=[name, f"{name}_work"]).path))
     fn, work = getattr(lib, name), getattr(lib, f"{name}_work")
     LL = ctypes.c_longlong
     sz = [LL() for _ in range(4)]
