@@ -11,7 +11,10 @@ the parameters it believes, ``p_model``), works in the tracking errors
     U = -G^-1 [ F - R'' + N(E1, E2) + eta S + K sw(S) ]
 
 where ``N`` is the surface's equivalent term (what ``S' = 0`` asks of ``E2'``)
-and ``sw`` is ``sign`` or the boundary layer ``S/(|S|+rho)`` of Remark 2. Per
+and ``sw`` is ``sign``, the boundary layer ``S/(|S|+rho)`` of Remark 2 or, in
+the sampled controller step, the implicit projection of
+:mod:`aftc_sym._implicit` (``clip(S_k / (Ts mu K), -1, 1)``, ``mu`` the surface's
+reaching factor, :meth:`SlidingModeBaseline.reaching_factor`). Per
 surface (``x^[a] = sign(x)|x|^a``, element by element for ``n > 1``):
 
 ========  ====================================  ============================================
@@ -44,6 +47,7 @@ import numpy as np
 
 from ._controller import SWITCHES, ControlInputs, Controller, sym
 from ._errors import ParameterError
+from ._implicit import implicit_projection, require_sample_period
 from ._layout import Block, axis_names
 from ._law import REGRESSORS, AFTCLaw
 from ._power import signed_power
@@ -76,8 +80,9 @@ class SlidingModeBaseline(Controller):
     k_sw : float or sequence of float
         Fixed switching gain ``K`` (the bound on the disturbance the designer
         must know beforehand), >= 0; default 1.
-    switch : {"sign", "boundary"}
-        ``sign(S)`` or Remark 2's ``S/(|S|+rho)``.
+    switch : {"sign", "boundary", "implicit"}
+        ``sign(S)``, Remark 2's ``S/(|S|+rho)``, or the implicit projection of
+        the sampled step (refused in continuous time).
     rho : float
         Boundary-layer width, > 0.
     u_min, u_max : float or sequence of float, optional
@@ -148,11 +153,13 @@ class SlidingModeBaseline(Controller):
         return d
 
     def name_suffix(self) -> str:
-        return ("_bl" if self.switch == "boundary" else "") + super().name_suffix()
+        return {"boundary": "_bl", "implicit": "_im"}.get(self.switch, "") + super().name_suffix()
 
-    def switching(self, s, gains=None):
+    def switching(self, s, gains=None, *, threshold=None):
         if self.switch == "sign":
             return ca.sign(s)
+        if self.switch == "implicit":
+            return implicit_projection(s, threshold)
         rho = self.rho if gains is None else gains["rho"]
         return s / (ca.fabs(s) + sym(rho))
 
@@ -163,17 +170,30 @@ class SlidingModeBaseline(Controller):
     def equivalent(self, e1, e2, gains):
         raise NotImplementedError
 
+    def reaching_factor(self, e1, e2, gains):
+        """``mu >= 0`` of the reaching law ``S' = mu (-eta S - K sw(S) + D)`` this control imposes.
+
+        With ``U`` as below, ``E2' = -N - eta S - K sw(S) + D``. A surface
+        ``S = E2 + c(E1)`` (smc, tsm, ftsm) has ``S' = E2' + c'(E1) E2 = E2' + N``,
+        so ``mu = 1``; the NTSM overrides this.
+        """
+        return 1
+
     def control(self, ci: ControlInputs):
         gn = ci.gains
         s = self.surface(ci.e1, ci.e2, gn)
+        threshold = None
+        if self.switch == "implicit":
+            # the band Ts mu K of the implicit reaching law (I), per axis (aftc_sym._implicit)
+            threshold = require_sample_period(ci.ts) * self.reaching_factor(ci.e1, ci.e2, gn) * sym(gn["k_sw"])
         bracket = ci.f + self.equivalent(ci.e1, ci.e2, gn) + sym(gn["eta"]) * s \
-            + sym(gn["k_sw"]) * self.switching(s, gn)
+            + sym(gn["k_sw"]) * self.switching(s, gn, threshold=threshold)
         if ci.rdd is not None:
             bracket = bracket - ci.rdd
         return self.saturate(_apply_g_inverse(ci, bracket, self.n)), s
 
     def _law_text(self) -> str:
-        law = "sign" if self.switch == "sign" else f"boundary layer rho = {self.rho:g}"
+        law = {"sign": "sign", "boundary": f"boundary layer rho = {self.rho:g}", "implicit": "implicit"}[self.switch]
         return f"eta = {_fmt(self.eta)}, K = {_fmt(self.k_sw)}, {law}"
 
 
@@ -305,6 +325,12 @@ class NonsingularTSM(SlidingModeBaseline):
     def equivalent(self, e1, e2, gains):
         return sym(gains["beta"]) / self.p_q * signed_power(e2, _rational(2.0 - self.p_q))
 
+    def reaching_factor(self, e1, e2, gains):
+        # S = E1 + (1/beta) E2^[p/q]: S' = E2 + (p/q)/beta |E2|^(p/q-1) E2', and with E2' = -N - eta S - K sw + D,
+        # N = beta (q/p) E2^[2-p/q], the E2 terms cancel: S' = mu (-eta S - K sw + D), mu = (p/q)/beta |E2|^(p/q-1)
+        # (>= 0, 0 at E2 = 0 where the band of the implicit law closes and sigma = sign(S)).
+        return self.p_q / sym(gains["beta"]) * ca.fabs(e2) ** _rational(self.p_q - 1.0)
+
     def describe(self) -> str:
         return f"NTSM, s = x1 + (1/beta) x2^[p/q], beta = {_fmt(self.beta)}, p/q = {self.p_q:g}, {self._law_text()}"
 
@@ -363,8 +389,8 @@ class FixedBoundAFTC(AFTCLaw):
 
     def options(self) -> dict:
         d = super().options()
-        for k in ("kappa", "b_hat0", "dead_zone", "leakage"):
-            d.pop(k)
+        for k in ("kappa", "b_hat0", "dead_zone", "leakage", "adapt"):
+            d.pop(k, None)
         d["bounds"] = self.bounds.tolist()
         return d
 
@@ -384,7 +410,8 @@ class FixedBoundAFTC(AFTCLaw):
         return {"z": self.surface.equivalent_term(ci.e1, ci.e2, {k: ci.gains[k] for k in SURFACE_GAINS})}
 
     def describe(self) -> str:
-        law = "sign law" if self.switch == "sign" else f"boundary layer rho = {self.rho:g}"
+        law = {"sign": "sign law", "boundary": f"boundary layer rho = {self.rho:g}",
+               "implicit": "implicit switch"}[self.switch]
         return f"AFTC with fixed bounds {_fmt(self.bounds)} (no adaptation), {law}"
 
 
@@ -515,6 +542,9 @@ def _aftc_fixed(base, plant):
 
 
 def _lqr(base, plant):
+    if base.switch == "implicit":
+        raise ParameterError("controller 'lqr' has no switching term, so switch='implicit' does not apply to it "
+                             "(give a sliding-mode controller: aftc, aftc_fixed, smc, tsm, ftsm, ntsm)")
     return LQRFeedback(n=plant.n, u_min=base.u_min, u_max=base.u_max)
 
 

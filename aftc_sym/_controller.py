@@ -31,7 +31,9 @@ from ._validate import ParameterError, as_vector, reject_unknown
 
 __all__ = ["Controller", "ControlInputs", "SWITCHES"]
 
-SWITCHES = ("sign", "boundary")
+#: ``implicit`` is the backward-Euler projection of :mod:`aftc_sym._implicit`, defined only where a sample
+#: period exists (the discrete controller step).
+SWITCHES = ("sign", "boundary", "implicit")
 
 
 def sym(v):
@@ -52,6 +54,7 @@ class ControlInputs:
     g: object           # G(X, t; p_model), n x n
     rdd: object         # R'' (0 for regulation)
     gains: dict         # run-time gains by name
+    ts: object = None   # the sample period of a discrete controller step; None in continuous time
 
 
 class Controller:
@@ -132,7 +135,7 @@ class Controller:
     #: ``||x||`` below which such a law's runs on two libms are not compared sample by sample.
     rounding_radius = 0.0
 
-    #: ``"sign"``, ``"boundary"`` or None for a law without a switching term.
+    #: ``"sign"``, ``"boundary"``, ``"implicit"`` or None for a law without a switching term.
     switch = None
     rho = 0.0
     u_min = None

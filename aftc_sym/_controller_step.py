@@ -18,9 +18,15 @@ run-time inputs (tunable without regenerating C); exponents, the switch and the
 regressors are fixed when the function is built, because they decide the
 code's structure. A tracking loop also takes the reference values
 ``r = (R, R', R'')`` of the sample as an input.
+
+The step is where a sample period exists, so it is where ``switch="implicit"``
+(the backward-Euler projection of :mod:`aftc_sym._implicit`) is defined: the
+controller sees ``Ts`` and its switching term becomes ``clip(S_k/(Ts K_k), -1, 1)``.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import casadi as ca
 
@@ -64,6 +70,7 @@ def controller_step_function(cl: ClosedLoop) -> ca.Function:
         ref = (r[:n], r[n:2 * n], r[2 * n:])
         ins, names = [x, r], ["x", "r"]
     ci = cl.control_inputs(t, cl.layout.get(x, "x1"), cl.layout.get(x, "x2"), parts, p, gains, ref=ref)
+    ci = replace(ci, ts=ts)         # the implicit switch's projection is over this period
     u, s = ctrl.control(ci)
     rates = ctrl.state_rate(ci, s)
     xc_next = ca.vertcat(*[parts[b.name] + ts * rates[b.name] for b in ctrl.state_blocks()]) \

@@ -16,7 +16,9 @@ the tracking error). The paper's scalar law uses ``phi = (1, ||x||)`` with
 uses ``phi = (1, ||X1||, ||X2||)`` ("split_norm"). One code path serves both.
 
 ``sw`` is ``sign`` (the paper's law) or the boundary layer ``S/(|S|+rho)`` of
-Remark 2, element by element.
+Remark 2, element by element, or -- in the sampled controller step only -- the
+implicit projection ``clip(S_k / (Ts K_k), -1, 1)`` of :mod:`aftc_sym._implicit`
+with ``K_k = Bh_k . phi(x_k)``.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from ._controller import SWITCHES, ControlInputs, Controller, estimate_block, sym
+from ._implicit import ADAPTATIONS, implicit_projection, predicted_surface, require_sample_period
 from ._layout import Block, axis_names
 from ._power import safe_norm
 from ._surface import GAIN_NAMES as SURFACE_GAINS
@@ -59,9 +62,12 @@ class AFTCLaw(Controller):
         ``kappa1 = 0.05``).
     b_hat0 : sequence of float
         Initial estimates, one per regressor, each >= 0 (paper: 0, 0).
-    switch : {"sign", "boundary"}
+    switch : {"sign", "boundary", "implicit"}
         ``"sign"`` is the paper's law; ``"boundary"`` is Remark 2's
-        ``s/(|s|+rho)``, which continuous-time integrators (CVODES) can handle.
+        ``s/(|s|+rho)``, which continuous-time integrators (CVODES) can handle;
+        ``"implicit"`` is the backward-Euler projection ``clip(s_k/(Ts K_k), -1, 1)``
+        of the sampled controller step (:mod:`aftc_sym._implicit`), refused in
+        continuous time.
     rho : float
         Boundary-layer width, > 0; used only when ``switch="boundary"``.
     regressors : {"state_norm", "split_norm"}
@@ -79,6 +85,14 @@ class AFTCLaw(Controller):
         ``sigma > 0``, one value or one per estimate: ``Bh_i' = kappa_i ||S||
         phi_i - sigma_i Bh_i`` (sigma-modification). Off by default. The
         estimates then stay bounded, and may decrease.
+    adapt : {"measured", "predicted"}
+        With ``switch="implicit"``: what drives Eqs. (30)-(31) in the sampled
+        step, the measured ``||S_k||`` (default) or the predicted
+        ``||S_{k+1}||`` of the implicit reaching law, which is 0 inside the band
+        ``|S_k| <= Ts K_k``. The default keeps the paper's adaptation (Eqs.
+        30-31 by forward Euler, as for the sign law), so that the implicit law
+        changes one thing, the switching term; ``"predicted"`` is the remedy for
+        noise below the band feeding the estimates (see the drift study).
 
     Examples
     --------
@@ -100,10 +114,11 @@ class AFTCLaw(Controller):
     u_max: object = None
     dead_zone: object = None
     leakage: object = None
+    adapt: str = "measured"
 
     kind = "aftc"
     option_names = _SURFACE_OPTIONS + ("eta", "kappa", "b_hat0", "switch", "rho", "regressors", "u_min", "u_max",
-                                       "dead_zone", "leakage")
+                                       "dead_zone", "leakage", "adapt")
 
     def __post_init__(self):
         if not isinstance(self.surface, NTSMSurface):
@@ -111,6 +126,11 @@ class AFTCLaw(Controller):
         n = self.surface.n
         if self.switch not in SWITCHES:
             raise ParameterError(f"switch must be one of {SWITCHES}, got {self.switch!r}")
+        if not isinstance(self.adapt, str) or self.adapt not in ADAPTATIONS:
+            raise ParameterError(f"adapt must be one of {ADAPTATIONS}, got {self.adapt!r}")
+        if self.adapt == "predicted" and self.switch != "implicit":
+            raise ParameterError(f"adapt='predicted' (the predicted |s_k+1| of the implicit law) needs "
+                                 f"switch='implicit', got switch={self.switch!r}")
         if not isinstance(self.regressors, str) or self.regressors not in REGRESSORS:
             raise ParameterError(f"regressors must be one of {tuple(REGRESSORS)}, got {self.regressors!r}")
         nb = len(REGRESSORS[self.regressors][0])
@@ -195,6 +215,8 @@ class AFTCLaw(Controller):
             "u_max": None if self.u_max is None else self.u_max.tolist(),
             "dead_zone": self.dead_zone,
             "leakage": None if self.leakage is None else self.leakage.tolist(),
+            # only with the implicit law, so that the other laws' options (and hashes) stay as they were
+            **({"adapt": self.adapt} if self.switch == "implicit" else {}),
         }
 
     def _replace(self, **options):
@@ -213,11 +235,13 @@ class AFTCLaw(Controller):
 
     def name_suffix(self) -> str:
         # boundary layer (Remark 2), dead zone, leakage and limits change the generated code
-        return "".join(["_bl" if self.switch == "boundary" else "", "_dz" if self.dead_zone is not None else "",
+        return "".join(["_bl" if self.switch == "boundary" else "", "_im" if self.switch == "implicit" else "",
+                        "_pred" if self.adapt == "predicted" else "", "_dz" if self.dead_zone is not None else "",
                         "_lk" if self.leakage is not None else "", super().name_suffix()])
 
     def describe(self) -> str:
-        law = "sign law" if self.switch == "sign" else f"boundary layer rho = {self.rho:g}"
+        law = {"sign": "sign law", "boundary": f"boundary layer rho = {self.rho:g}",
+               "implicit": f"implicit switch (adaptation on the {self.adapt} |s|)"}[self.switch]
         extra = "".join([f", dead zone {self.dead_zone:g}" if self.dead_zone is not None else "",
                          f", leakage {', '.join(f'{v:g}' for v in self.leakage)}" if self.leakage is not None else ""])
         return f"AFTC, Eqs. (29)-(31), {law}{extra}"
@@ -227,12 +251,21 @@ class AFTCLaw(Controller):
         """The regressor vector ``phi(X1, X2)`` (column of length ``n_estimates``)."""
         return ca.vertcat(*REGRESSORS[self.regressors][1](x1, x2))
 
-    def switching(self, s, gains=None):
-        """``sign(S)`` or the boundary layer ``S/(|S|+rho)`` (Remark 2), element-wise."""
+    def switching(self, s, gains=None, *, bound=None, ts=None):
+        """``sign(S)``, the boundary layer ``S/(|S|+rho)`` (Remark 2), element-wise, or the implicit
+        ``clip(S_k/(Ts K_k), -1, 1)`` with ``K_k = bound`` (sampled step only: ``ts`` given)."""
         if self.switch == "sign":
             return ca.sign(s)
+        if self.switch == "implicit":
+            return implicit_projection(s, self._threshold(bound, ts))
         rho = self.rho if gains is None else gains["rho"]
         return s / (ca.fabs(s) + sym(rho))
+
+    def _threshold(self, bound, ts):
+        # Eq. (16) with Eq. (29): s' = x2' + z' = -eta s - K sign(s) + d, the reaching law (R) of
+        # aftc_sym._implicit with mu = 1 (s contains x2 linearly, z' cancels the equivalent term); per axis
+        # for Eq. (46) with the one K = Bh . phi shared by the axes. The band of (I) is Ts K.
+        return require_sample_period(ts) * bound
 
     def control(self, ci: ControlInputs):
         """``U`` of Eq. (29) / Eq. (46) and ``S`` of Eq. (16), in error coordinates.
@@ -247,7 +280,7 @@ class AFTCLaw(Controller):
             ci.f
             + self.surface.equivalent_term(ci.e1, ci.e2, {k: gn[k] for k in SURFACE_GAINS})
             + sym(gn["eta"]) * s
-            + bound * self.switching(s, gn)
+            + bound * self.switching(s, gn, bound=bound, ts=ci.ts)
         )
         if ci.rdd is not None:
             bracket = bracket - ci.rdd          # tracking: E2' = F + D + G U - R''
@@ -259,6 +292,12 @@ class AFTCLaw(Controller):
         """``Z'`` (the integrand of Eq. 16) and ``Bh_i' = kappa_i ||S|| phi_i`` (Eqs. 30-31, 47-49)."""
         gn = ci.gains
         z_dot = self.surface.equivalent_term(ci.e1, ci.e2, {k: gn[k] for k in SURFACE_GAINS})
+        if self.adapt == "predicted":
+            # Eqs. (30)-(31) driven by the S_{k+1} that the implicit reaching law (I) predicts: 0 inside the
+            # band |S_k| <= Ts K_k, so measurement noise below the band does not feed the estimates.
+            bound = ca.dot(ci.xc["b_hat"], self.regressor(ci.x1, ci.x2))
+            thr = self._threshold(bound, ci.ts)
+            s = predicted_surface(s, thr, ci.ts * sym(gn["eta"]), implicit_projection(s, thr))
         return {"z": z_dot, "b_hat": self.adaptation(ci.x1, ci.x2, s, gn, ci.xc["b_hat"])}
 
     def adaptation(self, x1, x2, s, gains=None, b_hat=None):

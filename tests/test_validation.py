@@ -69,7 +69,7 @@ CASES = {
     "b_hat0 wrong length": (lambda: AFTCLaw(S, b_hat0=(0.0,) * 3), ParameterError,
                             r"size of b_hat0; expected 1 or 2 values, received 3"),
     "switch unknown": (lambda: AFTCLaw(S, switch="tanh"), ParameterError,
-                       r"switch must be one of \('sign', 'boundary'\), got 'tanh'"),
+                       r"switch must be one of \('sign', 'boundary', 'implicit'\), got 'tanh'"),
     "regressors unknown": (lambda: AFTCLaw(S, regressors="norm"), ParameterError,
                            r"regressors must be one of \('state_norm', 'split_norm'\), got 'norm'"),
     "regressors not a string": (lambda: AFTCLaw(S, regressors=["state_norm"]), ParameterError,

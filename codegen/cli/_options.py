@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 
 from aftc_sym import CONTROLLERS, MODELS, REFERENCES, REGRESSORS, SWITCHES, ModelSpec, ParameterError
+from aftc_sym._implicit import ADAPTATIONS
 
 from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int
 
@@ -37,9 +38,13 @@ CONTROLLER_OPTIONS = {
     "b_hat0": dict(type=finite_float, nargs="+", metavar="B", help="initial estimates b_hat_i(0), >= 0, one per "
                                                                    "regressor"),
     "switch": dict(choices=SWITCHES, help="switching term: 'sign' = the paper's exact sign(s), 'boundary' = "
-                                          "s/(|s|+rho) of Remark 2"),
+                                          "s/(|s|+rho) of Remark 2, 'implicit' = the backward-Euler projection "
+                                          "clip(s/(Ts K), -1, 1) of the sampled controller (needs --sampled TS)"),
     "rho": dict(type=positive_float, metavar="RHO", help="boundary-layer width rho (units of s), with --switch "
                                                          "boundary"),
+    "adapt": dict(choices=ADAPTATIONS, help="with --switch implicit: the estimates driven by the measured |s_k| "
+                                            "(the paper's adaptation) or by the predicted |s_k+1|, 0 inside the "
+                                            "band |s_k| <= Ts K"),
     "regressors": dict(choices=sorted(REGRESSORS), help="disturbance-bound regressors: state_norm = (1, ||x||) as "
                                                         "in the paper, split_norm = (1, ||X1||, ||X2||) as in "
                                                         "Remark 4"),

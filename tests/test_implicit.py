@@ -1,0 +1,277 @@
+"""The implicit (backward Euler) switching term of the sampled controller step.
+
+Independent references: the implicit inclusion itself (``sigma in Sgn(s_{k+1})``
+with ``(1 + Ts mu eta) s_{k+1} = s_k - Ts mu K sigma``), checked at the
+projection's output on both branches and at ``K = 0``; and every controller's
+discrete step written again in numpy from the formulas (the control law with
+``sigma`` in place of ``sign``, forward-Euler ``z`` and estimates), for ``n = 1``
+(the paper's plant) and ``n = 2`` (a coupled plant built here).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from aftc_sym import (AFTCLaw, ClosedLoop, ParameterError, Plant, build_model, controller_step_function,
+                      make_controller, paper_law, simulate)
+from aftc_sym._implicit import implicit_projection, predicted_surface
+
+
+# -- the projection against its definition ---------------------------------------------------
+
+def _inclusion_holds(s, thr, eta_ts, sigma, *, ball=False, tol=1e-12):
+    """``sigma in Sgn(s_next)`` (or the subdifferential of ||.|| for the ball) with s_next from (I)."""
+    s, sigma = np.atleast_1d(s), np.atleast_1d(sigma)
+    s_next = (s - thr * sigma) / (1 + eta_ts)
+    if ball:
+        nn = np.linalg.norm(s_next)
+        if nn > tol:
+            return bool(np.allclose(sigma, s_next / nn, rtol=0, atol=1e-9))
+        return bool(np.linalg.norm(sigma) <= 1 + tol)
+    ok = []
+    for sn, sg in zip(s_next, sigma):
+        ok.append(abs(sg - np.sign(sn)) <= 1e-9 if abs(sn) > tol else abs(sg) <= 1 + tol)
+    return all(ok)
+
+
+def _proj(s, thr, ball=False):
+    return np.asarray(implicit_projection(ca.DM(s), ca.DM(thr), ball=ball)).ravel()
+
+
+def test_projection_solves_the_inclusion_on_both_branches_and_at_zero_gain():
+    rng = np.random.default_rng(0)
+    inside = outside = 0
+    for _ in range(400):
+        s = rng.normal(0, 1, 3) * 10.0 ** rng.uniform(-4, 0)
+        thr = 10.0 ** rng.uniform(-4, 0, 3)
+        sigma = _proj(s, thr)
+        assert np.all(np.abs(sigma) <= 1)
+        assert _inclusion_holds(s, thr, 0.015, sigma)
+        inside += int(np.sum(np.abs(s) <= thr))
+        outside += int(np.sum(np.abs(s) > thr))
+        # inside the band the next s is exactly 0 (the discrete sliding mode), outside sigma = sign(s)
+        band = np.abs(s) <= thr
+        np.testing.assert_allclose(sigma[band], s[band] / thr[band], rtol=1e-15)
+        np.testing.assert_array_equal(sigma[~band], np.sign(s[~band]))
+    assert inside > 100 and outside > 100            # both branches were exercised
+    # K = 0: the band is empty, sigma = sign(s), no division by zero
+    np.testing.assert_array_equal(_proj([0.3, -2e-9, 0.0], [0.0, 0.0, 0.0]), [1.0, -1.0, 0.0])
+    assert _inclusion_holds([0.3, -2e-9], np.zeros(2), 0.0, _proj([0.3, -2e-9], [0.0, 0.0]))
+    # one threshold shared by the axes (the AFTC law's K = Bh . phi)
+    np.testing.assert_allclose(_proj([0.5, -3.0], 1.0), [0.5, -1.0])
+
+
+def test_unit_ball_projection_solves_the_norm_inclusion():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        s = rng.normal(0, 1, 2) * 10.0 ** rng.uniform(-3, 0)
+        thr = 10.0 ** rng.uniform(-3, 0)
+        sigma = _proj(s, thr, ball=True)
+        assert np.linalg.norm(sigma) <= 1 + 1e-15
+        assert _inclusion_holds(s, thr, 0.0, sigma, ball=True)
+    np.testing.assert_allclose(_proj([3.0, 4.0], 0.0, ball=True), [0.6, 0.8])
+    np.testing.assert_array_equal(_proj([0.0, 0.0], 0.0, ball=True), [0.0, 0.0])
+
+
+def test_the_inclusion_check_fails_on_wrong_projections():
+    s, thr = np.array([0.2, -0.5, 3.0]), np.array([1.0, 1.0, 1.0])
+    assert _inclusion_holds(s, thr, 0.0, _proj(s, thr))
+    assert not _inclusion_holds(s, thr, 0.0, np.clip(s / (2 * thr), -1, 1))    # half the band
+    assert not _inclusion_holds(s, thr, 0.0, np.sign(s))                      # the explicit sign
+    assert not _inclusion_holds([3.0, 4.0], 1.0, 0.0, np.clip([3.0, 4.0], -1, 1), ball=True)   # box, not ball
+
+
+def test_predicted_surface_is_zero_inside_the_band():
+    s, thr = ca.DM([0.5, -3.0, 2.0]), ca.DM([1.0, 1.0, 0.0])
+    sn = np.asarray(predicted_surface(s, thr, ca.DM([0.5, 0.5, 0.5]), implicit_projection(s, thr))).ravel()
+    np.testing.assert_allclose(sn, [0.0, -2.0 / 1.5, 2.0 / 1.5])
+
+
+# -- the discrete step against numpy, every controller with the option, n = 1 and n = 2 -------
+
+def _sp(x, a):
+    return np.sign(x) * np.abs(x) ** a
+
+
+def hps_f(t, x1, x2):
+    return -4 / 3 * x2 - 3.776 * np.sin(x1) + 4.6e-6 * np.cos(x1) * np.sin(x1) + 34 / 3 * np.cos(1.8 * t)
+
+
+G2 = np.array([[2.0, 0.5], [0.3, 1.0]])
+
+
+def _coupled():
+    """n = 2: x2' = -0.4 x2 - sin(x1) + G U + D, with a constant non-diagonal G."""
+    def f(x1, x2, t, p):
+        return -p["c"] * x2 - ca.sin(x1)
+
+    def g(x1, x2, t, p):
+        return ca.DM(G2)
+
+    def d(x1, x2, t, p):
+        return ca.vertcat(0.1 * ca.sin(t), 0.05 * x2[0])
+
+    return Plant(name="cpl", n=2, params={"c": 0.4}, f=f, g=g, d=d, x0=(0.5, -0.3, 0.0, 0.2),
+                 d_bound=(0.1, 0.05, 0.05))
+
+
+def _known(n, t, x1, x2):
+    if n == 1:
+        return np.array([hps_f(t, x1[0], x2[0])]), np.eye(1)
+    return -0.4 * x2 - np.sin(x1), G2
+
+
+INSIDE = []      # per numpy step: was some axis inside the band |s| <= Ts mu K (the branch sigma = s/(Ts mu K))
+
+
+def _sigma(s, thr):
+    thr = np.broadcast_to(thr, s.shape)
+    INSIDE.append(bool(np.any((thr > 0) & (np.abs(s) <= thr))))
+    return np.where(thr > 0, np.clip(s / np.where(thr > 0, thr, 1), -1, 1), np.sign(s))
+
+
+def numpy_step(ctrl, n, t, x, xc, ts):
+    """The controller step of ``ctrl`` from the formulas, with the implicit sigma."""
+    g = {k: np.asarray(v, dtype=float) for k, v in ctrl.gains().items()}
+    x1, x2 = x[:n], x[n:]
+    f, G = _known(n, t, x1, x2)
+    eta = g["eta"]
+    kind = ctrl.kind
+    if kind in ("aftc", "aftc_fixed"):
+        a1 = ctrl.surface.alpha1
+        a2 = ctrl.surface.alpha2
+        N = g["k1"] * _sp(x1, a1) + g["k2"] * _sp(x2, a2) + g["k3"] * x1 + g["k4"] * x1 ** 3
+        z = xc[:n]
+        s = x2 + z
+        phi = (np.array([1.0, np.linalg.norm(x)]) if ctrl.regressors == "state_norm"
+               else np.array([1.0, np.linalg.norm(x1), np.linalg.norm(x2)]))
+        bh = xc[n:] if kind == "aftc" else g["bounds"]
+        K = float(bh @ phi)
+        thr = ts * K
+        sig = _sigma(s, np.array(thr))
+        u = -np.linalg.solve(G, f + N + eta * s + K * sig)
+        if kind == "aftc_fixed":
+            return u, s, z + ts * N
+        sd = s if ctrl.adapt == "measured" else (s - thr * sig) / (1 + ts * eta)
+        return u, s, np.concatenate([z + ts * N, bh + ts * g["kappa"] * np.linalg.norm(sd) * phi])
+    mu = np.ones(n)
+    if kind == "smc":
+        s, N = x2 + g["c"] * x1, g["c"] * x2
+    elif kind == "tsm":
+        s = x2 + g["beta"] * _sp(x1, ctrl.q_p)
+        N = g["beta"] * ctrl.q_p * np.abs(x1) ** (ctrl.q_p - 1) * x2
+    elif kind == "ftsm":
+        s = x2 + g["alpha"] * x1 + g["beta"] * _sp(x1, ctrl.q_p)
+        N = g["alpha"] * x2 + g["beta"] * ctrl.q_p * np.abs(x1) ** (ctrl.q_p - 1) * x2
+    else:  # ntsm: S' = mu (-eta S - K sw + D), mu = (p/q)/beta |E2|^(p/q-1)
+        pq = ctrl.p_q
+        s = x1 + _sp(x2, pq) / g["beta"]
+        N = g["beta"] / pq * _sp(x2, 2 - pq)
+        mu = pq / g["beta"] * np.abs(x2) ** (pq - 1)
+    K = g["k_sw"]
+    sig = _sigma(s, ts * mu * K)
+    return np.linalg.solve(G, -(f + N + eta * s + K * sig)), s, np.zeros(0)
+
+
+CASES = [("aftc", "measured"), ("aftc", "predicted"), ("aftc_fixed", None), ("smc", None), ("tsm", None),
+         ("ftsm", None), ("ntsm", None)]
+
+
+def _loop(name, adapt, n):
+    if n == 1:
+        base = build_model("hps", switch="implicit").controller
+        plant = build_model("hps").plant
+    else:
+        plant = _coupled()
+        base = paper_law(2).replace(switch="implicit", regressors="split_norm", kappa=(1.0, 0.5, 0.5))
+    if adapt == "predicted":
+        base = base.replace(adapt="predicted")
+    ctrl = make_controller(name, base, plant)
+    if name == "aftc_fixed" and n == 2:
+        ctrl = ctrl.replace(bounds=(0.1, 0.05, 0.05))
+    # a positive switching gain for the baselines, different per axis
+    if name in ("smc", "tsm", "ftsm", "ntsm") and n == 2:
+        ctrl = ctrl.replace(k_sw=(0.8, 0.3))
+    return ClosedLoop(plant, ctrl)
+
+
+@pytest.mark.parametrize("n", [1, 2])
+@pytest.mark.parametrize("name,adapt", CASES)
+def test_discrete_step_against_numpy(name, adapt, n):
+    cl = _loop(name, adapt, n)
+    assert cl.controller.switch == "implicit"
+    step = controller_step_function(cl)
+    rng = np.random.default_rng(7)
+    kv = cl.controller.gain_vector()
+    branches = set()
+    for i in range(80):
+        ts = [1e-4, 1e-3, 1e-2][i % 3]
+        x = rng.normal(0, 1, 2 * n) * 10.0 ** rng.uniform(-9, 0, 2 * n)
+        if i % 7 == 0:
+            x[:n] = rng.uniform(0.5, 1.0, n)       # away from the TSM's singular x1 = 0
+        t = rng.uniform(0, 10)
+        xc = np.concatenate([rng.normal(0, 1e-3, n), rng.uniform(0, 0.3, cl.nxc - n)]) if cl.nxc else np.zeros(0)
+        if cl.nxc > n and i % 5 == 0:
+            xc[n:] = 0.0                           # K = 0: sign(s)
+        u, s, xcn = (np.asarray(v).ravel() for v in step(x, t, xc, ts, kv, cl.p_model))
+        wu, ws, wxc = numpy_step(cl.controller, n, t, x, xc, ts)
+        np.testing.assert_allclose(s, ws, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(u, wu, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(xcn, wxc, rtol=1e-12, atol=1e-15)
+        branches.add(INSIDE[-1])
+    assert branches == {True, False}           # both branches of the projection were met
+
+
+def test_numpy_step_is_not_the_sign_law():
+    """The reference tells the implicit step from the explicit one: planted sign law, the check fails."""
+    cl = _loop("aftc", "measured", 1)
+    sign = controller_step_function(cl.with_options(switch="sign"))
+    x, xc, ts = np.array([0.0, 1e-5]), np.array([0.0, 0.1, 0.0]), 1e-3
+    u_sign = float(sign(x, 1.0, xc, ts, cl.controller.gain_vector(), cl.p_model)[0])
+    wu, _, _ = numpy_step(cl.controller, 1, 1.0, x, xc, ts)
+    assert abs(u_sign - wu[0]) > 0.05
+
+
+# -- refusals -----------------------------------------------------------------------------------
+
+def test_implicit_refused_without_a_sample_period():
+    cl = build_model("hps", switch="implicit")
+    with pytest.raises(ParameterError, match=r"give --sampled TS"):
+        simulate(cl, t_final=0.01, dt=1e-3)
+    with pytest.raises(ParameterError, match=r"give --sampled TS"):
+        cl.controller_function()
+
+
+def test_lqr_refuses_the_implicit_switch():
+    cl = build_model("hps", switch="implicit")
+    with pytest.raises(ParameterError, match=r"'lqr' has no switching term.*implicit"):
+        make_controller("lqr", cl.controller, cl.plant)
+
+
+def test_predicted_adaptation_needs_the_implicit_switch():
+    with pytest.raises(ParameterError, match=r"adapt='predicted'.*needs switch='implicit', got switch='sign'"):
+        paper_law().replace(adapt="predicted")
+    with pytest.raises(ParameterError, match=r"adapt must be one of \('measured', 'predicted'\), got 'next'"):
+        AFTCLaw(paper_law().surface, switch="implicit", adapt="next")
+
+
+def test_names_and_options_record_the_law():
+    cl = build_model("hps", switch="implicit", adapt="predicted")
+    assert cl.name == "hps_aftc_im_pred"
+    assert cl.controller.options()["adapt"] == "predicted"
+    assert "adapt" not in build_model("hps").controller.options()       # the other laws' options as before
+
+
+def test_cli_refuses_implicit_without_sampled_in_one_line(tmp_path, capsys):
+    from codegen.cli import main
+
+    try:
+        rc = main(["simulate", "--switch", "implicit", "--out", str(tmp_path / "a.csv")])
+    except SystemExit as exc:
+        rc = exc.code
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and "give --sampled TS" in err
+    assert not (tmp_path / "a.csv").exists()
