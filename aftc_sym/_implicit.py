@@ -47,7 +47,7 @@ import casadi as ca
 from ._errors import ParameterError
 from ._power import safe_norm
 
-__all__ = ["ADAPTATIONS", "implicit_projection", "predicted_surface", "require_sample_period"]
+__all__ = ["ADAPTATIONS", "implicit_projection", "predicted_surface", "require_sample_period", "sampled_only"]
 
 #: The adaptation variants of the implicit law: the estimates of Eqs. (30)-(31) driven by the measured
 #: ``||S_k||`` (the paper's law, forward Euler, the default) or by the predicted ``||S_{k+1}||`` of (I).
@@ -136,3 +136,19 @@ def predicted_surface(s, threshold, eta_factor, sigma):
     DM([[0, 1]])
     """
     return (s - threshold * sigma) / (1 + eta_factor)
+
+
+def sampled_only(cl) -> bool:
+    """True where a closed loop (or controller) exists only in discrete time: its switch is implicit.
+
+    Its continuous-time Functions (the closed-loop ODE, RK4, the outputs) are
+    refused; what it has is the controller step and the plant over a sample.
+
+    Examples
+    --------
+    >>> from aftc_sym import paper_closed_loop
+    >>> sampled_only(paper_closed_loop()), sampled_only(paper_closed_loop(switch="implicit"))
+    (False, True)
+    """
+    ctrl = getattr(cl, "controller", cl)
+    return getattr(ctrl, "switch", None) == "implicit"

@@ -51,6 +51,7 @@ import casadi as ca
 import aftc_sym
 from aftc_sym import AftcError, ClosedLoop, ModelSpec, ParameterError
 from aftc_sym._files import atomic_write
+from aftc_sym._implicit import sampled_only
 
 __all__ = ["GENERATORS", "GeneratedFile", "GenerationContext", "Difference", "StaleGenerated", "generate",
            "check_generated", "model_hash", "model_info", "read_manifest", "spec_of_folder", "model_folders",
@@ -156,6 +157,11 @@ def model_info(cl: ClosedLoop, name: str) -> dict:
         "tracking": cl.tracking,
         "units": list(cl.plant.units),
         "spec": None if cl.spec is None else cl.spec.to_json(),
+        # only for the implicit law, so that the other models' manifests (and hashes) stay as they were
+        **({"sampled_only": True, "ts_role": "the Ts input of the step (the wrapper's ts) is the period of the "
+                                             "implicit projection clip(s/(Ts K), -1, 1); no continuous-time "
+                                             "simulator or SIMD kernel exists for this law"}
+           if sampled_only(cl) else {}),
     }
 
 
@@ -167,6 +173,8 @@ def _options(chunk: int, cube_roots: bool) -> dict:
 
 def _symbolic_functions(cl: ClosedLoop) -> list:
     """The model's own Functions: what every generated file is derived from."""
+    if sampled_only(cl):            # the implicit law: the controller step and the plant over a sample
+        return [cl.controller_step_function(), cl.plant_step_function()]
     return [cl.rk4_step_function(), cl.output_function(), cl.controller_step_function(), cl.plant_step_function()]
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from aftc_sym import (AFTCLaw, ClosedLoop, ParameterError, Plant, build_model, controller_step_function,
-                      make_controller, paper_law, simulate)
+                      discrete_closed_loop, make_controller, paper_law, simulate)
 from aftc_sym._implicit import implicit_projection, predicted_surface
 
 
@@ -275,3 +275,98 @@ def test_cli_refuses_implicit_without_sampled_in_one_line(tmp_path, capsys):
     assert rc == 2
     assert len(err.splitlines()) == 1 and "give --sampled TS" in err
     assert not (tmp_path / "a.csv").exists()
+
+
+# -- generated code: the firmware loop, the command line, verify ----------------------------------
+
+needs_cc = pytest.mark.skipif(__import__("shutil").which("cc") is None and __import__("shutil").which("gcc") is None,
+                              reason="no C compiler on PATH")
+
+
+@needs_cc
+@pytest.mark.parametrize("opts, exact", [(dict(controller="smc"), True), (dict(), False),
+                                         (dict(adapt="predicted"), False)])
+def test_firmware_loop_against_the_symbolic_sampled_loop(opts, exact):
+    """The generated wrapper, step and plant in C against discrete_closed_loop, same noise, with the delay.
+
+    Bit for bit where the law has no fractional power (smc); the AFTC step writes |x|^(2/3) with cbrt,
+    whose last bit differs from CasADi's pow, and that loop amplifies rounding near the origin.
+    """
+    from codegen.embedded._sampled import SampledLoop
+
+    cl = build_model("hps", switch="implicit", **opts)
+    loop = SampledLoop(cl)
+    ts, n, noise = 1e-3, 2000, [1e-4, 1e-3]
+    res = loop.run(np.array([[-2.0, 1.0]]), t_final=n * ts, ts=ts, noise=noise, seed=5, delay=True,
+                   record_every=1, progress=False)
+    tr = discrete_closed_loop(cl, t_final=n * ts, ts=ts, noise_values=loop.noise(5, 0, n + 1, noise), delay=True)
+    if exact:
+        np.testing.assert_array_equal(res.history["x"][0], tr.x)
+        np.testing.assert_array_equal(res.history["u"][0], tr.u)
+    else:
+        np.testing.assert_allclose(res.history["x"][0], tr.x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(res.history["u"][0], tr.u, rtol=0, atol=1e-9 * np.abs(tr.u).max())
+        np.testing.assert_allclose(res.history["xc"][0], np.hstack([tr.z, tr.b_hat]), rtol=0, atol=1e-12)
+    assert int(res.metrics["refused"][0]) == 0
+
+
+@needs_cc
+def test_codegen_and_batch_with_the_implicit_switch(tmp_path, capsys):
+    from codegen import read_manifest
+    from codegen.cli import main
+
+    assert main(["codegen", "--switch", "implicit", "--adapt", "predicted", "--out", str(tmp_path), "--quiet"]) == 0
+    folder = tmp_path / "hps_aftc_im_pred"
+    man = read_manifest(folder)
+    assert man["layout"]["switch"] == "implicit" and man["layout"]["sampled_only"] is True
+    assert man["layout"]["controller_options"]["adapt"] == "predicted"
+    assert "Ts" in man["functions"]["hps_aftc_im_pred_step"]["inputs"][3]["name"]
+    # no continuous-time code: no simulator, no SIMD kernel
+    assert not list(folder.glob("*_sim.c")) and not list(folder.glob("*_simd.c"))
+    out = tmp_path / "b.npz"
+    assert main(["batch", "--sampled", "1e-3", "--switch", "implicit", "--n", "3", "--t-final", "0.5", "--seed", "2",
+                 "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    with np.load(out) as d:
+        x0, xf = d["x0"], d["x_final"]
+    cl = build_model("hps", switch="implicit")
+    for j in range(3):
+        tr = discrete_closed_loop(cl, x0=x0[j], t_final=0.5, ts=1e-3)
+        np.testing.assert_allclose(xf[j], tr.x[-1], rtol=0, atol=1e-12)
+
+
+@needs_cc
+def test_verify_covers_the_implicit_law_and_fails_on_a_wrong_step(tmp_path):
+    from codegen import generate
+    from codegen.verify import run_verify
+    from codegen.verify._sampled import step_functions, step_rows
+
+    cl = build_model("hps", switch="implicit")
+    rep = run_verify(cl, points=10, generated=None, t_final=1.0)
+    names = {r.section for r in rep.rows}
+    assert names == {"functions", "sampled loop"} and not rep.failures()
+    # planted: the measured-adaptation step checked against the predicted-adaptation model
+    generate(cl, tmp_path)
+    fns, _ = step_functions(tmp_path / cl.name, cl.name)
+    wrong = build_model("hps", switch="implicit", adapt="predicted").renamed(cl.name)
+    assert any(not r.passed for r in step_rows(wrong, fns, points=10))
+
+
+@needs_cc
+def test_committed_implicit_folder_is_strict_c99_prefixed_and_heap_free(tmp_path):
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "generated" / "hps_aftc_im"
+    cc = shutil.which("cc") or shutil.which("gcc")
+    for src in sorted(folder.glob("*.c")):
+        obj = tmp_path / (src.stem + ".o")
+        proc = subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", f"-I{folder}", "-c",
+                               str(src), "-o", str(obj)], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        nm = subprocess.run(["nm", "--defined-only", "-g", str(obj)], capture_output=True, text=True,
+                            check=True).stdout.split()
+        assert nm[2::3] and all(s.startswith("hps_aftc_im_") for s in nm[2::3]), (src.name, nm[2::3])
+        undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout
+        assert "malloc" not in undefined and "free" not in undefined

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from aftc_sym import ClosedLoop, ParameterError
+from aftc_sym._implicit import sampled_only
 
 from ._hoist import InvariantSplit, split_invariant
 
@@ -67,14 +68,23 @@ class ModelFunctions:
     def rk4_core(self) -> ca.Function:
         return self.split.core
 
+    @property
+    def sampled_only(self) -> bool:
+        """No continuous-time Functions (the implicit law): ``rk4``, ``out``, ``sim``, ``split`` are None."""
+        return self.rk4 is None
+
     def all(self) -> dict:
         """``{function name: Function}`` of the closed-loop files, in generation order."""
+        if self.sampled_only:
+            return {f.name(): f for f in (self.step, self.step_f32)}
         fs = [self.step, self.step_f32, self.rk4, self.out, self.sim, self.rk4_time, self.rk4_core]
         return {f.name(): f for f in fs}
 
 
 def reference_functions(cl: ClosedLoop) -> dict:
     """The symbolic layer's own Functions, by role: what the exports must reproduce."""
+    if sampled_only(cl):
+        return {"step": cl.controller_step_function(), "plant_step": cl.plant_step_function()}
     return {"step": cl.controller_step_function(), "rk4": cl.rk4_step_function(), "out": cl.output_function(),
             "plant_step": cl.plant_step_function()}
 
@@ -94,6 +104,11 @@ def model_functions(cl: ClosedLoop, *, name: str | None = None, chunk: int = 100
     name = cl.name if name is None else name
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ParameterError(f"chunk must be an integer >= 1, got {chunk!r}")
+    if sampled_only(cl):
+        step, plant = cl.controller_step_function(), cl.plant_step_function()
+        return ModelFunctions(name=name, step=renamed(step, f"{name}_step"), step_f32=renamed(step, f"{name}_step_f32"),
+                              rk4=None, out=None, sim=None, split=None,
+                              plant_step=renamed(plant, f"{name}_plant_step"), chunk=chunk)
     ref = reference_functions(cl)
     step = renamed(ref["step"], f"{name}_step")
     step_f32 = renamed(ref["step"], f"{name}_step_f32")

@@ -113,6 +113,8 @@ def casadi_generator(ctx: GenerationContext) -> list:
     # so |x|^(2/3) is always written with cbrt there ("step_cube_roots").
     files += casadi_files(ctx, f"{m}_step", [mf.step], real="double", cube_roots=True)
     files += casadi_files(ctx, f"{m}_step_f32", [mf.step_f32], real="float", cube_roots=True)
+    if mf.sampled_only:
+        return files                # the implicit law has no continuous-time simulator
     names = ctx.model["param_names"]
     time_params = {"p_plant": [names[i] for i in mf.split.reads.get("p_plant", [])],
                    "p_model": [names[i] for i in mf.split.reads.get("p_model", [])]}

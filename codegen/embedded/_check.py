@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from aftc_sym import ClosedLoop, discrete_closed_loop
+from aftc_sym._implicit import sampled_only
 
 from .._generation import StaleGenerated, model_hash, read_manifest
 from ._compare import parse_output, sign_disagreements, trajectory_errors
@@ -40,6 +41,12 @@ __all__ = ["DOUBLE_RTOL", "F32_BOUNDS", "HEAP_SYMBOLS", "M4_DOUBLE_RTOL", "Embed
 
 #: host double against the CasADi loop, per column, relative to the column's largest magnitude
 DOUBLE_RTOL = 1e-12
+#: the same for the implicit switching law: near the origin its closed loop amplifies rounding (x settles
+#: to ~1e-6, where |x1|^(1/2) of Eq. (16) has a derivative of ~500, and inside the band u is the high-gain
+#: s/Ts): a 1e-19 change of the measurement at t = 4 s moves x by 1e-12 and u by 6.6e-11 of its scale at
+#: 10 s in the symbolic loop itself (the sign law: 4e-16 and 2e-14), so the generated step's cbrt (CasADi's
+#: pow in the reference) shows as 1e-12 in x and 7e-11 in u on the paper's example
+IMPLICIT_DOUBLE_RTOL = 1e-9
 #: M4F double against host double (different libm), same measure
 M4_DOUBLE_RTOL = 1e-10
 #: single precision against double, per column family, relative to the double column's largest
@@ -255,7 +262,8 @@ def check_embedded(cl: ClosedLoop, gen_dir, build_dir, *, m4: bool = True, print
         _check_heap(report, b, "nm")
     args = [repr(t_final), repr(ts)]
     run = {p: parse_output(run_host(b, args)) for p, b in host.items()}
-    _check_scaled(report, "host double vs Python", run["double"], ref, DOUBLE_RTOL)
+    _check_scaled(report, "host double vs Python", run["double"], ref,
+                  IMPLICIT_DOUBLE_RTOL if sampled_only(cl) else DOUBLE_RTOL)
     if part is None:
         _f32_row(report, "host float vs Python (double)", run["float"], ref, cl)
     else:
@@ -301,7 +309,8 @@ def check_embedded(cl: ClosedLoop, gen_dir, build_dir, *, m4: bool = True, print
                 report.failures.append(f"cortex-m4f {prec}: the run has non-finite states")
             tr, idx = _pick(tr, np.nonzero(keep)[0]), idx[keep]
         if prec == "double":
-            _check_scaled(report, "cortex-m4f double vs host double", tr, _pick(run["double"], idx), M4_DOUBLE_RTOL)
+            _check_scaled(report, "cortex-m4f double vs host double", tr, _pick(run["double"], idx),
+                          max(M4_DOUBLE_RTOL, IMPLICIT_DOUBLE_RTOL) if sampled_only(cl) else M4_DOUBLE_RTOL)
         else:
             _row(report, "cortex-m4f float vs host float", tr, _pick(run["float"], idx), "information")
             _f32_row(report, "cortex-m4f float vs Python (double)", tr, _pick(ref, idx), cl)

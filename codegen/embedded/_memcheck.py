@@ -47,7 +47,7 @@ class MemcheckReport:
     """What :func:`memcheck` ran and found; ``failures`` empty means every check that ran passed."""
 
     model: str
-    results: dict = field(default_factory=dict)    # check -> {"status": ok|FAIL|skipped, ...}
+    results: dict = field(default_factory=dict)    # check -> {"status": ok|FAIL|skipped|n/a, ...}
     failures: list = field(default_factory=list)
 
     def add(self, name: str, status: str, **info):
@@ -122,6 +122,11 @@ def memcheck(cl, folder, build_dir, *, fuzz_seconds: float = 20.0, valgrind: boo
                  ["2", "0.001"]),
                 ("main_host (replay of edge samples)", HERE / "main_host.c", ("loop", "plant", "wrapper", "step"),
                  ["--replay", "0.001"]))
+    # the implicit law exists only in discrete time: no simulator or SIMD kernel to exercise in check_batch
+    missing = [nm for nm, _, keys, _ in programs if not all(src[k].is_file() for k in keys)]
+    for nm in missing:
+        rep.add(f"sanitizers: {nm}", "n/a", detail="the model has no continuous-time code (implicit switch)")
+    programs = tuple(p for p in programs if p[0] not in missing)
 
     if sanitizers:
         for name, main, keys, args in programs:

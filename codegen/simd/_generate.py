@@ -1007,8 +1007,12 @@ def simd_generator(ctx) -> list:
     generated on demand by :class:`codegen.SimdBatch`). Each file starts with
     the folder's common header, then the kernel's own comment.
     """
+    from aftc_sym._implicit import sampled_only
+
     from .._generation import GeneratedFile
 
+    if sampled_only(ctx.cl):
+        return []                   # the kernel integrates the continuous loop, which the implicit law lacks
     src = generate_simd(ctx.cl, name=ctx.name)
     fn = {f"{ctx.name}_simd_batch": {
         "file": src.c_name, "header": src.h_name, "kind": "c", "casadi_real": "double",

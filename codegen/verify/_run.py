@@ -3,7 +3,8 @@
 The model folder verified is the committed one (``generated/<model>``) when it
 exists -- so ``aftc verify`` checks what the repository ships -- and must then
 match the model exactly (its hash); otherwise the model is generated into the
-cache first. The sections are pluggable: :data:`VERIFIERS` lists
+cache first. A model of the implicit switching law exists only in discrete time: its
+generated step and firmware loop are verified (:mod:`codegen.verify._sampled`). The sections are pluggable: :data:`VERIFIERS` lists
 ``"module:function"`` strings, each taking a :class:`VerifyContext` and
 returning :class:`Comparison` rows.
 """
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import aftc_sym
 from aftc_sym import ClosedLoop
+from aftc_sym._implicit import sampled_only
 
 from .._generation import MANIFEST_NAME, StaleGenerated, model_hash, read_manifest
 from ..casadi_c._wrapper import CompiledModel
@@ -67,13 +69,26 @@ def run_verify(cl: ClosedLoop | None = None, *, points: int = 100, seed: int = 0
     """
     cl = aftc_sym.paper_closed_loop() if cl is None else cl
     folder = Path(generated) / cl.name if generated is not None else None
-    if folder is not None and (folder / MANIFEST_NAME).is_file():
+    committed = folder is not None and (folder / MANIFEST_NAME).is_file()
+    if committed:
         want = model_hash(cl)
         have = read_manifest(folder).get("hash", "")
         if have != want:
             raise StaleGenerated(f"{folder} was generated from a different model or generator (hash "
                                  f"{have[:16]}, expected {want[:16]}); run `aftc codegen --out {generated}` "
                                  "with the same model options")
+    if sampled_only(cl):
+        # the implicit law: no continuous-time code exists, so the step and the firmware loop are verified
+        from .._generation import cached_folder
+        from ._sampled import sampled_sections
+
+        if not committed:
+            folder = cached_folder(cl, generators=["codegen.casadi_c._generator:casadi_generator",
+                                                   "codegen.embedded._generator:firmware_generator"])
+        rows, flags = sampled_sections(cl, folder, points=points, seed=seed, t_final=t_final)
+        return VerifyReport(rows=rows, source=str(folder) if committed else f"fresh generation in {folder}",
+                            model=cl.name, flags=flags)
+    if committed:
         model = CompiledModel(folder)
         source = str(folder)
     else:
