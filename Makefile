@@ -38,6 +38,7 @@ check-generated: $(STAMP)
 
 verify: $(STAMP)
 	$(AFTC) verify
+	$(AFTC) verify --switch implicit --simd-trajectories 0
 
 embedded: $(STAMP)
 	$(AFTC) embedded --generated generated --report build/embedded/report.json

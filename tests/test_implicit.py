@@ -370,3 +370,62 @@ def test_committed_implicit_folder_is_strict_c99_prefixed_and_heap_free(tmp_path
         assert nm[2::3] and all(s.startswith("hps_aftc_im_") for s in nm[2::3]), (src.name, nm[2::3])
         undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True, check=True).stdout
         assert "malloc" not in undefined and "free" not in undefined
+
+
+# -- the chattering index, by hand on constructed signals, and the study --------------------------
+
+def test_chattering_index_by_hand():
+    from aftc_sym._chattering import chattering_index, second_half_max, window_half_width
+
+    ts = 1e-3
+    t = np.arange(4001) * ts                       # 4 s; second half from t = 2 s
+    h = window_half_width(ts)                      # 21 ms -> 2 h + 1 = 21 samples
+    assert 2 * h + 1 == 21
+    # a slow ramp is removed exactly by a centred moving average: index 0
+    assert chattering_index(t, 5.0 + 3.0 * t) == pytest.approx(0.0, abs=1e-12)
+    # a square wave of amplitude A switching every sample on top of a ramp: the 21-sample mean of
+    # +-A is +-A/21 (11 of one sign, 10 of the other), so |u - MA| = A (1 - 1/21) at every sample
+    a = 0.25
+    sq = a * (-1.0) ** np.arange(t.size)
+    assert chattering_index(t, 1.0 + 0.5 * t + sq) == pytest.approx(a * 20 / 21, rel=1e-12)
+    # switching only in the first half does not count; a burst in the second half counts by its share
+    first = np.where(t < 1.5, sq, 0.0)
+    assert chattering_index(t, first) == pytest.approx(0.0, abs=1e-15)
+    # n = 2: the mean runs over samples and inputs
+    assert chattering_index(t, np.column_stack([sq, np.zeros_like(t)])) == pytest.approx(a * 20 / 21 / 2, rel=1e-12)
+    # the second-half band: the largest norm from t = 2 s on (an earlier larger value ignored)
+    x = np.column_stack([np.where(t < 1.0, 9.0, 0.0), np.where(np.isclose(t, 3.0), -0.5, 0.01)])
+    assert second_half_max(t, x) == pytest.approx(0.5)
+    with pytest.raises(ParameterError, match="shorter than the moving average window"):
+        chattering_index(t[:20], sq[:20])
+
+
+@needs_cc
+def test_switch_study_writes_tables_and_checks_goals(tmp_path, capsys):
+    import json
+
+    from codegen.cli import main
+
+    assert main(["sampling", "--switch", "sign,boundary,implicit", "--rho", "0.01,0.1", "--ts", "1e-3", "1e-2",
+                 "--t-final", "4", "--out", str(tmp_path), "--quiet"]) == 0
+    data = json.loads((tmp_path / "switching.json").read_text())
+    assert data["laws"] == ["sign", "boundary rho=0.01", "boundary rho=0.1", "implicit"]
+    assert len(data["rows"]) == 4 * 2 * 3
+    assert (tmp_path / "switching.png").stat().st_size > 20_000
+    assert "| 0.001 | implicit |" in (tmp_path / "switching.md").read_text()
+    assert len(data["goals"]) == 4 and all(isinstance(g["met"], bool) for g in data["goals"])
+    # the implicit law against the sign law at Ts = 1 ms, measured by the chattering index of the run itself
+    row = {(r["law"], r["ts"], r["variant"]): r for r in data["rows"]}
+    sign, imp = row[("sign", 1e-3, "no noise")], row[("implicit", 1e-3, "no noise")]
+    assert imp["chatter_index"] < sign["chatter_index"] / 10 and imp["band_x"] < sign["band_x"]
+    # recomputed from an independent run: the symbolic sampled loop
+    tr = discrete_closed_loop(build_model("hps", switch="implicit"), t_final=4, ts=1e-3)
+    from aftc_sym._chattering import chattering_index
+
+    assert imp["chatter_index"] == pytest.approx(chattering_index(tr.t, tr.u), rel=1e-6)
+    capsys.readouterr()
+    # a bad list is one line naming the option
+    with pytest.raises(SystemExit) as exc:
+        main(["sampling", "--switch", "sign,tanh", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert "--switch must be one or more of sign, boundary, implicit" in capsys.readouterr().err

@@ -7,6 +7,8 @@ and write a JSON file, a Markdown table and a figure into ``--out``; see
 
 from __future__ import annotations
 
+import argparse
+
 from aftc_sym._files import check_writable_dir
 
 from ._argtypes import finite_float, nonnegative_float, positive_float
@@ -15,10 +17,72 @@ from ._options import add_model_options, closed_loop_from_args
 __all__ = ["register", "cmd_sampling", "cmd_drift"]
 
 
+def _switch_list(text: str) -> list:
+    """``--switch sign,boundary,implicit`` of ``aftc sampling``: one law or several, comma separated."""
+    from aftc_sym import SWITCHES
+
+    out = [v.strip() for v in text.split(",")]
+    bad = [v for v in out if v not in SWITCHES]
+    if bad or len(set(out)) != len(out):
+        raise argparse.ArgumentTypeError(f"--switch must be one or more of {', '.join(SWITCHES)}, comma separated, each once; "
+                             f"got {text!r}")
+    return out
+
+
+def _rho_list(text: str) -> list:
+    try:
+        out = [float(v) for v in text.split(",")]
+    except ValueError:
+        out = None
+    if not out or any(not (v > 0 and v < float("inf")) for v in out):
+        raise argparse.ArgumentTypeError(f"--rho must be one or more boundary-layer widths > 0, comma separated; got {text!r}")
+    return out
+
+
+def _several_laws(p) -> None:
+    """Let the model options --switch and --rho of ``aftc sampling`` take comma-separated lists."""
+    for action in p._actions:
+        if action.dest == "ctl_switch":
+            action.choices, action.type, action.metavar = None, _switch_list, "SWITCH[,SWITCH...]"
+            action.help = ("switching term, or several comma separated (sign, boundary, implicit): with more than "
+                           "one law, or more than one --rho, the laws are compared side by side at every --ts "
+                           "(settle time, bands of ||x|| and |s| over the second half, chattering index, max |u|, "
+                           "energy) into switching.json, switching.md and switching.png (default: the model's)")
+        elif action.dest == "ctl_rho":
+            action.type, action.metavar = _rho_list, "RHO[,RHO...]"
+            action.help = ("boundary-layer width(s) rho, comma separated, one row each with --switch boundary "
+                           "(default: the model's; 0.001,0.01,0.1 when laws are compared)")
+
+
+def _cmd_switching(args, switches, rhos) -> int:
+    from ..embedded._switch_study import DEFAULT_RHOS, switch_study, switch_tables
+
+    args.ctl_switch, args.ctl_rho = None, None
+    cl = closed_loop_from_args(args)
+    data = switch_study(cl, args.out, switches=switches or ("sign", "boundary", "implicit"),
+                        rhos=rhos or DEFAULT_RHOS, ts_values=args.ts, noise=args.noise, d_scales=args.d_scale,
+                        t_final=args.t_final, x0=args.x0, seed=args.noise_seed, threads=args.threads,
+                        verbose=not args.quiet)
+    if not args.quiet:
+        print(switch_tables(data))
+    print(f"wrote {args.out}/switching.json, switching.md and switching.png ({data['wall_s']:.1f} s)")
+    return 0
+
+
 def cmd_sampling(args) -> int:
+    from aftc_sym import ParameterError
+
     from ..embedded._studies import sampling_study, sampling_table
 
     check_writable_dir(args.out, what="--out")
+    switches, rhos = args.ctl_switch, args.ctl_rho
+    if (switches and len(switches) > 1) or (rhos and len(rhos) > 1):
+        return _cmd_switching(args, switches, rhos)
+    if args.d_scale != [1.0]:
+        raise ParameterError("--d-scale applies when laws are compared (--switch with several laws); give "
+                             "--switch sign,boundary,implicit or leave --d-scale out")
+    args.ctl_switch = switches[0] if switches else None
+    args.ctl_rho = rhos[0] if rhos else None
     cl = closed_loop_from_args(args)
     data = sampling_study(cl, args.out, ts_values=args.ts, noise=args.noise, t_final=args.t_final, x0=args.x0,
                           seed=args.noise_seed, threads=args.threads, verbose=not args.quiet)
@@ -62,6 +126,10 @@ def register(sub) -> None:
                     "the last second, the chattering and the final estimates as sampling.json, sampling.md and "
                     "sampling.png.")
     add_model_options(p)
+    _several_laws(p)
+    p.add_argument("--d-scale", type=nonnegative_float, nargs="+", default=[1.0], metavar="SCALE",
+                   help="disturbance scales of the comparison of laws (--switch with several laws): the plant's "
+                        "disturbance times each SCALE (default: 1)")
     p.add_argument("--ts", type=positive_float, nargs="+", default=[1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2],
                    metavar="TS", help="sample periods in s (default: 1e-4 2e-4 5e-4 1e-3 2e-3 5e-3 1e-2)")
     p.add_argument("--t-final", type=positive_float, default=10.0, metavar="T",
