@@ -35,6 +35,10 @@ switching part of ``u`` is linear in ``S_k`` (a high-gain linear feedback of
 gain ``K/(Ts |S|)``, no switching), outside it is the sign law, and as
 ``Ts -> 0`` the band vanishes and the law tends to the continuous one.
 
+The control evaluates ``eta S_k`` at ``t_k`` as before, so the closed loop's own
+``S_{k+1}`` is ``(1 - Ts mu eta) S_k - Ts mu K sigma_k`` plus the disturbance and
+the plant's change over the held sample; (I) treats ``eta`` implicitly too,
+which changes nothing in ``sigma_k`` and agrees with it to first order in ``Ts``.
 The factor ``(1 + Ts mu eta)`` does not enter ``sigma_k`` (it scales both sides);
 it does enter the prediction ``S_{k+1}`` of (I), which the ``"predicted"``
 adaptation variant uses (:func:`predicted_surface`).

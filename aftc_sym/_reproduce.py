@@ -18,6 +18,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ._implicit import require_sample_period
 from ._metrics import REACH_TOL, SETTLE_TOL
 from ._files import atomic_write
 from ._models import paper_closed_loop
@@ -153,6 +154,9 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
         raise ParameterError(f"reproduce draws the paper's Figs. 1-5 of the HPS example (Eq. 50); model "
                              f"{cl.name!r} has plant {cl.plant.name!r}")
     switch, rho = cl.controller.switch, cl.controller.rho
+    if switch == "implicit":
+        # the paper's figures are continuous-time runs; the implicit law exists only in the sampled loop
+        require_sample_period(None, "reproduce with switch='implicit'")
     plant = cl.plant
     p = plant.p_nominal
     out = Path(out_dir)

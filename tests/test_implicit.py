@@ -429,3 +429,16 @@ def test_switch_study_writes_tables_and_checks_goals(tmp_path, capsys):
         main(["sampling", "--switch", "sign,tanh", "--out", str(tmp_path)])
     assert exc.value.code == 2
     assert "--switch must be one or more of sign, boundary, implicit" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [["compare", "--switch", "implicit", "--out", "o"],
+                                  ["montecarlo", "--switch", "implicit", "--n", "4", "--out", "o"],
+                                  ["reproduce", "--switch", "implicit", "--out", "o"]])
+def test_continuous_commands_refuse_the_implicit_switch_in_one_line(argv, tmp_path, capsys, monkeypatch):
+    from codegen.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--sampled" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())

@@ -51,6 +51,10 @@ def cmd_compare(args) -> int:
         raise ParameterError("--controller picks one controller; aftc compare runs several: use --controllers")
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
     base = spec_from_args(args).build()
+    if base.controller.switch == "implicit":
+        raise ParameterError("--switch implicit needs a sample period, and aftc compare runs in continuous time "
+                             "(it has no --sampled mode): compare the laws with aftc sampling --switch "
+                             "sign,boundary,implicit, or run one with aftc simulate|batch --sampled TS")
     gains = split_gains(items, names, base)
     data = compare(base, controllers=names, gains=gains, x0=args.x0, t_final=args.t_final, dt=args.dt,
                    method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)

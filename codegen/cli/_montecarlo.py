@@ -51,6 +51,10 @@ def cmd_montecarlo(args) -> int:
         raise ParameterError("give one of --n (initial states drawn from --box) or --x0 FILE")
     spec = spec_from_args(args)
     cl = spec.build()
+    if cl.controller.switch == "implicit":
+        raise ParameterError("--switch implicit needs a sample period, and aftc montecarlo runs in continuous time "
+                             "(it has no --sampled mode): compare the laws with aftc sampling --switch "
+                             "sign,boundary,implicit, or run one with aftc simulate|batch --sampled TS")
     x0 = None
     box = None
     if args.x0 is not None:

@@ -212,7 +212,7 @@ def _fmt(v, spec=".3g"):
 def switch_tables(data: dict) -> str:
     """Markdown: one table per variant and disturbance scale (laws as rows, grouped by ``Ts``), then the goals."""
     lines = [f"# {data['model']}: the switching term against the sample period", "",
-             f"{data['controller']}; t_final = {data['t_final']:g} s, x0 = {data['x0']}, noise std {data['noise']}, "
+             f"Base controller {data['controller']} (its switch and rho replaced by each law's); t_final = {data['t_final']:g} s, x0 = {data['x0']}, noise std {data['noise']}, "
              f"chattering index: mean |u - moving average over {data['chatter_window_s'] * 1e3:g} ms| over the "
              "second half; bands over the second half.", ""]
     head = ["Ts (s)", "law"] + [_LABELS[m] for m in MEASURES]
