@@ -85,14 +85,18 @@ class AFTCLaw(Controller):
         ``sigma > 0``, one value or one per estimate: ``Bh_i' = kappa_i ||S||
         phi_i - sigma_i Bh_i`` (sigma-modification). Off by default. The
         estimates then stay bounded, and may decrease.
-    adapt : {"measured", "predicted"}
+    adapt : {"measured", "predicted"}, optional
         With ``switch="implicit"``: what drives Eqs. (30)-(31) in the sampled
-        step, the measured ``||S_k||`` (default) or the predicted
-        ``||S_{k+1}||`` of the implicit reaching law, which is 0 inside the band
-        ``|S_k| <= Ts K_k``. The default keeps the paper's adaptation (Eqs.
-        30-31 by forward Euler, as for the sign law), so that the implicit law
-        changes one thing, the switching term; ``"predicted"`` is the remedy for
-        noise below the band feeding the estimates (see the drift study).
+        step, the measured ``||S_k||`` or the predicted ``||S_{k+1}||`` of the
+        implicit reaching law, which is 0 inside the band ``|S_k| <= Ts K_k``.
+        Default (None): ``"predicted"`` with the implicit switch, the paper's
+        ``"measured"`` otherwise (the only choice there). Why: on the paper's
+        example it changes the 10 s run by little (settle time 2.539 s both at
+        ``Ts = 1 ms``, ``b0_hat(10)`` 0.0848 against 0.0863) and it stops the
+        noise below the band from feeding the estimates: over 24 h at 1 kHz
+        with the measurement noise of the drift study ``b0_hat`` reaches 3.47
+        against 98.0 with ``"measured"`` (README, the implicit switching term).
+        See :attr:`adapt_mode` for the value in effect.
 
     Examples
     --------
@@ -114,7 +118,7 @@ class AFTCLaw(Controller):
     u_max: object = None
     dead_zone: object = None
     leakage: object = None
-    adapt: str = "measured"
+    adapt: object = None
 
     kind = "aftc"
     option_names = _SURFACE_OPTIONS + ("eta", "kappa", "b_hat0", "switch", "rho", "regressors", "u_min", "u_max",
@@ -126,7 +130,7 @@ class AFTCLaw(Controller):
         n = self.surface.n
         if self.switch not in SWITCHES:
             raise ParameterError(f"switch must be one of {SWITCHES}, got {self.switch!r}")
-        if not isinstance(self.adapt, str) or self.adapt not in ADAPTATIONS:
+        if self.adapt is not None and (not isinstance(self.adapt, str) or self.adapt not in ADAPTATIONS):
             raise ParameterError(f"adapt must be one of {ADAPTATIONS}, got {self.adapt!r}")
         if self.adapt == "predicted" and self.switch != "implicit":
             raise ParameterError(f"adapt='predicted' (the predicted |s_k+1| of the implicit law) needs "
@@ -157,6 +161,13 @@ class AFTCLaw(Controller):
     @property
     def n(self) -> int:
         return self.surface.n
+
+    @property
+    def adapt_mode(self) -> str:
+        """The adaptation in effect: ``adapt``, or its default (``"predicted"`` with the implicit switch)."""
+        if self.adapt is not None:
+            return self.adapt
+        return "predicted" if self.switch == "implicit" else "measured"
 
     @property
     def n_estimates(self) -> int:
@@ -216,7 +227,7 @@ class AFTCLaw(Controller):
             "dead_zone": self.dead_zone,
             "leakage": None if self.leakage is None else self.leakage.tolist(),
             # only with the implicit law, so that the other laws' options (and hashes) stay as they were
-            **({"adapt": self.adapt} if self.switch == "implicit" else {}),
+            **({"adapt": self.adapt_mode} if self.switch == "implicit" else {}),
         }
 
     def _replace(self, **options):
@@ -236,12 +247,13 @@ class AFTCLaw(Controller):
     def name_suffix(self) -> str:
         # boundary layer (Remark 2), dead zone, leakage and limits change the generated code
         return "".join(["_bl" if self.switch == "boundary" else "", "_im" if self.switch == "implicit" else "",
-                        "_pred" if self.adapt == "predicted" else "", "_dz" if self.dead_zone is not None else "",
+                        "_meas" if self.switch == "implicit" and self.adapt_mode == "measured" else "",
+                        "_dz" if self.dead_zone is not None else "",
                         "_lk" if self.leakage is not None else "", super().name_suffix()])
 
     def describe(self) -> str:
         law = {"sign": "sign law", "boundary": f"boundary layer rho = {self.rho:g}",
-               "implicit": f"implicit switch (adaptation on the {self.adapt} |s|)"}[self.switch]
+               "implicit": f"implicit switch (adaptation on the {self.adapt_mode} |s|)"}[self.switch]
         extra = "".join([f", dead zone {self.dead_zone:g}" if self.dead_zone is not None else "",
                          f", leakage {', '.join(f'{v:g}' for v in self.leakage)}" if self.leakage is not None else ""])
         return f"AFTC, Eqs. (29)-(31), {law}{extra}"
@@ -292,7 +304,7 @@ class AFTCLaw(Controller):
         """``Z'`` (the integrand of Eq. 16) and ``Bh_i' = kappa_i ||S|| phi_i`` (Eqs. 30-31, 47-49)."""
         gn = ci.gains
         z_dot = self.surface.equivalent_term(ci.e1, ci.e2, {k: gn[k] for k in SURFACE_GAINS})
-        if self.adapt == "predicted":
+        if self.switch == "implicit" and self.adapt_mode == "predicted":
             # Eqs. (30)-(31) driven by the S_{k+1} that the implicit reaching law (I) predicts: 0 inside the
             # band |S_k| <= Ts K_k, so measurement noise below the band does not feed the estimates.
             bound = ca.dot(ci.xc["b_hat"], self.regressor(ci.x1, ci.x2))

@@ -154,7 +154,7 @@ def numpy_step(ctrl, n, t, x, xc, ts):
         u = -np.linalg.solve(G, f + N + eta * s + K * sig)
         if kind == "aftc_fixed":
             return u, s, z + ts * N
-        sd = s if ctrl.adapt == "measured" else (s - thr * sig) / (1 + ts * eta)
+        sd = s if ctrl.adapt_mode == "measured" else (s - thr * sig) / (1 + ts * eta)
         return u, s, np.concatenate([z + ts * N, bh + ts * g["kappa"] * np.linalg.norm(sd) * phi])
     mu = np.ones(n)
     if kind == "smc":
@@ -186,8 +186,8 @@ def _loop(name, adapt, n):
     else:
         plant = _coupled()
         base = paper_law(2).replace(switch="implicit", regressors="split_norm", kappa=(1.0, 0.5, 0.5))
-    if adapt == "predicted":
-        base = base.replace(adapt="predicted")
+    if adapt is not None:
+        base = base.replace(adapt=adapt)
     ctrl = make_controller(name, base, plant)
     if name == "aftc_fixed" and n == 2:
         ctrl = ctrl.replace(bounds=(0.1, 0.05, 0.05))
@@ -258,10 +258,14 @@ def test_predicted_adaptation_needs_the_implicit_switch():
 
 
 def test_names_and_options_record_the_law():
-    cl = build_model("hps", switch="implicit", adapt="predicted")
-    assert cl.name == "hps_aftc_im_pred"
+    cl = build_model("hps", switch="implicit")
+    assert cl.name == "hps_aftc_im" and cl.controller.adapt_mode == "predicted"     # the default
     assert cl.controller.options()["adapt"] == "predicted"
+    meas = build_model("hps", switch="implicit", adapt="measured")
+    assert meas.name == "hps_aftc_im_meas" and meas.controller.options()["adapt"] == "measured"
     assert "adapt" not in build_model("hps").controller.options()       # the other laws' options as before
+    assert build_model("hps").controller.adapt_mode == "measured"
+    assert cl.controller.replace(switch="sign").adapt_mode == "measured"   # the default follows the switch
 
 
 def test_cli_refuses_implicit_without_sampled_in_one_line(tmp_path, capsys):
@@ -285,7 +289,7 @@ needs_cc = pytest.mark.skipif(__import__("shutil").which("cc") is None and __imp
 
 @needs_cc
 @pytest.mark.parametrize("opts, exact", [(dict(controller="smc"), True), (dict(), False),
-                                         (dict(adapt="predicted"), False)])
+                                         (dict(adapt="measured"), False)])
 def test_firmware_loop_against_the_symbolic_sampled_loop(opts, exact):
     """The generated wrapper, step and plant in C against discrete_closed_loop, same noise, with the delay.
 
@@ -315,12 +319,12 @@ def test_codegen_and_batch_with_the_implicit_switch(tmp_path, capsys):
     from codegen import read_manifest
     from codegen.cli import main
 
-    assert main(["codegen", "--switch", "implicit", "--adapt", "predicted", "--out", str(tmp_path), "--quiet"]) == 0
-    folder = tmp_path / "hps_aftc_im_pred"
+    assert main(["codegen", "--switch", "implicit", "--adapt", "measured", "--out", str(tmp_path), "--quiet"]) == 0
+    folder = tmp_path / "hps_aftc_im_meas"
     man = read_manifest(folder)
     assert man["layout"]["switch"] == "implicit" and man["layout"]["sampled_only"] is True
-    assert man["layout"]["controller_options"]["adapt"] == "predicted"
-    assert "Ts" in man["functions"]["hps_aftc_im_pred_step"]["inputs"][3]["name"]
+    assert man["layout"]["controller_options"]["adapt"] == "measured"
+    assert "Ts" in man["functions"]["hps_aftc_im_meas_step"]["inputs"][3]["name"]
     # no continuous-time code: no simulator, no SIMD kernel
     assert not list(folder.glob("*_sim.c")) and not list(folder.glob("*_simd.c"))
     out = tmp_path / "b.npz"
@@ -345,10 +349,10 @@ def test_verify_covers_the_implicit_law_and_fails_on_a_wrong_step(tmp_path):
     rep = run_verify(cl, points=10, generated=None, t_final=1.0)
     names = {r.section for r in rep.rows}
     assert names == {"functions", "sampled loop"} and not rep.failures()
-    # planted: the measured-adaptation step checked against the predicted-adaptation model
+    # planted: the predicted-adaptation step checked against the measured-adaptation model
     generate(cl, tmp_path)
     fns, _ = step_functions(tmp_path / cl.name, cl.name)
-    wrong = build_model("hps", switch="implicit", adapt="predicted").renamed(cl.name)
+    wrong = build_model("hps", switch="implicit", adapt="measured").renamed(cl.name)
     assert any(not r.passed for r in step_rows(wrong, fns, points=10))
 
 

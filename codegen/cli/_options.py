@@ -44,7 +44,8 @@ CONTROLLER_OPTIONS = {
                                                          "boundary"),
     "adapt": dict(choices=ADAPTATIONS, help="with --switch implicit: the estimates driven by the measured |s_k| "
                                             "(the paper's adaptation) or by the predicted |s_k+1|, 0 inside the "
-                                            "band |s_k| <= Ts K"),
+                                            "band |s_k| <= Ts K, which keeps noise below the band from feeding "
+                                            "them (predicted with --switch implicit)"),
     "regressors": dict(choices=sorted(REGRESSORS), help="disturbance-bound regressors: state_norm = (1, ||x||) as "
                                                         "in the paper, split_norm = (1, ||X1||, ||X2||) as in "
                                                         "Remark 4"),

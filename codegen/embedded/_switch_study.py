@@ -116,8 +116,8 @@ def switch_study(cl: ClosedLoop, out_dir, *, switches=("sign", "boundary", "impl
     t_wall = time.perf_counter()
     for sw, rho in _laws(switches, rhos):
         opts = {"switch": sw} if rho is None else {"switch": sw, "rho": rho}
-        if sw != "implicit" and getattr(cl.controller, "adapt", "measured") != "measured":
-            opts["adapt"] = "measured"
+        if sw != "implicit" and getattr(cl.controller, "adapt", None) is not None:
+            opts["adapt"] = None         # the other laws have the paper's adaptation only
         law = cl.with_options(**opts)
         if scaled:
             law = law.with_disturbance_scale()
