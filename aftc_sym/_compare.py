@@ -30,6 +30,8 @@ from ._closed_loop import ClosedLoop
 from ._errors import ModelTypeError, ParameterError
 from ._files import atomic_write, check_writable_dir
 from ._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, settle_time, trajectory_metrics
+from ._implicit import require_sample_period
+from ._sampled import discrete_closed_loop
 from ._simulate import METHODS, simulate
 from ._validate import as_vector, check_finite_scalar
 
@@ -92,15 +94,31 @@ def _singular_start(n: int, x0_line) -> np.ndarray:
     return x
 
 
-def _u_at_t0(cl: ClosedLoop, x0) -> np.ndarray:
+def _u_at_t0(cl: ClosedLoop, x0, ts=None) -> np.ndarray:
     xa0 = cl.initial_state(x0)
+    if ts is not None:            # the sampled controller's first sample (the implicit law has no other)
+        lay = cl.layout
+        args = {"x": xa0[lay.slice("x")], "t": 0.0, "xc": xa0[lay.slice("xc")], "Ts": ts,
+                "k": cl.controller.gain_vector(), "p_model": cl.p_model}
+        if cl.tracking:
+            import casadi as ca
+
+            t = ca.SX.sym("t")
+            args["r"] = np.asarray(ca.Function("r", [t], [ca.vertcat(*cl.reference_terms(t))])(0.0)).ravel()
+        return np.asarray(cl.controller_step_function()(**args)["u"], dtype=float).ravel()
     u, _ = cl.output_function()(0.0, xa0, cl.p_plant, cl.p_model)
     return np.asarray(u, dtype=float).ravel()
 
 
+def _run(cl: ClosedLoop, x0, t_final, dt, method, sampled):
+    if sampled is not None:
+        return discrete_closed_loop(cl, x0=x0, t_final=t_final, ts=sampled)
+    return simulate(cl, x0=x0, t_final=t_final, dt=dt, method=method)
+
+
 def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final: float = 10.0, dt: float = 1e-4,
             method: str = "rk4", singular_x0=(0.0, 1.0), singular_u: float = SINGULAR_U, out_dir=None,
-            verbose: bool = True) -> dict:
+            verbose: bool = True, sampled: float | None = None) -> dict:
     """Run every controller on the scenario of ``base`` and measure it; write the results to ``out_dir``.
 
     Parameters
@@ -124,6 +142,12 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         ``|u|`` above this counts as singular (default 1e6).
     out_dir : path, optional
         Folder for :data:`FILES`; nothing is written without it.
+    sampled : float, optional
+        Run every controller as a microcontroller does, the discrete step at
+        this sample period against the continuous plant
+        (:func:`aftc_sym.discrete_closed_loop`; ``dt`` and ``method`` then do
+        not apply). The only mode of ``switch="implicit"``; LQR, which has no
+        switching term, then runs as it is.
 
     Returns
     -------
@@ -148,13 +172,26 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         raise ParameterError(f"method must be one of {METHODS}, got {method!r}")
     t_final = check_finite_scalar("t_final", t_final, low=0)
     dt = check_finite_scalar("dt", dt, low=0)
+    if sampled is not None:
+        sampled = check_finite_scalar("sampled", sampled, low=0)
+        if method != "rk4":
+            raise ParameterError("sampled runs the discrete controller with an RK4 plant; method does not apply "
+                                 f"(give method='rk4'), got {method!r}")
+        dt, method = sampled, "sampled-data"
+    elif base.controller.switch == "implicit":
+        require_sample_period(None, "compare with switch='implicit'")
     singular_u = check_finite_scalar("singular_u", singular_u, low=0)
     xs = _singular_start(base.n, singular_x0)
     x0 = base.initial_state(x0)[base.layout.slice("x")]
     # build every controller first: a bad gain is an error before any run (and before the folder is made)
     loops = {}
     for name in names:
-        cl = base.with_controller(name)
+        # LQR has no switching term: under the implicit law's comparison it runs as it is
+        src = base
+        if name == "lqr" and base.controller.switch == "implicit":
+            plain = {"switch": "sign", **({"adapt": None} if "adapt" in base.controller.option_names else {})}
+            src = base.with_options(**plain)
+        cl = src.with_controller(name)
         if gains.get(name):
             cl = cl.with_options(**gains[name])
         loops[name] = cl
@@ -165,7 +202,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
     results, singularity, runs = {}, {"x0": xs.tolist()}, {}
     for name, cl in loops.items():
         t0 = time.perf_counter()
-        tr = simulate(cl, x0=x0, t_final=t_final, dt=dt, method=method)
+        tr = _run(cl, x0, t_final, dt, method, sampled)
         m = trajectory_metrics(tr, singular_u=singular_u)
         norm = np.linalg.norm(tr.e, axis=1)[None, :, None]
         m["settle_times"] = {f"{tol:g}": _num(settle_time(tr.t, norm[0], tol)) for tol in DECADES}
@@ -179,8 +216,8 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         runs[name] = shown
 
         # the singularity entry: the control at t = 0 on x1 = 0, then the run from there
-        u0 = _u_at_t0(cl, xs)
-        trs = simulate(cl, x0=xs, t_final=t_final, dt=dt, method=method)
+        u0 = _u_at_t0(cl, xs, sampled)
+        trs = _run(cl, xs, t_final, dt, method, sampled)
         ms = trajectory_metrics(trs, singular_u=singular_u)
         _, stop_s = _stopped(trs)
         finite0 = bool(np.all(np.isfinite(u0)))

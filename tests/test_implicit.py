@@ -446,3 +446,21 @@ def test_continuous_commands_refuse_the_implicit_switch_in_one_line(argv, tmp_pa
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--sampled" in err and "Traceback" not in err
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+@needs_cc
+def test_compare_sampled_mode_runs_the_implicit_law(tmp_path):
+    from aftc_sym import compare
+    from codegen.embedded._sampled import SampledLoop
+
+    base = build_model("hps", switch="implicit")
+    data = compare(base, controllers=["aftc", "smc", "lqr"], t_final=1.0, sampled=1e-3, verbose=False)
+    st = data["settings"]
+    assert st["method"] == "sampled-data" and st["dt"] == 1e-3 and st["switch"] == "implicit"
+    # the AFTC row's final estimates against the generated firmware loop (an independent implementation)
+    res = SampledLoop(base).run(np.array([[-2.0, 1.0]]), t_final=1.0, ts=1e-3, progress=False)
+    np.testing.assert_allclose(data["controllers"]["aftc"]["b_hat_final"], res.b_hat_final[0], rtol=0, atol=1e-12)
+    # LQR has no switching term: it runs as it is, the same as LQR beside the sign law
+    plain = compare(build_model("hps"), controllers=["lqr"], t_final=1.0, sampled=1e-3, verbose=False)
+    assert data["controllers"]["lqr"]["energy"] == plain["controllers"]["lqr"]["energy"]
+    assert "implicit" in data["controllers"]["smc"]["description"]

@@ -51,13 +51,12 @@ def cmd_compare(args) -> int:
         raise ParameterError("--controller picks one controller; aftc compare runs several: use --controllers")
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
     base = spec_from_args(args).build()
-    if base.controller.switch == "implicit":
-        raise ParameterError("--switch implicit needs a sample period, and aftc compare runs in continuous time "
-                             "(it has no --sampled mode): compare the laws with aftc sampling --switch "
-                             "sign,boundary,implicit, or run one with aftc simulate|batch --sampled TS")
+    if args.sampled is not None and args.dt != 1e-4:
+        raise ParameterError("--dt: with --sampled the controller runs at its sample period; leave --dt out")
     gains = split_gains(items, names, base)
     data = compare(base, controllers=names, gains=gains, x0=args.x0, t_final=args.t_final, dt=args.dt,
-                   method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)
+                   method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet,
+                   sampled=args.sampled)
     if not args.quiet:
         from aftc_sym._compare import format_comparison
 
@@ -94,6 +93,10 @@ def register(sub) -> None:
                    help="RK4 step, or CVODES output spacing, in s (default: %(default)s)")
     p.add_argument("--t-final", type=positive_float, default=10.0, metavar="SEC",
                    help="horizon in s (default: %(default)s)")
+    p.add_argument("--sampled", type=positive_float, default=None, metavar="TS",
+                   help="run every controller as a microcontroller does: the discrete step at sample period TS s "
+                        "against the continuous plant (zero-order hold); the mode of --switch implicit "
+                        "(default: the continuous-time closed loop)")
     p.add_argument("--singular-x0", type=finite_float, nargs=2, default=(0.0, 1.0), metavar=("X1", "X2"),
                    help="start of the singularity entry, on the line x1 = 0, x2 != 0 (per axis for n > 1) "
                         "(default: 0 1)")

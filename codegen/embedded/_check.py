@@ -43,10 +43,11 @@ __all__ = ["DOUBLE_RTOL", "F32_BOUNDS", "HEAP_SYMBOLS", "M4_DOUBLE_RTOL", "Embed
 DOUBLE_RTOL = 1e-12
 #: the same for the implicit switching law: near the origin its closed loop amplifies rounding (x settles
 #: to ~1e-6, where |x1|^(1/2) of Eq. (16) has a derivative of ~500, and inside the band u is the high-gain
-#: s/Ts): a 1e-19 change of the measurement at t = 4 s moves x by 1e-12 and u by 6.6e-11 of its scale at
-#: 10 s in the symbolic loop itself (the sign law: 4e-16 and 2e-14), so the generated step's cbrt (CasADi's
-#: pow in the reference) shows as 1e-12 in x and 7e-11 in u on the paper's example
-IMPLICIT_DOUBLE_RTOL = 1e-9
+#: s/Ts): a 1e-19 change of the measurement at t = 4 s moves x by 2.4e-12 and u by 1.6e-10 of its scale at
+#: 10 s in the symbolic loop itself (adaptation on the predicted |s|; the sign law: 4e-16 and 2e-14), so the
+#: generated step's cbrt (CasADi's pow in the reference) shows as 4.5e-12 in x and 3.0e-10 in u on the
+#: paper's example (7e-11 with the measured |s|); the bound leaves a factor 30 for another libm (the M4F)
+IMPLICIT_DOUBLE_RTOL = 1e-8
 #: M4F double against host double (different libm), same measure
 M4_DOUBLE_RTOL = 1e-10
 #: single precision against double, per column family, relative to the double column's largest

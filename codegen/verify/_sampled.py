@@ -36,8 +36,8 @@ __all__ = ["sampled_sections", "step_functions", "step_rows", "LOOP_RTOL"]
 #: |x|^(m/3) with cbrt (a different rounding from CasADi's pow), and the implicit law's closed loop
 #: amplifies rounding near the origin (see codegen.embedded._check.IMPLICIT_DOUBLE_RTOL): on the paper's
 #: example at Ts = 1 ms over 10 s, 2e-16 / 3e-15 of the scale in x / u with the noise of this check,
-#: 2e-13 / 7e-11 without noise, where the state comes closer to the origin.
-LOOP_RTOL = 1e-9
+#: 9e-13 / 3e-10 without noise, where the state comes closer to the origin.
+LOOP_RTOL = 1e-8
 
 
 def step_functions(folder, m: str, cache_dir=None) -> tuple:
