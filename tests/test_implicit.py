@@ -16,7 +16,7 @@ import pytest
 
 from aftc_sym import (AFTCLaw, ClosedLoop, ParameterError, Plant, build_model, controller_step_function,
                       discrete_closed_loop, make_controller, paper_law, simulate)
-from aftc_sym._implicit import implicit_projection, predicted_surface
+from aftc_sym.controllers._implicit import implicit_projection, predicted_surface
 
 
 # -- the projection against its definition ---------------------------------------------------
@@ -379,7 +379,7 @@ def test_committed_implicit_folder_is_strict_c99_prefixed_and_heap_free(tmp_path
 # -- the chattering index, by hand on constructed signals, and the study --------------------------
 
 def test_chattering_index_by_hand():
-    from aftc_sym._chattering import chattering_index, second_half_max, window_half_width
+    from aftc_sym.simulation._chattering import chattering_index, second_half_max, window_half_width
 
     ts = 1e-3
     t = np.arange(4001) * ts                       # 4 s; second half from t = 2 s
@@ -424,7 +424,7 @@ def test_switch_study_writes_tables_and_checks_goals(tmp_path, capsys):
     assert imp["chatter_index"] < sign["chatter_index"] / 10 and imp["band_x"] < sign["band_x"]
     # recomputed from an independent run: the symbolic sampled loop
     tr = discrete_closed_loop(build_model("hps", switch="implicit"), t_final=4, ts=1e-3)
-    from aftc_sym._chattering import chattering_index
+    from aftc_sym.simulation._chattering import chattering_index
 
     assert imp["chatter_index"] == pytest.approx(chattering_index(tr.t, tr.u), rel=1e-6)
     capsys.readouterr()

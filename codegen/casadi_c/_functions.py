@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from aftc_sym import ClosedLoop, ParameterError
-from aftc_sym._implicit import sampled_only
+from aftc_sym.controllers._implicit import sampled_only
 
 from ._hoist import InvariantSplit, split_invariant
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 
 from aftc_sym import CONTROLLERS, MODELS, REFERENCES, REGRESSORS, SWITCHES, ModelSpec, ParameterError
-from aftc_sym._implicit import ADAPTATIONS
+from aftc_sym.controllers._implicit import ADAPTATIONS
 
 from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from aftc_sym._files import check_writable_dir
+from aftc_sym.core._files import check_writable_dir
 
 from ._argtypes import finite_float, nonnegative_float, positive_float
 from ._options import add_model_options, closed_loop_from_args

@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from aftc_sym import ClosedLoop, discrete_closed_loop
-from aftc_sym._implicit import sampled_only
+from aftc_sym.controllers._implicit import sampled_only
 
 from .._generation import StaleGenerated, model_hash, read_manifest
 from ._compare import parse_output, sign_disagreements, trajectory_errors

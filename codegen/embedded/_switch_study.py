@@ -10,7 +10,7 @@ with every sample recorded, and the run is measured:
 * the bands: largest ``||x||`` and ``||s||`` over the second half of the run
   (``s`` of the plant's true state and the controller's state, evaluated with
   the symbolic controller step);
-* the chattering index (:func:`aftc_sym._chattering.chattering_index`), the
+* the chattering index (:func:`aftc_sym.simulation._chattering.chattering_index`), the
   largest ``|u|`` and the energy (trapezoid integral of ``||u||^2``).
 
 Writes ``switching.json``, ``switching.md`` (one table per variant and scale,
@@ -28,10 +28,10 @@ import casadi as ca
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
-from aftc_sym._chattering import chattering_index, second_half_max
-from aftc_sym._files import atomic_write
-from aftc_sym._metrics import energy
-from aftc_sym._simulate import time_grid
+from aftc_sym.simulation._chattering import chattering_index, second_half_max
+from aftc_sym.core._files import atomic_write
+from aftc_sym.simulation._metrics import energy
+from aftc_sym.simulation._simulate import time_grid
 
 from ._sampled import SampledLoop
 from ._studies import DEFAULT_TS, REALISTIC_NOISE

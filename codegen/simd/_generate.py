@@ -1007,7 +1007,7 @@ def simd_generator(ctx) -> list:
     generated on demand by :class:`codegen.SimdBatch`). Each file starts with
     the folder's common header, then the kernel's own comment.
     """
-    from aftc_sym._implicit import sampled_only
+    from aftc_sym.controllers._implicit import sampled_only
 
     from .._generation import GeneratedFile
 

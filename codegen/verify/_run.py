@@ -16,7 +16,7 @@ from pathlib import Path
 
 import aftc_sym
 from aftc_sym import ClosedLoop
-from aftc_sym._implicit import sampled_only
+from aftc_sym.controllers._implicit import sampled_only
 
 from .._generation import MANIFEST_NAME, StaleGenerated, model_hash, read_manifest
 from ..casadi_c._wrapper import CompiledModel

@@ -1,6 +1,6 @@
 """Verification of a model that exists only in discrete time (the implicit switching law).
 
-Such a model (:func:`aftc_sym._implicit.sampled_only`) has no closed-loop ODE,
+Such a model (:func:`aftc_sym.controllers._implicit.sampled_only`) has no closed-loop ODE,
 so the sections of :mod:`codegen.verify._casadi` and :mod:`codegen.verify._simd`
 (RK4, outputs, batch, CVODES, the SIMD kernel) do not exist for it. What it has
 is checked here, against the symbolic layer evaluated by CasADi's virtual
