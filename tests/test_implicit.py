@@ -464,3 +464,13 @@ def test_compare_sampled_mode_runs_the_implicit_law(tmp_path):
     plain = compare(build_model("hps"), controllers=["lqr"], t_final=1.0, sampled=1e-3, verbose=False)
     assert data["controllers"]["lqr"]["energy"] == plain["controllers"]["lqr"]["energy"]
     assert "implicit" in data["controllers"]["smc"]["description"]
+
+
+def test_sampling_options_of_the_comparison_are_checked(tmp_path, capsys):
+    from codegen.cli import main
+
+    assert main(["sampling", "--d-scale", "5", "--ts", "1e-3", "--t-final", "1", "--out", str(tmp_path)]) == 2
+    assert "--d-scale applies when laws are compared" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["sampling", "--switch", "sign,boundary", "--rho", "0.01,-1", "--out", str(tmp_path)])
+    assert exc.value.code == 2 and "--rho must be one or more boundary-layer widths > 0" in capsys.readouterr().err
