@@ -1,8 +1,9 @@
 """The implicit (backward Euler) discretisation of the switching term, for the sampled controller.
 
 Every sliding-mode law of the toolkit imposes, per axis ``i``, a reaching law
-of one shape on its sliding variable (the derivation per controller is in
-:func:`reaching_factor` of each law and summarised here):
+of one shape on its sliding variable (derived per controller in
+``AFTCLaw._threshold``, which covers ``aftc_fixed`` too, and
+``SlidingModeBaseline.reaching_factor``; summarised here):
 
     S_i' = mu_i (-eta_i S_i - K_i sw(S_i) + D_i)                                  (R)
 
@@ -31,8 +32,9 @@ where the band is empty. A law whose switching term is the unit vector
 solution is the projection onto the unit ball, ``S_k / max(||S_k||, Ts mu K)``.
 The control keeps its structure: ``sigma_k`` takes the place of ``sign(S_k)``
 and every other term is evaluated at ``t_k`` as before. Inside the band the
-switching part of ``u`` is linear in ``S_k`` (a high-gain linear feedback of
-gain ``K/(Ts |S|)``, no switching), outside it is the sign law, and as
+switching part of ``u``, ``K sigma_k = S_k / (Ts mu)``, is linear in ``S_k``
+(a feedback of gain ``1/(Ts mu)`` whatever ``K`` is, no switching), outside
+it is the sign law, and as
 ``Ts -> 0`` the band vanishes and the law tends to the continuous one.
 
 The control evaluates ``eta S_k`` at ``t_k`` as before, so the closed loop's own
@@ -54,7 +56,8 @@ from ._power import safe_norm
 __all__ = ["ADAPTATIONS", "implicit_projection", "predicted_surface", "require_sample_period", "sampled_only"]
 
 #: The adaptation variants of the implicit law: the estimates of Eqs. (30)-(31) driven by the measured
-#: ``||S_k||`` (the paper's law, forward Euler, the default) or by the predicted ``||S_{k+1}||`` of (I).
+#: ``||S_k||`` (the paper's law, forward Euler) or by the predicted ``||S_{k+1}||`` of (I), the implicit
+#: law's default (``AFTCLaw.adapt``).
 ADAPTATIONS = ("measured", "predicted")
 
 
