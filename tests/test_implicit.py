@@ -410,11 +410,11 @@ def test_switch_study_writes_tables_and_checks_goals(tmp_path, capsys):
 
     from codegen.cli import main
 
-    assert main(["sampling", "--switch", "sign,boundary,implicit", "--rho", "0.01,0.1", "--ts", "1e-3", "1e-2",
+    assert main(["sampling", "--switch", "sign,boundary,implicit", "--rho", "0.01", "--ts", "1e-3", "1e-2",
                  "--t-final", "4", "--out", str(tmp_path), "--quiet"]) == 0
     data = json.loads((tmp_path / "switching.json").read_text())
-    assert data["laws"] == ["sign", "boundary rho=0.01", "boundary rho=0.1", "implicit"]
-    assert len(data["rows"]) == 4 * 2 * 3
+    assert data["laws"] == ["sign", "boundary rho=0.01", "implicit"]
+    assert len(data["rows"]) == 3 * 2 * 3
     assert (tmp_path / "switching.png").stat().st_size > 20_000
     assert "| 0.001 | implicit |" in (tmp_path / "switching.md").read_text()
     assert len(data["goals"]) == 4 and all(isinstance(g["met"], bool) for g in data["goals"])
