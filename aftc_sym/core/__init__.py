@@ -1,1 +1,1 @@
-"""Layer 1, the foundation: errors, validation, atomic files, the state layout, schema versions; imports no layer."""
+"""Layer 1, the foundation: errors, validation, atomic files, the state layout, schemas, titles; imports no layer."""

@@ -9,6 +9,7 @@ from pathlib import Path
 from aftc_sym import CONTROLLERS, ParameterError
 
 from ._argtypes import finite_float, nonnegative_float, path_with, positive_float, positive_int
+from ._compare import split_gains
 from ._options import add_model_options, spec_from_args
 
 __all__ = ["register", "cmd_montecarlo", "parse_spread"]
@@ -44,17 +45,28 @@ def cmd_montecarlo(args) -> int:
     names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
     if args.controller is not None:
         raise ParameterError("--controller picks one controller; aftc montecarlo runs several: use --controllers")
-    if args.gain:
-        raise ParameterError("--gain: aftc montecarlo runs every controller with its defaults and the model's "
-                             "options; study one controller's gains with aftc batch --controller NAME --gain ...")
     if (args.n is None) == (args.x0 is None):
         raise ParameterError("give one of --n (initial states drawn from --box) or --x0 FILE")
+    for n_ in names:
+        if n_ not in CONTROLLERS:
+            raise ParameterError(f"--controllers: unknown controller {n_!r}; known: {', '.join(CONTROLLERS)}")
+    items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
     spec = spec_from_args(args)
     cl = spec.build()
     if cl.controller.switch == "implicit":
         raise ParameterError("--switch implicit needs a sample period, and aftc montecarlo runs in continuous time "
                              "(it has no --sampled mode): compare the laws with aftc sampling --switch "
                              "sign,boundary,implicit, or run one with aftc simulate|batch --sampled TS")
+    gains = split_gains(items, names, cl)
+    if args.controllers is None:
+        import sys
+
+        from aftc_sym.controllers._baselines import default_controllers
+
+        names, notes = default_controllers(cl.controller, cl.plant, gains)
+        for note in notes:
+            print(f"note: {note}", file=sys.stderr)
+        gains = {k: v for k, v in gains.items() if k in names}
     x0 = None
     box = None
     if args.x0 is not None:
@@ -68,13 +80,17 @@ def cmd_montecarlo(args) -> int:
     t_final = cl.plant.horizon if args.t_final is None else args.t_final
     study = Study(spec, tuple(names), n, box=box, x0=x0, seed=args.seed,
                   disturbance_scales=tuple(args.disturbance_scale), param_spread=args.param_spread or {},
-                  t_final=t_final, dt=args.dt, precision=args.precision, chunk=args.chunk)
+                  t_final=t_final, dt=args.dt, precision=args.precision, chunk=args.chunk, gains=gains)
     study.check()
+    from ..montecarlo._report import check_map_axes
+
+    map_axes = check_map_axes(args.map_axes, cl.nx, name="--map-axes")
     check_writable_dir(args.out / "montecarlo.json", what="--out")
     t0 = time.perf_counter()
     data, x0_all, spread, info = run_study(study, threads=args.threads, scheduler=args.scheduler,
                                            progress=not args.no_progress)
-    doc = write_results(study, data, x0_all, spread, info, args.out, figures=not args.no_figures)
+    doc = write_results(study, data, x0_all, spread, info, args.out, figures=not args.no_figures,
+                        map_axes=map_axes)
     total = time.perf_counter() - t0
     if not args.quiet:
         print(format_statistics(doc))
@@ -103,9 +119,12 @@ def register(sub) -> None:
                     "parameters, metrics and final state) and three figures. Success: a finite trajectory whose "
                     "||x|| stays below 1e-3 from some time to the end.",
     )
-    add_model_options(p, gain_help="not used by montecarlo: every controller runs with its defaults")
+    add_model_options(p, gain_help="an option of the controllers, repeatable: CONTROLLER.NAME=V[,V...] for one "
+                                   "(--gain aftc_fixed.bounds=0.1,0.2, --gain smc.c=3), NAME=V for every controller "
+                                   "that has it (default: each controller's)")
     p.add_argument("--controllers", default=None, metavar="NAME,...",
-                   help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLERS)})")
+                   help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLERS)}; aftc_fixed "
+                        "only where the plant declares d_bound)")
     src = p.add_argument_group("initial states (one of --n or --x0)")
     src.add_argument("--n", type=positive_int, default=None, metavar="N",
                      help="draw N initial states uniformly from --box (default: --x0)")
@@ -135,6 +154,10 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, default="out/montecarlo", metavar="DIR",
                    help="output folder, created if missing (default: %(default)s)")
     p.add_argument("--no-figures", action="store_true", help="write the JSON and the npz only")
+    p.add_argument("--map-axes", type=int, nargs=2, default=None, metavar=("I", "J"),
+                   help="the settle map's horizontal and vertical axes: initial states I and J, counted from 0 over "
+                        "x1 then x2 (n = 3: 0-2 are x1_0..x1_2, 3-5 x2_0..x2_2) (default: x1 and x2 of the first "
+                        "axis, 0 n)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", action="store_true", help="no table on the terminal")
     p.set_defaults(func=cmd_montecarlo)

@@ -34,7 +34,7 @@ from aftc_sym.simulation._metrics import energy
 from aftc_sym.simulation._simulate import time_grid
 
 from ._sampled import SampledLoop
-from ._studies import DEFAULT_TS, REALISTIC_NOISE
+from ._studies import DEFAULT_TS, study_noise
 
 __all__ = ["switch_study", "switch_tables", "law_label", "DEFAULT_RHOS"]
 
@@ -73,7 +73,7 @@ def _s_function(cl: ClosedLoop, n: int) -> ca.Function:
 
 
 def switch_study(cl: ClosedLoop, out_dir, *, switches=("sign", "boundary", "implicit"), rhos=DEFAULT_RHOS,
-                 ts_values=DEFAULT_TS, noise=REALISTIC_NOISE, d_scales=(1.0,), t_final: float = 10.0, x0=None,
+                 ts_values=DEFAULT_TS, noise=None, d_scales=(1.0,), t_final: float = 10.0, x0=None,
                  seed: int = 0, threads=None, verbose: bool = True) -> dict:
     """Run every law at every ``Ts`` (see the module docstring); return the data written to ``switching.json``.
 
@@ -86,8 +86,9 @@ def switch_study(cl: ClosedLoop, out_dir, *, switches=("sign", "boundary", "impl
         Boundary-layer widths (> 0), one row each where ``"boundary"`` is listed.
     ts_values : sequence of float
         Sample periods (s), each dividing ``t_final``.
-    noise : sequence of float
-        Measurement noise standard deviations of the noisy variants.
+    noise : float or sequence of float, optional
+        Measurement noise of the noisy variants: one standard deviation for every plant state or one per
+        state (default :func:`~codegen.embedded._studies.study_noise`, 1e-4 on every x1, 1e-3 on every x2).
     d_scales : sequence of float
         Disturbance scales (``d_scale`` of :meth:`aftc_sym.ClosedLoop.with_disturbance_scale`); ``(1,)``
         runs the model as it is.
@@ -109,8 +110,9 @@ def switch_study(cl: ClosedLoop, out_dir, *, switches=("sign", "boundary", "impl
     d_scales = [float(v) for v in d_scales]
     if not d_scales or any(not (np.isfinite(v) and v >= 0) for v in d_scales):
         raise ParameterError(f"d_scale values must be >= 0, got {d_scales}")
-    x0 = np.asarray(cl.plant.x0 if x0 is None else x0, dtype=float)[None, :]
-    variants = [("no noise", None, False), ("noise", list(noise), False), ("noise, delay", list(noise), True)]
+    noise = study_noise(cl, noise).tolist()
+    x0 = cl.initial_state(x0)[cl.layout.slice("x")][None, :]
+    variants = [("no noise", None, False), ("noise", noise, False), ("noise, delay", noise, True)]
     scaled = [1.0] != d_scales
     rows = []
     t_wall = time.perf_counter()
