@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 
 from ..core._validate import ParameterError
-from ._simulate import METHODS, IntegrationError, time_grid
+from ._simulate import METHODS, IntegrationError, time_grid, trajectory_row_bytes
 from ._trajectory import Trajectory
 
 __all__ = ["simulate_open_loop"]
@@ -49,7 +49,7 @@ def simulate_open_loop(cl, *, x0=None, t_final: float, dt: float, method: str = 
     """
     if method not in METHODS:
         raise ParameterError(f"method must be one of {list(METHODS)}, got {method!r}")
-    t = time_grid(t_final, dt)
+    t = time_grid(t_final, dt, row_bytes=trajectory_row_bytes(cl))
     x0 = np.asarray(cl.initial_state(x0)[cl.layout.slice("x")], dtype=float)
     pp = cl.plant_vector(params)
     f = cl.open_loop_function(disturbance=disturbance)
