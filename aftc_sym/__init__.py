@@ -32,7 +32,9 @@ from .core._files import atomic_write
 from .controllers._law import AFTCLaw, REGRESSORS, paper_law
 from .core._layout import Block, StateLayout
 from .studies._lyapunov import LyapunovEstimate, largest_lyapunov_exponent, lyapunov_spectrum, open_loop_trajectory
-from .simulation._metrics import METRICS, REACH_TOL, SETTLE_TOL, SINGULAR_U, trajectory_metrics
+from .simulation._metrics import (METRICS, REACH_TOL, SETTLE_DWELL, SETTLE_TOL, SINGULAR_U, check_settle_tol,
+                                  default_dwell, describe_settle_tol, resolve_settle_tol, settle_verdicts,
+                                  trajectory_metrics, verdicts_from_entries)
 from .models._models import (MODELS, ModelSpec, build_model, load_model, paper_closed_loop, parse_model, register_model,
                              replace_controller)
 from .loop._pycontrol import closed_loop_system, controller_system, plant_system
@@ -54,6 +56,7 @@ __all__ = [
     "atomic_write",
     "Block",
     "build_model",
+    "check_settle_tol",
     "closed_loop_system",
     "ClosedLoop",
     "compare",
@@ -62,6 +65,8 @@ __all__ = [
     "controller_step_function",
     "controller_system",
     "CONTROLLERS",
+    "default_dwell",
+    "describe_settle_tol",
     "discrete_closed_loop",
     "EXIT_DIVERGED",
     "EXIT_FAILED",
@@ -107,9 +112,12 @@ __all__ = [
     "replace_controller",
     "REGRESSORS",
     "reproduce",
+    "resolve_settle_tol",
     "safe_norm",
     "SetPoint",
+    "SETTLE_DWELL",
     "SETTLE_TOL",
+    "settle_verdicts",
     "signed_power",
     "SignLawNotSupported",
     "simulate",
@@ -122,4 +130,5 @@ __all__ = [
     "TerminalSMC",
     "Trajectory",
     "trajectory_metrics",
+    "verdicts_from_entries",
 ]

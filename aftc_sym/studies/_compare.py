@@ -29,8 +29,10 @@ from ..controllers._baselines import CONTROLLERS, default_controllers
 from ..controllers._implicit import require_sample_period
 from ..loop._closed_loop import ClosedLoop
 from ..core._errors import ModelTypeError, ParameterError
-from ..core._files import atomic_write, check_writable_dir
-from ..simulation._metrics import REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, settle_time, trajectory_metrics
+from ..core._files import atomic_write, check_result_folder, result_folder
+from ..simulation._metrics import (REACH_TOL, SETTLE_TOL, SINGULAR_U, _json_number, check_dwell, describe_settle_tol,
+                                  resolve_settle_tol, settle_time, settle_tol_json, settle_verdicts,
+                                  trajectory_metrics)
 from ..models._models import replace_controller
 from ..simulation._sampled import discrete_closed_loop
 from ..simulation._simulate import METHODS, simulate
@@ -119,7 +121,7 @@ def _run(cl: ClosedLoop, x0, t_final, dt, method, sampled):
 
 def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final: float = 10.0, dt: float = 1e-4,
             method: str = "rk4", singular_x0=(0.0, 1.0), singular_u: float = SINGULAR_U, out_dir=None,
-            verbose: bool = True, sampled: float | None = None) -> dict:
+            verbose: bool = True, settle_tol=None, dwell=None, sampled: float | None = None) -> dict:
     """Run every controller on the scenario of ``base`` and measure it; write the results to ``out_dir``.
 
     Parameters
@@ -143,6 +145,13 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         (two numbers, repeated per axis for n > 1, or ``2n``).
     singular_u : float
         ``|u|`` above this counts as singular (default 1e6).
+    settle_tol : float or (float, float), optional
+        The settle tolerance on ``||x||`` (the tracking error for a
+        reference) or on ``||x1||`` and ``||x2||`` (default: the plant's,
+        else :data:`~aftc_sym.SETTLE_TOL`).
+    dwell : float, optional
+        Minimum time below it of a settled run (default:
+        :func:`~aftc_sym.default_dwell` of ``t_final``).
     out_dir : path, optional
         Folder for :data:`FILES`; nothing is written without it.
     sampled : float, optional
@@ -191,6 +200,8 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
     elif base.controller.switch == "implicit":
         require_sample_period(None, "compare with switch='implicit'")
     singular_u = check_finite_scalar("singular_u", singular_u, low=0)
+    tol = resolve_settle_tol(settle_tol, base.plant)
+    dwell = check_dwell(dwell, t_final)
     xs = _singular_start(base.n, singular_x0)
     x0 = base.initial_state(x0)[base.layout.slice("x")]
     # build every controller first: a bad gain is an error before any run (and before the folder is made)
@@ -205,15 +216,18 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         loops[name] = replace_controller(src, name, options=gains.get(name))
     if out_dir is not None:
         out_dir = Path(out_dir)
-        check_writable_dir(out_dir / FILES[0], what="--out")
+        check_result_folder(out_dir, files=FILES, what="--out")     # before the runs, not after them
 
     results, singularity, runs = {}, {"x0": xs.tolist()}, {}
     for name, cl in loops.items():
         t0 = time.perf_counter()
         tr = _run(cl, x0, t_final, dt, method, sampled)
-        m = trajectory_metrics(tr, singular_u=singular_u)
+        m = trajectory_metrics(tr, singular_u=singular_u, settle_tol=tol, dwell=dwell)
+        verdict = settle_verdicts(tr.t, tr.e, tol, dwell=dwell)
+        m["settle_late"] = bool(verdict["late"])
+        m["settle_marginal"] = bool(verdict["marginal"])
         norm = np.linalg.norm(tr.e, axis=1)[None, :, None]
-        m["settle_times"] = {f"{tol:g}": _num(settle_time(tr.t, norm[0], tol)) for tol in DECADES}
+        m["settle_times"] = {f"{d:g}": _num(settle_time(tr.t, norm[0], d, dwell=dwell)) for d in DECADES}
         shown, stop = _stopped(tr)
         m["stopped_at"] = stop
         m["x_norm_final"] = _num(np.linalg.norm(tr.e[-1]))
@@ -226,7 +240,7 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         # the singularity entry: the control at t = 0 on x1 = 0, then the run from there
         u0 = _u_at_t0(cl, xs, sampled)
         trs = _run(cl, xs, t_final, dt, method, sampled)
-        ms = trajectory_metrics(trs, singular_u=singular_u)
+        ms = trajectory_metrics(trs, singular_u=singular_u, settle_tol=tol, dwell=dwell)
         _, stop_s = _stopped(trs)
         finite0 = bool(np.all(np.isfinite(u0)))
         singularity[name] = {
@@ -259,14 +273,15 @@ def compare(base: ClosedLoop, *, controllers=None, gains=None, x0=None, t_final:
         "p_plant": dict(zip(base.param_names, base.p_plant.tolist())),
         "p_model": dict(zip(base.param_names, base.p_model.tolist())),
         "fixed_bounds": results["aftc_fixed"]["options"]["bounds"] if "aftc_fixed" in results else None,
-        "settle_tol": SETTLE_TOL, "reach_tol": REACH_TOL, "singular_u": singular_u,
+        "settle_tol": settle_tol_json(tol), "settle_dwell": dwell, "reach_tol": REACH_TOL, "singular_u": singular_u,
         "aftc_version": __version__,
     }
     data = {"controllers": results, "singularity": singularity, "settings": settings}
     if out_dir is not None:
-        atomic_write(out_dir / "comparison.json", (json.dumps(data, indent=2) + "\n").encode())
-        atomic_write(out_dir / "comparison.md", (format_comparison(data) + "\n").encode())
-        _figures(runs, base, settings, out_dir)
+        with result_folder(out_dir, files=FILES, what="--out") as tmp:      # one result: swapped in whole
+            atomic_write(tmp / "comparison.json", (json.dumps(data, indent=2) + "\n").encode())
+            atomic_write(tmp / "comparison.md", (format_comparison(data) + "\n").encode())
+            _figures(runs, base, settings, tmp)
     return data
 
 
@@ -305,7 +320,15 @@ def format_comparison(data: dict) -> str:
             f"`{name}`", _cell(m["settle_time"], ".4f", "never"), _cell(m["reach_time"], ".4f", "never"),
             _cell(m["iae"]), _cell(m["ise"]), _cell(m["energy"]), _cell(m["u_max"]), _cell(m["chatter"]),
             _cell(m["b_hat_final"]), _cell(m["singular"]), _cell(m["x_norm_final"], ".2e")]) + " |")
-    lines += ["", f"Settle time (s) to each tolerance: the first time after which ||x|| stays below it.", "",
+    dwell = st.get("settle_dwell")
+    lines += ["", f"Settle time: {describe_settle_tol(st['settle_tol'])} from then to the end, for at least "
+              f"{dwell:g} s (late: below at the end for less; marginal: the verdict changes with half or twice "
+              f"the tolerance): " + ", ".join(f"`{name}` " + ("late" if m.get("settle_late") else "settled"
+                                                              if m["settle_time"] is not None else "not settled")
+                                             + (" (marginal)" if m.get("settle_marginal") else "")
+                                             for name, m in data["controllers"].items()) + "."]
+    lines += ["", f"Settle time (s) to each tolerance: the first time after which ||x|| stays below it, for at least "
+              f"{dwell:g} s.", "",
               "| controller | " + " | ".join(f"{t:g}" for t in DECADES) + " |",
               "|---|" + "---|" * len(DECADES)]
     for name, m in data["controllers"].items():
@@ -375,7 +398,8 @@ def _figures(runs: dict, base: ClosedLoop, settings: dict, out_dir: Path) -> Non
     each(ax_n, lambda tr: np.maximum(np.linalg.norm(tr.e, axis=1), 1e-300)[:, None], envelope=True)
     ax_n.set_yscale("log")
     ax_n.set_ylim(1e-8, None)
-    ax_n.axhline(SETTLE_TOL, color="k", lw=0.6, ls=":")
+    if not isinstance(settings["settle_tol"], list):         # one tolerance, on ||x||
+        ax_n.axhline(settings["settle_tol"], color="k", lw=0.6, ls=":")
     ax_n.set_ylabel(f"||x||, max over {_ENVELOPE_S * 1e3:g} ms (log)")
     ax_n.set_xlabel("t (s)")
     finish(fig, [*ax_s.ravel(), ax_n], out_dir / "comparison_states.png")

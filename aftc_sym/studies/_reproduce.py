@@ -19,8 +19,9 @@ import casadi as ca
 import numpy as np
 
 from ..controllers._implicit import require_sample_period
-from ..simulation._metrics import REACH_TOL, SETTLE_TOL
-from ..core._files import atomic_write
+from ..simulation._metrics import (REACH_TOL, SETTLE_TOL, check_dwell, describe_settle_tol, resolve_settle_tol,
+                                  settle_time, settle_tol_json)
+from ..core._files import atomic_write, result_folder
 from ..models._models import paper_closed_loop
 from ._lyapunov import largest_lyapunov_exponent, open_loop_trajectory
 from ..simulation._simulate import simulate, time_grid, trajectory_row_bytes
@@ -36,6 +37,8 @@ FIGURES = (
     "fig4_sliding_surface.png",
     "fig5_estimates.png",
 )
+#: What ``reproduce`` writes into its folder.
+RESULT_FILES = FIGURES + ("summary.json",)
 
 # Open-loop integration for Figs. 1-2: RK4 steps per forcing period 2 pi / w,
 # so that the stroboscopic samples fall exactly on the grid.
@@ -84,7 +87,7 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
               dt: float = 1e-4, t_final: float = 10.0, lyapunov: bool = True,
               lyapunov_t_final: float = 2000.0, lyapunov_dt: float = 2e-3,
               open_loop_t_final: float = 200.0, open_loop_periods: int = 1000,
-              verbose: bool = True, cl=None, **options) -> dict:
+              verbose: bool = True, cl=None, settle_tol=None, dwell=None, **options) -> dict:
     """Reproduce the paper's example: Figs. 1-5 and ``summary.json`` in ``out_dir``.
 
     Parameters
@@ -116,6 +119,12 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
     cl : ClosedLoop, optional
         The closed loop to run in place of the paper's (the HPS plant under
         other controller options); ``switch`` and ``rho`` are then its own.
+    settle_tol : float or (float, float), optional
+        The settle tolerance on ``||x||`` or on ``x1`` and ``x2`` (default
+        :data:`SETTLE_TOL` = 1e-3 on ``||x||``, the paper's 2.4795 s).
+    dwell : float, optional
+        Minimum time below it (default :func:`~aftc_sym.default_dwell` of
+        ``t_final``: 0.5 s).
 
     Returns
     -------
@@ -188,27 +197,29 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
                                                            renorm_every=renorm, transient=transient))
 
     # Grid times are k * dt; rounding drops the last-digit noise of the product.
-    settle = round(tr.first_time_below(tr.x_norm, SETTLE_TOL), 12)
+    tol = resolve_settle_tol(settle_tol, cl.plant)
+    dwell = check_dwell(dwell, float(tr.t[-1] - tr.t[0]))
+    settle = round(float(settle_time(tr.t, tr.x, tol, dwell=dwell)), 12)
     reach = round(tr.first_time_below(tr.s_norm, REACH_TOL), 12)
 
-    def figures():
+    def figures(folder):
         from . import _figures          # matplotlib is imported only when figures are drawn
-        _figures.fig1_open_loop_phase(t_ol, x_ol, out / FIGURES[0], section=x_sec,
+        _figures.fig1_open_loop_phase(t_ol, x_ol, folder / FIGURES[0], section=x_sec,
                                       section_label="x at t = k 2 pi / w")
-        _figures.fig2_open_loop_states(t_ol, x_ol, out / FIGURES[1])
-        _figures.fig3_states_control(tr, out / FIGURES[2], settle_time=settle)
-        _figures.fig4_sliding_surface(tr, out / FIGURES[3], tol=REACH_TOL, reach_time=reach)
-        _figures.fig5_estimates(tr, out / FIGURES[4], true_bounds=plant.d_bound,
+        _figures.fig2_open_loop_states(t_ol, x_ol, folder / FIGURES[1])
+        _figures.fig3_states_control(tr, folder / FIGURES[2], settle_time=settle)
+        _figures.fig4_sliding_surface(tr, folder / FIGURES[3], tol=REACH_TOL, reach_time=reach)
+        _figures.fig5_estimates(tr, folder / FIGURES[4], true_bounds=plant.d_bound,
                                 labels=cl.law.regressor_labels)
 
-    stages.run("figures", f"figures 1-5 into {out}", figures)
 
     db = np.diff(tr.b_hat, axis=0)
     # |s| once the state has settled: the width of the band s stays in while sliding.
     after = tr.t >= settle if math.isfinite(settle) else np.zeros(tr.t.size, bool)
     summary = {
         "settle_time": _nan_to_none(settle),
-        "settle_tol": SETTLE_TOL,
+        "settle_tol": settle_tol_json(tol),
+        "settle_dwell": dwell,
         "reach_time": _nan_to_none(reach),
         "reach_tol": REACH_TOL,
         "b0_hat_final": float(tr.b_hat[-1, 0]),
@@ -237,7 +248,11 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
         "figures": list(FIGURES),
         "run_time_s": {k: round(v, 3) for k, v in stages.times.items()},
     }
-    atomic_write(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+    # One result: the figures and summary.json are written beside --out and swapped in whole.
+    with result_folder(out, files=RESULT_FILES, what="--out") as tmp:
+        stages.run("figures", f"figures 1-5 into {out}", lambda: figures(tmp))
+        summary["run_time_s"] = {k: round(v, 3) for k, v in stages.times.items()}
+        atomic_write(tmp / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     if verbose:
         print(format_summary(summary))
     return summary
@@ -252,7 +267,8 @@ def format_summary(summary: dict) -> str:
     rows = [
         ("switching law", f"{summary['switch']}" + (f" (rho = {summary['rho']:g})" if summary["switch"] == "boundary" else "")),
         ("integrator", f"{summary['integrator']}, dt = {summary['dt']:g} s, t_final = {summary['t_final']:g} s"),
-        (f"settle time (||x|| < {summary['settle_tol']:g})", num(summary["settle_time"], ".4f") + " s"),
+        (f"settle time ({describe_settle_tol(summary['settle_tol'])}, {summary.get('settle_dwell', 0):g} s dwell)",
+         num(summary["settle_time"], ".4f") + " s"),
         (f"reach time (|s| < {summary['reach_tol']:g})", num(summary["reach_time"], ".4f") + " s"),
         ("b0_hat, b1_hat final", f"{summary['b0_hat_final']:.4f}, {summary['b1_hat_final']:.4f}"
                                   f"  (true bounds {summary['disturbance_bound_true'][0]:g}, "

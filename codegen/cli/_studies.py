@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import argparse
 
-from aftc_sym.core._files import check_writable_dir
+from aftc_sym.core._files import check_result_folder
 
 from ._argtypes import finite_float, nonnegative_float, positive_float, seed_int, thread_count
-from ._options import add_model_options, closed_loop_from_args, noise_from_args, x0_from_args
+from ._options import (add_model_options, add_settle_options, closed_loop_from_args, noise_from_args, settle_from_args,
+                       x0_from_args)
 
 __all__ = ["register", "cmd_sampling", "cmd_drift"]
 
@@ -55,8 +56,16 @@ def _several_laws(p) -> None:
 
 
 def _cmd_switching(args, switches, rhos) -> int:
-    from ..embedded._switch_study import DEFAULT_RHOS, switch_study, switch_tables
+    from aftc_sym import ParameterError
 
+    from ..embedded._switch_study import DEFAULT_RHOS, SWITCHING_FILES, switch_study, switch_tables
+
+    given = [o for o, v in (("--settle-tol", getattr(args, "settle_tol", None)),
+                            ("--settle-dwell", getattr(args, "settle_dwell", None))) if v is not None]
+    if given:
+        raise ParameterError(f"{', '.join(given)}: the comparison of laws settles at ||x|| < 1e-3 to the end; "
+                             "leave them out, or give one --switch for the sampling study")
+    check_result_folder(args.out, files=SWITCHING_FILES, what="--out")     # before the study, not after it
     args.ctl_switch, args.ctl_rho = None, None
     cl = closed_loop_from_args(args)
     data = switch_study(cl, args.out, switches=switches or ("sign", "boundary", "implicit"),
@@ -72,9 +81,8 @@ def _cmd_switching(args, switches, rhos) -> int:
 def cmd_sampling(args) -> int:
     from aftc_sym import ParameterError
 
-    from ..embedded._studies import sampling_study, sampling_table
+    from ..embedded._studies import SAMPLING_FILES, sampling_study, sampling_table
 
-    check_writable_dir(args.out, what="--out")
     switches, rhos = args.ctl_switch, args.ctl_rho
     if (switches and len(switches) > 1) or (rhos and len(rhos) > 1):
         return _cmd_switching(args, switches, rhos)
@@ -83,10 +91,12 @@ def cmd_sampling(args) -> int:
                              "--switch sign,boundary,implicit or leave --d-scale out")
     args.ctl_switch = switches[0] if switches else None
     args.ctl_rho = rhos[0] if rhos else None
+    check_result_folder(args.out, files=SAMPLING_FILES, what="--out")     # before the study, not after it
     cl = closed_loop_from_args(args)
+    tol, dwell = settle_from_args(args, cl)
     data = sampling_study(cl, args.out, ts_values=args.ts, noise=noise_from_args(args, cl), t_final=args.t_final,
-                          x0=x0_from_args(args, cl),
-                          seed=args.noise_seed, threads=args.threads, verbose=not args.quiet)
+                          x0=x0_from_args(args, cl), seed=args.noise_seed, threads=args.threads,
+                          verbose=not args.quiet, settle_tol=tol, dwell=dwell)
     if not args.quiet:
         print(sampling_table(data))
     print(f"wrote {args.out}/sampling.json, sampling.md and sampling.png ({data['wall_s']:.1f} s)")
@@ -94,9 +104,9 @@ def cmd_sampling(args) -> int:
 
 
 def cmd_drift(args) -> int:
-    from ..embedded._studies import drift_study, drift_table
+    from ..embedded._studies import DRIFT_FILES, drift_study, drift_table
 
-    check_writable_dir(args.out, what="--out")
+    check_result_folder(args.out, files=DRIFT_FILES, what="--out")
     cl = closed_loop_from_args(args)
     data = drift_study(cl, args.out, hours=args.hours, ts=args.ts, noise=noise_from_args(args, cl),
                        dead_zone=args.epsilon, leakage=args.sigma, record=args.record, x0=x0_from_args(args, cl), seed=args.noise_seed, threads=args.threads,
@@ -139,6 +149,7 @@ def register(sub) -> None:
                    help="horizon in s, a whole multiple of every --ts (default: %(default)s)")
     p.add_argument("--out", default="out/sampling", metavar="DIR", help="output folder (default: %(default)s)")
     _common(p, "standard deviation of the measurement noise, one value for every state or one per state")
+    add_settle_options(p)
     p.set_defaults(func=cmd_sampling)
 
     p = sub.add_parser(

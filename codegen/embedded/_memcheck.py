@@ -157,8 +157,11 @@ def memcheck(cl, folder, build_dir, *, fuzz_seconds: float = 20.0, valgrind: boo
     row, or when it refuses fewer rows than hold a non-finite number. ``replay_only`` runs the
     sanitizers and valgrind on the replay program alone.
     """
+    from .._generation import check_folder
+
     m = cl.name
     folder, build_dir = Path(folder).resolve(), Path(build_dir)
+    check_folder(folder)              # every file as its manifest says, before anything is built from it
     build_dir.mkdir(parents=True, exist_ok=True)
     rep = MemcheckReport(model=m)
     cc = shutil.which("gcc") or shutil.which("cc")

@@ -36,7 +36,10 @@ from aftc_sym.simulation._simulate import time_grid
 from ._sampled import SampledLoop
 from ._studies import DEFAULT_TS, study_noise
 
-__all__ = ["switch_study", "switch_tables", "law_label", "DEFAULT_RHOS"]
+__all__ = ["switch_study", "switch_tables", "law_label", "DEFAULT_RHOS", "SWITCHING_FILES"]
+
+#: The files the study writes into its folder.
+SWITCHING_FILES = ("switching.json", "switching.md", "switching.png")
 
 #: Boundary-layer widths of the study: the issue's 0.01 and a decade either side.
 DEFAULT_RHOS = (1e-3, 1e-2, 1e-1)
