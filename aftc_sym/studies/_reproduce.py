@@ -18,6 +18,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ..controllers._implicit import require_sample_period
 from ..simulation._metrics import (REACH_TOL, SETTLE_TOL, check_dwell, describe_settle_tol, resolve_settle_tol,
                                   settle_time, settle_tol_json)
 from ..core._files import atomic_write, result_folder
@@ -162,6 +163,9 @@ def reproduce(out_dir="out/paper", *, switch: str = "sign", rho: float = 0.01, m
         raise ParameterError(f"reproduce draws the paper's Figs. 1-5 of the HPS example (Eq. 50); model "
                              f"{cl.name!r} has plant {cl.plant.name!r}")
     switch, rho = cl.controller.switch, cl.controller.rho
+    if switch == "implicit":
+        # the paper's figures are continuous-time runs; the implicit law exists only in the sampled loop
+        require_sample_period(None, "reproduce with switch='implicit'")
     plant = cl.plant
     time_grid(t_final, dt, row_bytes=trajectory_row_bytes(cl))       # refused before the first stage
     p = plant.p_nominal

@@ -57,6 +57,8 @@ def cmd_compare(args) -> int:
         raise ParameterError("--controller picks one controller; aftc compare runs several: use --controllers")
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
     base = closed_loop_from_args(args)
+    if args.sampled is not None and args.dt != 1e-4:
+        raise ParameterError("--dt: with --sampled the controller runs at its sample period; leave --dt out")
     gains = split_gains(items, names, base)
     if args.controllers is None:
         # compare() picks the default set itself (and records and, unless quiet, prints its notes)
@@ -70,7 +72,7 @@ def cmd_compare(args) -> int:
     data = compare(base, controllers=None if args.controllers is None else names, gains=gains,
                    x0=x0_from_args(args, base), t_final=t_final, dt=args.dt, method=args.method,
                    singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet, settle_tol=tol,
-                   dwell=dwell)
+                   dwell=dwell, sampled=args.sampled)
     if not args.quiet:
         from aftc_sym.studies._compare import format_comparison
 
@@ -107,6 +109,10 @@ def register(sub) -> None:
                    help="RK4 step, or CVODES output spacing, in s (default: %(default)s)")
     p.add_argument("--t-final", type=positive_float, default=None, metavar="SEC",
                    help="horizon in s (default: the plant's horizon, hps 10)")
+    p.add_argument("--sampled", type=positive_float, default=None, metavar="TS",
+                   help="run every controller as a microcontroller does: the discrete step at sample period TS s "
+                        "against the continuous plant (zero-order hold); the mode of --switch implicit "
+                        "(default: the continuous-time closed loop)")
     p.add_argument("--singular-x0", type=finite_float, nargs=2, default=(0.0, 1.0), metavar=("X1", "X2"),
                    help="start of the singularity entry, on the line x1 = 0, x2 != 0 (per axis for n > 1) "
                         "(default: 0 1)")

@@ -59,6 +59,10 @@ def cmd_montecarlo(args) -> int:
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
     spec = spec_from_args(args)
     cl = spec.build()
+    if cl.controller.switch == "implicit":
+        raise ParameterError("--switch implicit needs a sample period, and aftc montecarlo runs in continuous time "
+                             "(it has no --sampled mode): compare the laws with aftc sampling --switch "
+                             "sign,boundary,implicit, or run one with aftc simulate|batch --sampled TS")
     gains = split_gains(items, names, cl)
     if args.controllers is None:
         import sys

@@ -89,7 +89,7 @@ class MemcheckReport:
     """What :func:`memcheck` ran and found; ``failures`` empty means every check that ran passed."""
 
     model: str
-    results: dict = field(default_factory=dict)    # check -> {"status": ok|FAIL|skipped, ...}
+    results: dict = field(default_factory=dict)    # check -> {"status": ok|FAIL|skipped|n/a, ...}
     failures: list = field(default_factory=list)
 
     def add(self, name: str, status: str, **info):
@@ -177,6 +177,11 @@ def memcheck(cl, folder, build_dir, *, fuzz_seconds: float = 20.0, valgrind: boo
                  ["--replay", "0.001"]))
     if replay_only:
         programs = programs[-1:]
+    # the implicit law exists only in discrete time: no simulator or SIMD kernel to exercise in check_batch
+    missing = [nm for nm, _, keys, _ in programs if not all(src[k].is_file() for k in keys)]
+    for nm in missing:
+        rep.add(f"sanitizers: {nm}", "n/a", detail="the model has no continuous-time code (implicit switch)")
+    programs = tuple(p for p in programs if p[0] not in missing)
 
     if sanitizers:
         for name, main, keys, args in programs:
