@@ -459,11 +459,25 @@ def model_file_of_folder(folder) -> str | None:
 
 
 def model_folders(out_dir) -> list:
-    """The model folders (those holding a manifest) directly under ``out_dir``, sorted."""
+    """The model folders (those holding a manifest) directly under ``out_dir``, sorted.
+
+    A folder that holds C sources but no manifest is a generation that did not finish (or
+    one copied by hand without it): an error naming it, not a folder skipped in silence.
+    Hidden folders (the writers' temporaries) are not model folders.
+    """
     root = Path(out_dir)
     if not root.is_dir():
         return []
-    return sorted(p for p in root.iterdir() if (p / MANIFEST_NAME).is_file())
+    folders = []
+    for p in sorted(root.iterdir()):
+        if not p.is_dir() or p.name.startswith("."):
+            continue
+        if (p / MANIFEST_NAME).is_file():
+            folders.append(p)
+        elif any(q.suffix in (".c", ".h") for q in p.iterdir()):
+            raise StaleGenerated(f"{p} holds C sources but no {MANIFEST_NAME}: a generation that did not finish; "
+                                 f"regenerate it with aftc codegen, or remove it")
+    return folders
 
 
 @functools.lru_cache(maxsize=None)

@@ -216,6 +216,26 @@ def test_a_half_written_fresh_folder_is_an_error_not_a_fresh_generation(tmp_path
     assert "holds no MANIFEST.json" in err and len(err.splitlines()) == 1, err
 
 
+@pytest.mark.parametrize("command", [["embedded", "--host-only", "--report", "{tmp}/r.json", "--generated", "{gen}"],
+                                     ["memcheck", "--fuzz-seconds", "0", "--no-valgrind", "--no-cppcheck",
+                                      "--no-sanitizers", "--report", "{tmp}/r.json", "--generated", "{gen}"],
+                                     ["codegen", "--check", "{gen}", "--all"]],
+                         ids=["embedded", "memcheck", "codegen-check-all"])
+def test_a_half_written_folder_beside_whole_ones_is_named_not_skipped(command, tmp_path, capsys):
+    # the commands that take every folder under --generated: a folder of C without its manifest
+    # beside a whole one is an error naming it, before any build
+    gen = tmp_path / "gen"
+    shutil.copytree(REPO / "generated" / "hps_aftc", gen / "hps_aftc")
+    (gen / "half_aftc").mkdir()
+    shutil.copy(REPO / "generated" / "hps_aftc" / "hps_aftc_step.c", gen / "half_aftc")
+    (gen / ".aftc-0123abcd-1-abcdef").mkdir()          # a writer's temporary: not a model folder
+    args = [a.format(tmp=tmp_path, gen=gen) for a in command]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "half_aftc holds C sources but no MANIFEST.json" in err, err
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_an_interrupted_compare_leaves_the_earlier_result_whole(tmp_path, monkeypatch):
     import aftc_sym.studies._compare as cmp
 
