@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 
 from aftc_sym import ClosedLoop, ParameterError
+from aftc_sym.controllers._implicit import sampled_only
 
 __all__ = ["Point", "GROUPS", "state_box", "controller_box", "function_points", "MAX_CORNERS"]
 
@@ -86,7 +87,9 @@ def _zero_s(cl: ClosedLoop, x: np.ndarray, t: float, xc: np.ndarray) -> np.ndarr
     clay = cl.controller.state_layout
     if "z" not in clay:
         return None
-    out = cl.output_function()
+    # S is the surface's alone (Eq. 16), whatever the switching term; a loop that exists only in
+    # discrete time (the implicit switch) has no continuous output Function, so ask its sign twin
+    out = (cl.with_options(switch="sign") if sampled_only(cl) else cl).output_function()
     xc = xc.copy()
     xc[clay.slice("z")] = 0.0
     p = ca.DM(cl.p_model)
