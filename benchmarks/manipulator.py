@@ -13,7 +13,10 @@ result against the symbolic model evaluated by CasADi's virtual machine on
 the same initial states and steps.
 
 Rows: the SIMD kernel (``codegen.SimdBatch``, generated from the SX graph of
-the model's RK4 step), the compiled batch (``codegen.CompiledModel``,
+the model's RK4 step), the hand-written SIMD C (``peers/handwritten_arm2_simd.c``:
+Spong's equations in the kernel's layout, built with the kernel's flags; the
+``/ hand-written`` column divides every row by it at the same thread count),
+the compiled batch (``codegen.CompiledModel``,
 CasADi's C with the project's passes), CasADi's generated map (the RK4 step
 ``fold``-ed over the time grid and ``map``-ped over trajectories, CasADi's own
 C, one block of trajectories per Python thread), numba
@@ -52,7 +55,7 @@ from _harness import log, make_probe, measure_all  # noqa: E402
 from _machine import cores, format_machine, machine_info  # noqa: E402
 from _problem import Problem as PaperProblem  # noqa: E402
 from _table import format_table  # noqa: E402
-from peers import CasadiVM, Peer, RunResult, Unavailable  # noqa: E402
+from peers import CasadiVM, HandwrittenArmSimd, Peer, RunResult, Unavailable  # noqa: E402
 
 import aftc_sym  # noqa: E402
 
@@ -375,11 +378,27 @@ def check(rows, problem, n_check: int) -> None:
         r["check"] = _text(a, "CasADi VM")
 
 
+def simd_flags() -> tuple:
+    """The SIMD kernel's native flags on this machine (vector width included), for the hand-written SIMD C."""
+    try:
+        from codegen import SimdBatch
+
+        return tuple(SimdBatch().flags)
+    except Exception:  # noqa: BLE001 -- a benchmark row, not a crash: the plain native flags
+        from codegen.simd import NATIVE_FLAGS
+
+        return tuple(NATIVE_FLAGS)
+
+
 def make_peers(args, n_cores: int) -> list:
     ths = [1] if n_cores == 1 else [1, n_cores]
     peers = []
     for th in ths:
         peers.append(ProjectBatch(f"simd-native-{th}", "SIMD kernel, native", threads=th, cls_name="SimdBatch"))
+    flags = simd_flags()
+    for th in ths:
+        peers.append(HandwrittenArmSimd(f"handwritten-simd-{th}", "hand-written SIMD C (Spong's equations)",
+                                        threads=th, cflags=flags))
     peers.append(ProjectBatch(f"simd-portable-{ths[-1]}", "SIMD kernel, portable", threads=ths[-1],
                               cls_name="SimdBatch", options={"portable": True}))
     for th in ths:
@@ -398,7 +417,7 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(
         prog="benchmarks/manipulator.py",
         description="ns per trajectory-step of the manipulator's closed loop (arm2, exact sign law, RK4, "
-                    "dt = 1e-3): the SIMD kernel against numba, CasADi's generated map, the compiled batch and "
+                    "dt = 1e-3): the SIMD kernel against the hand-written SIMD C, numba, CasADi's generated map, the compiled batch and "
                     "CasADi's VM, all measured in the same run.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--n", type=int, default=10_000, help="trajectories (random initial states)")
@@ -441,6 +460,13 @@ def main(argv=None) -> int:
         r = by_key.get(key)
         if r is not None and r["status"] == "ok":
             baselines[title] = r["ns_best"]
+    def limit(row):
+        # the hand-written SIMD row of the row's thread count (one-thread peers: one thread)
+        r = by_key.get(f"handwritten-simd-{row['threads']}")
+        return r["ns_best"] if r is not None and r["status"] == "ok" else None
+
+    per_row = ("hand-written", limit) if any(
+        r["key"].startswith("handwritten-simd") and r["status"] == "ok" for r in rows) else None
     try:
         machine["load_average_end"] = [round(v, 2) for v in os.getloadavg()]
     except OSError:
@@ -453,13 +479,17 @@ def main(argv=None) -> int:
            f"initial states uniform in q [{box[0, 0]:g}, {box[0, 1]:g}]^2, q' [{box[2, 0]:g}, {box[2, 1]:g}]^2 "
            f"(seed {args.seed}); time per trajectory-step, best and median of {args.repeats} runs.", "",
            format_machine(machine) + f"; {machine.get('load_average_end', ['?'])[0]} at end", "",
-           format_table(rows, baselines), "",
-           "Ratios: the row's best time over the named row's best time (> 1: slower).",
+           format_table(rows, baselines, per_row), "",
+           "Ratios: the row's best time over the named row's best time (> 1: slower); the hand-written column "
+           "divides by the hand-written SIMD C row of the same thread count.",
            f"Agreement: final x and b_hat of the first min(N, {args.vm_traj}) trajectories against the symbolic RK4 "
            f"step evaluated by CasADi's VM on the same initial states and steps (x absolute, b_hat relative, "
            f"tolerance {TOL:g}); 'settled' counts ||x_final|| < {SETTLE_TOL:g}.",
            "numba: the plant and the law written by hand from the equations (M^-1 by the 2 x 2 formula, U = -M "
-           "[...]), so it rounds differently from the CasADi graph, and the sign law switches on the last bit of S."]
+           "[...]), so it rounds differently from the CasADi graph, and the sign law switches on the last bit of S.",
+           "hand-written SIMD C: the same equations in the SIMD kernel's layout (structure of arrays, sin/cos of "
+           "d_w t once per step, blocks under OpenMP, the 2 x 2 inverse by formula, one M(q) per stage for plant "
+           "and controller), built with the kernel's flags; it rounds like numba, not like the CasADi graph."]
     flagged = [r for r in rows if r.get("flags")]
     if flagged:
         out += ["", "Flags / build of each entry:"] + [f"  {r['key']}: {r['flags']}" for r in flagged]
