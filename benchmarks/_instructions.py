@@ -1,0 +1,132 @@
+"""Instructions per trajectory-step of a SIMD kernel, counted by callgrind: a measure that load does not move.
+
+Wall time on a shared machine varies with what else runs; the number of instructions a kernel executes does
+not. :func:`count_generated` writes a generated kernel (:func:`codegen.simd.plan_simd`) and a small C driver
+into a folder, builds them with the kernel's native flags, runs the driver under ``valgrind --tool=callgrind``
+with collection on inside the kernel's batch function only (its OpenMP body and the vector-math calls
+included), at ``n_steps`` and ``2 n_steps``, and returns the difference over ``n_traj * n_steps``: the cost of
+one trajectory-step without the set-up. :func:`count_handwritten_arm2` does the same for
+``peers/handwritten_arm2_simd.c``.
+
+Valgrind 3.19 cannot execute AVX-512 instructions, so the builds here add ``-mno-avx512f``: where the CPU has
+AVX-512 the counts are those of the AVX2 build (256-bit vectors, 4 doubles a lane group), not of the default
+native build (512-bit). Instructions are not time (a vector division costs more than an addition, a cache miss
+costs no instruction); they compare two implementations of the same work built the same way.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+__all__ = ["VALGRIND_FLAGS", "count_generated", "count_handwritten_arm2", "have_valgrind"]
+
+#: The kernel's native flags, AVX-512 off (valgrind cannot run it), one thread.
+VALGRIND_FLAGS = ("-std=c99", "-O3", "-march=native", "-mno-avx512f", "-ffast-math", "-fopenmp")
+
+_DRIVER = r"""#include <stdio.h>
+#include <stdlib.h>
+{include}
+/* argv: n_traj n_steps data-file; the file holds xa (nxa x n_traj, component-major) then the parameters. */
+int main(int argc, char **argv)
+{{
+  long long n, steps, j;
+  double *xa, *p, *settle, sum = 0;
+  FILE *f;
+  if (argc != 4) return 2;
+  n = atoll(argv[1]);
+  steps = atoll(argv[2]);
+  xa = malloc(sizeof(double) * {nxa} * n);
+  p = malloc(sizeof(double) * ({np} + 1));
+  settle = malloc(sizeof(double) * n);
+  f = fopen(argv[3], "rb");
+  if (!f || fread(xa, sizeof(double), {nxa} * n, f) != (size_t)({nxa} * n)
+      || fread(p, sizeof(double), {np}, f) != (size_t){np}) return 3;
+  fclose(f);
+  {call}
+  for (j = 0; j < {nxa} * n; ++j) sum += xa[j];
+  printf("%.17g\n", sum);
+  return 0;
+}}
+"""
+
+
+def have_valgrind() -> bool:
+    return shutil.which("valgrind") is not None
+
+
+def _callgrind(exe: Path, args: list, toggle: str, folder: Path) -> int:
+    out = folder / f"callgrind.{os.getpid()}.{args[1]}.out"
+    cmd = ["valgrind", "--tool=callgrind", f"--toggle-collect={toggle}", f"--callgrind-out-file={out}",
+           str(exe), *map(str, args)]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=3600, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"callgrind failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    m = re.search(r"^summary:\s*(\d+)", out.read_text(), re.M) or re.search(r"^totals:\s*(\d+)", out.read_text(),
+                                                                               re.M)
+    if not m:
+        raise RuntimeError(f"no instruction count in {out}")
+    return int(m.group(1))
+
+
+def _per_traj_step(folder: Path, sources: list, include: str, call: str, toggle: str, xa0: np.ndarray,
+                   p: np.ndarray, n_steps: int, flags=VALGRIND_FLAGS) -> dict:
+    n, nxa = xa0.shape
+    (folder / "driver.c").write_text(_DRIVER.format(include=include, call=call, nxa=nxa, np=len(p)))
+    data = folder / "data.bin"
+    with open(data, "wb") as fh:
+        fh.write(np.ascontiguousarray(xa0.T, dtype=np.float64).tobytes())
+        fh.write(np.ascontiguousarray(p, dtype=np.float64).tobytes())
+    exe = folder / "driver"
+    cmd = ["cc", *flags, "-g", "-I", str(folder), *map(str, sources), str(folder / "driver.c"), "-o", str(exe),
+           "-lm"]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    counts = [_callgrind(exe, [n, s, data], toggle, folder) for s in (n_steps, 2 * n_steps)]
+    return {"instructions": counts, "per_traj_step": (counts[1] - counts[0]) / (n * n_steps),
+            "n_traj": n, "n_steps": n_steps, "flags": " ".join(flags)}
+
+
+def count_generated(cl, x0: np.ndarray, n_steps: int = 20, *, tied: bool = True, folder: Path | None = None,
+                    **options) -> dict:
+    """Instructions per trajectory-step of the SIMD kernel of ``cl`` (``plan_simd(cl, tied=..., **options)``).
+
+    ``x0``: ``(n_traj, nx)`` initial states (``n_traj`` a multiple of 16); one thread, one block.
+    """
+    from codegen.simd import plan_simd
+
+    src = plan_simd(cl, tied=tied, **options).source()
+    folder = Path(folder or tempfile.mkdtemp(prefix="aftc-instr-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / src.c_name).write_text(src.c)
+    (folder / src.h_name).write_text(src.h)
+    xa0 = np.stack([cl.initial_state(x) for x in x0])
+    p = np.concatenate([np.asarray(cl.p_plant, float), np.asarray(cl.p_model, float)])
+    n_p = len(cl.p_plant)
+    fn = src.c_name[:-2] + "_batch"
+    call = (f"{fn}(n, steps, 1e-3, xa, NULL, p, NULL, p + {n_p}, 1e-3, settle, 0, 0, NULL, NULL, 1, n, NULL, "
+            f"NULL);")
+    out = _per_traj_step(folder, [folder / src.c_name], f'#include "{src.h_name}"', call, fn, xa0, p, n_steps)
+    out["counts"] = dict(src.counts)
+    out["source"] = src.c
+    return out
+
+
+def count_handwritten_arm2(cl, x0: np.ndarray, n_steps: int = 20, *, folder: Path | None = None) -> dict:
+    """The same count for ``peers/handwritten_arm2_simd.c`` on the built-in ``arm2`` (``cl``)."""
+    folder = Path(folder or tempfile.mkdtemp(prefix="aftc-instr-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    xa0 = np.stack([cl.initial_state(x) for x in x0])
+    include = ("void hwarm2_batch(long n_traj, long n_steps, double dt, double *xa, const double *p, "
+               "double settle_tol, double *settle, int n_threads, long block_size);")
+    call = "hwarm2_batch(n, steps, 1e-3, xa, p, 1e-3, settle, 1, n);"
+    return _per_traj_step(folder, [HERE / "peers" / "handwritten_arm2_simd.c"], include, call, "hwarm2_batch",
+                          xa0, np.asarray(cl.p_plant, float), n_steps)
