@@ -27,7 +27,8 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 
-__all__ = ["VALGRIND_FLAGS", "count_generated", "count_handwritten_arm2", "have_valgrind"]
+__all__ = ["HANDWRITTEN", "VALGRIND_FLAGS", "count_generated", "count_handwritten", "count_handwritten_arm2",
+           "have_valgrind"]
 
 #: The kernel's native flags, AVX-512 off (valgrind cannot run it), one thread.
 VALGRIND_FLAGS = ("-std=c99", "-O3", "-march=native", "-mno-avx512f", "-ffast-math", "-fopenmp")
@@ -120,13 +121,25 @@ def count_generated(cl, x0: np.ndarray, n_steps: int = 20, *, tied: bool = True,
     return out
 
 
-def count_handwritten_arm2(cl, x0: np.ndarray, n_steps: int = 20, *, folder: Path | None = None) -> dict:
-    """The same count for ``peers/handwritten_arm2_simd.c`` on the built-in ``arm2`` (``cl``)."""
+#: The hand-written SIMD C of each model that has one: source, batch symbol.
+HANDWRITTEN = {"hps": ("handwritten_simd.c", "hwsimd_f64_batch"), "arm2": ("handwritten_arm2_simd.c", "hwarm2_batch")}
+
+
+def count_handwritten(cl, x0: np.ndarray, n_steps: int = 20, *, folder: Path | None = None) -> dict:
+    """The same count for the hand-written SIMD C of ``cl``'s plant (:data:`HANDWRITTEN`; double precision)."""
+    if cl.plant.name not in HANDWRITTEN:
+        raise KeyError(f"no hand-written SIMD C for plant {cl.plant.name!r}; there is one for {sorted(HANDWRITTEN)}")
+    source, symbol = HANDWRITTEN[cl.plant.name]
     folder = Path(folder or tempfile.mkdtemp(prefix="aftc-instr-"))
     folder.mkdir(parents=True, exist_ok=True)
     xa0 = np.stack([cl.initial_state(x) for x in x0])
-    include = ("void hwarm2_batch(long n_traj, long n_steps, double dt, double *xa, const double *p, "
+    include = (f"void {symbol}(long n_traj, long n_steps, double dt, double *xa, const double *p, "
                "double settle_tol, double *settle, int n_threads, long block_size);")
-    call = "hwarm2_batch(n, steps, 1e-3, xa, p, 1e-3, settle, 1, n);"
-    return _per_traj_step(folder, [HERE / "peers" / "handwritten_arm2_simd.c"], include, call, "hwarm2_batch",
-                          xa0, np.asarray(cl.p_plant, float), n_steps)
+    call = f"{symbol}(n, steps, 1e-3, xa, p, 1e-3, settle, 1, n);"
+    return _per_traj_step(folder, [HERE / "peers" / source], include, call, symbol, xa0,
+                          np.asarray(cl.p_plant, float), n_steps)
+
+
+def count_handwritten_arm2(cl, x0: np.ndarray, n_steps: int = 20, *, folder: Path | None = None) -> dict:
+    """:func:`count_handwritten` of the built-in ``arm2``."""
+    return count_handwritten(cl, x0, n_steps, folder=folder)

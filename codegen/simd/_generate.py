@@ -62,7 +62,7 @@ __all__ = ["PRECISIONS", "SIMD_GENERATOR_VERSION", "SimdPlan", "SimdSource", "Un
            "check_precision", "generate_simd", "plan_simd", "simd_generator"]
 
 #: Bumped whenever the emitted C changes for the same model and options.
-SIMD_GENERATOR_VERSION = "2"
+SIMD_GENERATOR_VERSION = "3"
 
 # Dependency levels of a value.
 ONCE, STEP, TRAJ = 0, 1, 2
@@ -206,6 +206,7 @@ class _Graph:
         if cheap_powers:
             self._rewrite_powers()
         self._fuse_selects()
+        self.n_unguarded = self._drop_safe_arguments() if cheap_powers else 0
         self._prune()
 
     def _fuse_selects(self):
@@ -226,6 +227,113 @@ class _Graph:
                 n.op, n.args = _SELECT, (ca_, a.args[1], b.args[1])
             elif nodes[ca_].op == ca.OP_NOT and nodes[ca_].args[0] == cb:
                 n.op, n.args = _SELECT, (cb, b.args[1], a.args[1])
+
+    def _drop_safe_arguments(self) -> int:
+        """Undo the *safe argument* of ``signed_power`` and ``safe_norm`` where the value does not need it.
+
+        Both evaluate ``y(g)`` at ``g = (x == 0 ? 1 : x)`` and return ``x == 0 ? 0 : y(g)``, so that the
+        *derivative* is finite at 0; the kernel evaluates values only. Where ``y`` provably vanishes at
+        ``x = 0`` (products of ``x``, its sign, ``|x|``, square roots and positive powers of them, with
+        other factors finite wherever the state is) the guarded value is ``y(x)`` (to the sign of a zero, and
+        barring an overflow in those factors, where the trajectory is lost anyway):
+        the two selects go, and ``sign(x) * |x|^a`` becomes ``copysign(|x|^a, x)`` (equal for every
+        ``x``, NaN and infinities included, since ``|x|^a`` is >= 0, 0 at 0 and NaN at NaN). Nodes are
+        changed in place only where every user lies inside the guarded value. Returns how many
+        guards went.
+        """
+        nodes = self.nodes
+        live = set(self.outputs.values())
+        for i in range(len(nodes) - 1, -1, -1):
+            if i in live:
+                live.update(nodes[i].args)
+        users: dict = {}               # among the live nodes (the selects fused above left dead ones)
+        for i in sorted(live):
+            for a in nodes[i].args:
+                users.setdefault(a, set()).add(i)
+        passes = {ca.OP_SIGN, ca.OP_FABS, ca.OP_NEG, ca.OP_SQRT, ca.OP_TWICE, ca.OP_SQ, ca.OP_ASSIGN}
+
+        def is_const(i, v):
+            return nodes[i].op == ca.OP_CONST and nodes[i].const == v
+
+        bounded = {ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_SQ, ca.OP_SQRT, ca.OP_FABS, ca.OP_NEG, ca.OP_TWICE,
+                   ca.OP_SIGN, ca.OP_COPYSIGN, ca.OP_ASSIGN, ca.OP_SIN, ca.OP_COS}
+        fin: dict = {}
+
+        def finite(i):
+            """Finite wherever the inputs are (no division, log or negative power on the way), barring overflow."""
+            if i not in fin:
+                m = nodes[i]
+                if m.level == ONCE or m.op == ca.OP_INPUT:
+                    fin[i] = True
+                elif m.power is not None:
+                    fin[i] = m.power > 0 and finite(m.args[0])
+                elif m.op in (ca.OP_IF_ELSE_ZERO, _SELECT):
+                    fin[i] = all(finite(a) for a in m.args[1:])
+                else:
+                    fin[i] = m.op in bounded and all(finite(a) for a in m.args)
+            return fin[i]
+
+        by_cond: dict = {}             # x == 0 -> the values guarded by it, (x != 0 ? y : 0)
+        for k in sorted(live):
+            n = nodes[k]
+            if n.op == ca.OP_IF_ELSE_ZERO and nodes[n.args[0]].op == ca.OP_NOT:
+                c = nodes[n.args[0]].args[0]
+                if nodes[c].op == ca.OP_EQ and any(is_const(a, 0) for a in nodes[c].args):
+                    by_cond.setdefault(c, []).append(k)
+        done = 0
+        for c, guarded in by_cond.items():
+            ca_, cb = nodes[c].args
+            x = cb if is_const(ca_, 0) else ca_
+            safe = {i for i in users.get(c, ()) if nodes[i].op == _SELECT and nodes[i].args[0] == c
+                    and is_const(nodes[i].args[1], 1) and nodes[i].args[2] == x}
+            if not safe:
+                continue
+            cone: dict = {}            # node -> True: depends on the safe argument and vanishes at x = 0
+
+            opaque = set(guarded)      # their values do not change: what depends on x only through them
+
+            def walk(i):
+                if i in safe:
+                    return True
+                if i in opaque:
+                    return False
+                if i not in cone:
+                    m = nodes[i]
+                    deps = [walk(a) for a in m.args] if m.level == TRAJ else []
+                    if not any(deps):
+                        cone[i] = False
+                    elif len(m.args) == 1 and (m.op in passes or (m.power is not None and m.power > 0)):
+                        cone[i] = True
+                    elif m.op == ca.OP_MUL and all(d or finite(a) for a, d in zip(m.args, deps)):
+                        cone[i] = True
+                    elif m.op == ca.OP_IF_ELSE_ZERO and deps == [False, True]:
+                        cone[i] = True         # another guard's value inside this one: v or 0
+                    else:
+                        cone[i] = None     # depends on it but need not vanish at 0
+                return cone[i]
+
+            ys = [nodes[k].args[1] for k in guarded]
+            ok = all(walk(y) for y in ys) and None not in cone.values()
+            inside = {i for i, d in cone.items() if d}
+            if not ok or any(not users.get(i, set()) <= inside | set(guarded) for i in inside):
+                continue
+            for i in inside:
+                if any(a in safe for a in nodes[i].args):
+                    nodes[i].args = tuple(x if a in safe else a for a in nodes[i].args)
+                    users.setdefault(x, set()).add(i)
+            for i in inside:           # sign(x) * |x|^a -> copysign(|x|^a, x)
+                m = nodes[i]
+                for s_, p_ in ((m.args, m.args[::-1]) if m.op == ca.OP_MUL else ()):
+                    sn, pn = nodes[s_], nodes[p_]
+                    mag = pn.args[0] if pn.op == ca.OP_SQRT or (pn.power is not None and pn.power > 0) else None
+                    if sn.op == ca.OP_SIGN and mag is not None and nodes[mag].op == ca.OP_FABS \
+                            and nodes[mag].args[0] == sn.args[0]:
+                        m.op, m.args = ca.OP_COPYSIGN, (p_, sn.args[0])
+                        break
+            for k, y in zip(guarded, ys):
+                nodes[k].op, nodes[k].args = ca.OP_ASSIGN, (y,)
+            done += len(guarded)
+        return done
 
     def _rewrite_powers(self):
         """Constant rational exponents get a cheaper exact form (the exponent node may die)."""
@@ -440,7 +548,8 @@ class SimdSource(_KernelFacts):
         SHA-256 (16 hex) of the model's instruction list and the options.
     counts : dict
         Live statements per level: ``once``, ``step``, ``traj``; plus ``merged``
-        (instructions removed by value numbering) and ``pow_rewritten``.
+        (instructions removed by value numbering), ``pow_rewritten`` and ``unguarded`` (zero guards of
+        safe arguments dropped, see ``_Graph._drop_safe_arguments``).
     precision : str
         ``"double"``, or ``"single"``: state, estimates and per-trajectory
         parameters in float (symbols ``<name>_simd_f32_...``, files
@@ -670,6 +779,7 @@ def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = F
     counts["merged"] = sum(1 for k in range(f.n_instructions())
                            if f.instruction_id(k) not in (ca.OP_OUTPUT,)) - len(g.nodes)
     counts["pow_rewritten"] = g.n_pow
+    counts["unguarded"] = g.n_unguarded
     if single:
         used = set(re.findall(r"\bf([ch]\d+)\b", "\n".join(lines[TRAJ])))
         for lv, pfx in ((ONCE, "c"), (STEP, "h")):
