@@ -12,7 +12,7 @@ cache miss costs more than an addition), so this table says where the instructio
 Examples
 --------
     python benchmarks/instructions.py
-    python benchmarks/instructions.py --n 64 --steps 20 --models arm2
+    python benchmarks/instructions.py --n 64 --steps 20 --models arm2 --mix
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=64, help="trajectories (a multiple of 16)")
     ap.add_argument("--steps", type=int, default=20, help="RK4 steps of the shorter run")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--mix", action="store_true", help="also split the kernels' own instructions into classes")
     args = ap.parse_args(argv)
     if args.n < 16 or args.n % 16:
         ap.error(f"--n must be a positive multiple of 16, got {args.n}")
@@ -53,13 +54,24 @@ def main(argv=None) -> int:
     lines = [f"Instructions per trajectory-step (callgrind, 1 thread, {args.n} trajectories, {2 * args.steps} minus "
              f"{args.steps} steps; {' '.join(VALGRIND_FLAGS)}).", "",
              "| model | SIMD kernel | hand-written SIMD C | kernel / hand-written |", "|---|---|---|---|"]
+    mixes = []
     for name in models:
         cl = aftc_sym.build_model(name)
         box = np.asarray(cl.plant.box)
         x0 = np.random.default_rng(args.seed).uniform(box[:, 0], box[:, 1], size=(args.n, cl.nx))
-        g = count_generated(cl, x0, args.steps)["per_traj_step"]
-        h = count_handwritten(cl, x0, args.steps)["per_traj_step"]
+        gr = count_generated(cl, x0, args.steps, mix=args.mix)
+        hr = count_handwritten(cl, x0, args.steps, mix=args.mix)
+        g, h = gr["per_traj_step"], hr["per_traj_step"]
         lines.append(f"| {cl.name} | {g:,.1f} | {h:,.1f} | {g / h:.2f}x |")
+        if args.mix:
+            mixes.append((cl.name, gr["mix"], hr["mix"]))
+    for name, gm, hm in mixes:
+        lines += ["", f"{name}: the kernels' own code (vector-math library excluded), instructions per "
+                      "trajectory-step by class", "", "| class | SIMD kernel | hand-written | difference |",
+                  "|---|---|---|---|"]
+        lines += [f"| {k} | {gm[k]:.1f} | {hm[k]:.1f} | {gm[k] - hm[k]:+.1f} |" for k in gm]
+        lines.append(f"| total | {sum(gm.values()):.1f} | {sum(hm.values()):.1f} | "
+                     f"{sum(gm.values()) - sum(hm.values()):+.1f} |")
     print("\n".join(lines))
     return 0
 
