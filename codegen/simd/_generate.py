@@ -257,21 +257,18 @@ class _Graph:
 
         bounded = {ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_SQ, ca.OP_SQRT, ca.OP_FABS, ca.OP_NEG, ca.OP_TWICE,
                    ca.OP_SIGN, ca.OP_COPYSIGN, ca.OP_ASSIGN, ca.OP_SIN, ca.OP_COS}
-        fin: dict = {}
-
-        def finite(i):
-            """Finite wherever the inputs are (no division, log or negative power on the way), barring overflow."""
-            if i not in fin:
-                m = nodes[i]
-                if m.level == ONCE or m.op == ca.OP_INPUT:
-                    fin[i] = True
-                elif m.power is not None:
-                    fin[i] = m.power > 0 and finite(m.args[0])
-                elif m.op in (ca.OP_IF_ELSE_ZERO, _SELECT):
-                    fin[i] = all(finite(a) for a in m.args[1:])
-                else:
-                    fin[i] = m.op in bounded and all(finite(a) for a in m.args)
-            return fin[i]
+        # finite wherever the inputs are (no division, log or negative power on the way), barring overflow;
+        # in index order, which is topological, so no recursion on deep graphs
+        fin = []
+        for m in nodes:
+            if m.level == ONCE or m.op == ca.OP_INPUT:
+                fin.append(True)
+            elif m.power is not None:
+                fin.append(m.power > 0 and fin[m.args[0]])
+            elif m.op in (ca.OP_IF_ELSE_ZERO, _SELECT):
+                fin.append(all(fin[a] for a in m.args[1:]))
+            else:
+                fin.append(m.op in bounded and all(fin[a] for a in m.args))
 
         by_cond: dict = {}             # x == 0 -> the values guarded by it, (x != 0 ? y : 0)
         for k in sorted(live):
@@ -288,33 +285,35 @@ class _Graph:
                     and is_const(nodes[i].args[1], 1) and nodes[i].args[2] == x}
             if not safe:
                 continue
-            cone: dict = {}            # node -> True: depends on the safe argument and vanishes at x = 0
-
             opaque = set(guarded)      # their values do not change: what depends on x only through them
-
-            def walk(i):
-                if i in safe:
-                    return True
-                if i in opaque:
-                    return False
-                if i not in cone:
-                    m = nodes[i]
-                    deps = [walk(a) for a in m.args] if m.level == TRAJ else []
-                    if not any(deps):
-                        cone[i] = False
-                    elif len(m.args) == 1 and (m.op in passes or (m.power is not None and m.power > 0)):
-                        cone[i] = True
-                    elif m.op == ca.OP_MUL and all(d or finite(a) for a, d in zip(m.args, deps)):
-                        cone[i] = True
-                    elif m.op == ca.OP_IF_ELSE_ZERO and deps == [False, True]:
-                        cone[i] = True         # another guard's value inside this one: v or 0
-                    else:
-                        cone[i] = None     # depends on it but need not vanish at 0
-                return cone[i]
-
             ys = [nodes[k].args[1] for k in guarded]
-            ok = all(walk(y) for y in ys) and None not in cone.values()
-            inside = {i for i, d in cone.items() if d}
+            # True: depends on the safe argument and vanishes at x = 0; None: depends on it, need not vanish
+            cone: dict = {i: True for i in safe}
+            for i in range(min(safe) + 1, max(ys) + 1):
+                m = nodes[i]
+                if i in opaque or i in safe or m.level != TRAJ:
+                    continue
+                deps = [cone.get(a, False) for a in m.args]
+                if all(d is False for d in deps):
+                    continue
+                if None in deps:
+                    cone[i] = None
+                elif len(m.args) == 1 and (m.op in passes or (m.power is not None and m.power > 0)):
+                    cone[i] = True
+                elif m.op == ca.OP_MUL and all(d or fin[a] for a, d in zip(m.args, deps)):
+                    cone[i] = True
+                elif m.op == ca.OP_IF_ELSE_ZERO and deps == [False, True]:
+                    cone[i] = True     # another guard's value inside this one: v or 0
+                else:
+                    cone[i] = None
+            reach, todo = set(), [y for y in ys if y in cone]   # what the guarded values are made of
+            while todo:
+                i = todo.pop()
+                if i not in reach and i not in safe:
+                    reach.add(i)
+                    todo.extend(a for a in nodes[i].args if a in cone)
+            ok = all(y in cone for y in ys) and all(cone[i] for i in reach)
+            inside = reach
             if not ok or any(not users.get(i, set()) <= inside | set(guarded) for i in inside):
                 continue
             for i in inside:
