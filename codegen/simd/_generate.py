@@ -20,6 +20,9 @@ C99 in the layout that vectorises:
   comparison used only as a condition stays a mask instead of a 0/1 double;
 * constant exponents with cheaper exact forms become ``sqrt``/``cbrt`` and
   multiplications (``pow(r, 2/3)`` -> ``cbrt(r*r)`` where ``r >= 0`` is known);
+* the zero guards that give the signed power and the norm a finite derivative
+  at 0 (a safe argument and a select) go where the value provably does not
+  need them, and ``sign(x) |x|^a`` becomes ``copysign(|x|^a, x)``;
 * trajectories are split into blocks; each OpenMP thread takes whole blocks and
   runs the whole time loop over a block, so there is no barrier per step;
 * each trajectory's settle step (the last step with ``||x|| >= tol``) is
