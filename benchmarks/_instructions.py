@@ -49,7 +49,7 @@ int main(int argc, char **argv)
   steps = atoll(argv[2]);
   xa = malloc(sizeof(double) * {nxa} * n);
   p = malloc(sizeof(double) * ({np} + 1));
-  settle = malloc(sizeof(double) * n);
+  settle = malloc(sizeof(double) * 3 * n);  /* the kernel's three settle rows (the hand-written C uses one) */
   f = fopen(argv[3], "rb");
   if (!f || fread(xa, sizeof(double), {nxa} * n, f) != (size_t)({nxa} * n)
       || fread(p, sizeof(double), {np}, f) != (size_t){np}) return 3;
@@ -172,8 +172,9 @@ def count_generated(cl, x0: np.ndarray, n_steps: int = 20, *, tied: bool = True,
     p = np.concatenate([np.asarray(cl.p_plant, float), np.asarray(cl.p_model, float)])
     n_p = len(cl.p_plant)
     fn = src.c_name[:-2] + "_batch"
-    call = (f"{fn}(n, steps, 1e-3, xa, NULL, p, NULL, p + {n_p}, 1e-3, settle, 0, 0, NULL, NULL, 1, n, NULL, "
-            f"NULL);")
+    # the settle test of the whole state at tolerance 1e-3 (weights 1/TOL^2, 1/TOL^2, 0, 0)
+    call = (f"{{ const double w[4] = {{1e6, 1e6, 0., 0.}}; {fn}(n, steps, 1e-3, xa, NULL, p, NULL, p + {n_p}, "
+            f"w, settle, 0, 0, NULL, NULL, 1, n, NULL, NULL); }}")
     out = _per_traj_step(folder, [folder / src.c_name], f'#include "{src.h_name}"', call, fn, xa0, p, n_steps,
                          mix=mix)
     out["counts"] = dict(src.counts)

@@ -5,7 +5,8 @@ from __future__ import annotations
 from aftc_sym import CONTROLLERS, METHODS, ParameterError, replace_controller
 
 from ._argtypes import finite_float, positive_float
-from ._options import add_model_options, closed_loop_from_args, x0_from_args
+from ._options import (add_model_options, add_settle_options, closed_loop_from_args, settle_from_args,
+                       x0_from_args)
 
 __all__ = ["register", "cmd_compare", "split_gains"]
 
@@ -65,8 +66,11 @@ def cmd_compare(args) -> int:
                 print(f"note: {note}", file=sys.stderr)
         gains = {k: v for k, v in gains.items() if k in names}
     t_final = base.plant.horizon if args.t_final is None else args.t_final
-    data = compare(base, controllers=None if args.controllers is None else names, gains=gains, x0=x0_from_args(args, base), t_final=t_final, dt=args.dt,
-                   method=args.method, singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet)
+    tol, dwell = settle_from_args(args, base)
+    data = compare(base, controllers=None if args.controllers is None else names, gains=gains,
+                   x0=x0_from_args(args, base), t_final=t_final, dt=args.dt, method=args.method,
+                   singular_x0=args.singular_x0, out_dir=args.out, verbose=not args.quiet, settle_tol=tol,
+                   dwell=dwell)
     if not args.quiet:
         from aftc_sym.studies._compare import format_comparison
 
@@ -109,4 +113,5 @@ def register(sub) -> None:
     p.add_argument("--out", default="out/compare", metavar="DIR",
                    help="output folder, created if missing (default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress lines and no table on the terminal")
+    add_settle_options(p)
     p.set_defaults(func=cmd_compare)

@@ -10,7 +10,8 @@ from __future__ import annotations
 from aftc_sym.core._files import check_result_folder
 
 from ._argtypes import finite_float, nonnegative_float, positive_float, seed_int, thread_count
-from ._options import add_model_options, closed_loop_from_args, noise_from_args, x0_from_args
+from ._options import (add_model_options, add_settle_options, closed_loop_from_args, noise_from_args, settle_from_args,
+                       x0_from_args)
 
 __all__ = ["register", "cmd_sampling", "cmd_drift"]
 
@@ -20,9 +21,10 @@ def cmd_sampling(args) -> int:
 
     check_result_folder(args.out, files=SAMPLING_FILES, what="--out")     # before the study, not after it
     cl = closed_loop_from_args(args)
+    tol, dwell = settle_from_args(args, cl)
     data = sampling_study(cl, args.out, ts_values=args.ts, noise=noise_from_args(args, cl), t_final=args.t_final,
-                          x0=x0_from_args(args, cl),
-                          seed=args.noise_seed, threads=args.threads, verbose=not args.quiet)
+                          x0=x0_from_args(args, cl), seed=args.noise_seed, threads=args.threads,
+                          verbose=not args.quiet, settle_tol=tol, dwell=dwell)
     if not args.quiet:
         print(sampling_table(data))
     print(f"wrote {args.out}/sampling.json, sampling.md and sampling.png ({data['wall_s']:.1f} s)")
@@ -71,6 +73,7 @@ def register(sub) -> None:
                    help="horizon in s, a whole multiple of every --ts (default: %(default)s)")
     p.add_argument("--out", default="out/sampling", metavar="DIR", help="output folder (default: %(default)s)")
     _common(p, "standard deviation of the measurement noise, one value for every state or one per state")
+    add_settle_options(p)
     p.set_defaults(func=cmd_sampling)
 
     p = sub.add_parser(
