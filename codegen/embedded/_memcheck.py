@@ -270,8 +270,12 @@ def memcheck(cl, folder, build_dir, *, fuzz_seconds: float = 20.0, valgrind: boo
                     continue
                 corpus = build_dir / f"corpus_{precision}"
                 corpus.mkdir(exist_ok=True)
+                # The harness and the wrapper allocate nothing (no heap), so libFuzzer's memory limit
+                # guards only its own and ASan's bookkeeping: about 0.3 GB in a run of its own, but
+                # runs inside the test suite were seen at 2.3 GB within their first second, over the
+                # 2 GB default. 6 GB keeps a bound without failing the contract on that.
                 proc = _run([exe, f"-max_total_time={int(fuzz_seconds)}", "-print_final_stats=1",
-                             "-timeout=10", f"-artifact_prefix={build_dir}/", str(corpus)],
+                             "-timeout=10", "-rss_limit_mb=6144", f"-artifact_prefix={build_dir}/", str(corpus)],
                             timeout=fuzz_seconds + 300)
                 out = proc.stderr
                 execs = re.findall(r"stat::number_of_executed_units:\s*(\d+)", out)
