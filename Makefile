@@ -21,7 +21,7 @@ help:
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[dev,tune]'
 	touch $@
 
 demo: $(STAMP)
@@ -47,7 +47,7 @@ memcheck: $(STAMP)
 	$(AFTC) memcheck --generated generated --fuzz-seconds 15 --report build/memcheck/report.json
 
 bench: $(STAMP)
-	$(PY) -m pip install --quiet -e '.[dev,bench]'
+	$(PY) -m pip install --quiet -e '.[dev,tune,bench]'
 	$(PY) benchmarks/run.py
 
 clean:

@@ -10,9 +10,10 @@ subpackages' docstrings state:
   ``codegen``.
 * ``codegen``: its base (build, generation, progress, batch results) < the back
   ends (``casadi_c``, ``simd``) < the tools (``embedded``, ``verify``) < the
-  studies (``montecarlo``) < the command line (``cli`` and the ``__main__``
-  entry points); the library below ``cli`` never imports it, and only the
-  studies and the command line import ``aftc_sym.studies``.
+  studies (``montecarlo``) < the tuning built on them (``tune``) < the command
+  line (``cli`` and the ``__main__`` entry points); the library below ``cli``
+  never imports it, and only the studies, the tuning and the command line
+  import ``aftc_sym.studies``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 SYM_LAYERS = ("core", "plants", "controllers", "loop", "simulation", "models", "studies")
-CODEGEN_LAYERS = {"casadi_c": 1, "simd": 1, "embedded": 2, "verify": 2, "montecarlo": 3, "cli": 4}
+CODEGEN_LAYERS = {"casadi_c": 1, "simd": 1, "embedded": 2, "verify": 2, "montecarlo": 3, "tune": 4, "cli": 5}
 CODEGEN_TOP = len(CODEGEN_LAYERS) and max(CODEGEN_LAYERS.values())
 
 

@@ -14,7 +14,7 @@ from ._errors import ParameterError
 __all__ = ["SCHEMAS", "schema_meta", "check_schema"]
 
 #: Kind of result file -> the version this toolkit writes (and the newest it reads).
-SCHEMAS = {"aftc.trajectory": 1, "aftc.batch": 1, "aftc.montecarlo": 1}
+SCHEMAS = {"aftc.trajectory": 1, "aftc.batch": 1, "aftc.montecarlo": 1, "aftc.tune": 1}
 
 
 def schema_meta(kind: str) -> dict:

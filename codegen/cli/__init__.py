@@ -40,6 +40,7 @@ COMMAND_MODULES = (
     "codegen.cli._studies",
     "codegen.cli._compare",
     "codegen.cli._montecarlo",
+    "codegen.cli._tune",
 )
 EXIT_INTERRUPTED = 130
 
