@@ -137,7 +137,7 @@ def test_determinism_heldout_and_interrupt(tmp_path, monkeypatch, capsys):
     (["--constraint", "speed<=3"], "--constraint speed<=3: unknown metric 'speed'"),
     (["--constraint", "u_max_p95<3"], "expected METRIC>=V or METRIC<=V"),
     (["--budget", "0"], "--budget must be an integer >= 1 (candidate evaluations, the baseline's included), got 0"),
-    (["--population", "1"], "--population must be an integer >= 2, got 1"),
+    (["--population", "3"], "--population must be an integer >= 4, got 3"),
     (["--heldout-seed", "0"], "--heldout-seed must differ from --seed"),
     (["--sampled", "0.001"], "--sampled 0.001: aftc montecarlo has no sampled-data mode"),
     (["--gain", "aftc.k1=3", "--tune", "k1=1:5"], "a gain held fixed cannot also be tuned"),
@@ -184,3 +184,16 @@ def test_end_to_end_replay_through_montecarlo(tmp_path):
     # the training draws give the training statistics, which differ from the held-out ones (so the equality
     # above is not one any seed would pass)
     assert train == best["train"] and train != best["heldout"]
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler on PATH")
+def test_local_and_on_a_local_cluster_the_same(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    argv = ["tune", "--n", "32", "--t-final", "2", "--chunk", "16", "--tune", "k1=2:12:log,eta=8:30", "--budget", "5",
+            "--population", "4", "--seed", "1", "--no-progress", "--quiet", "--no-figures"]
+    assert main([*argv, "--out", str(tmp_path / "local")]) == 0
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=40) as cluster:
+        assert main([*argv, "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "dask")]) == 0
+    # the chunks draw from (seed, chunk) and the results are put in order: where they ran does not matter
+    assert (tmp_path / "local" / "tune.json").read_text() == (tmp_path / "dask" / "tune.json").read_text()

@@ -142,7 +142,7 @@ def register(sub) -> None:
                    help="candidate evaluations on the training draws, the baseline's included (default: "
                         "%(default)s)")
     t.add_argument("--population", type=_integer, default=None, metavar="K",
-                   help="candidates per CMA-ES generation, >= 2 (default: CMA-ES's, 4 + floor(3 ln d) for d gains)")
+                   help="candidates per CMA-ES generation, >= 4 (default: CMA-ES's, 4 + floor(3 ln d) for d gains)")
     t.add_argument("--seed", type=seed_int, default=0, metavar="S",
                    help="seed of the training draws and of CMA-ES (default: %(default)s)")
     t.add_argument("--heldout-seed", type=seed_int, default=None, metavar="H",

@@ -126,8 +126,9 @@ def search(evaluate, space, objective, constraints, *, budget: int, seed: int, p
     cmaes = require_cmaes()
     budget = _check_budget(budget)
     if population is not None and (isinstance(population, bool) or not isinstance(population, (int, np.integer))
-                                   or population < 2):
-        raise ParameterError(f"--population must be an integer >= 2, got {population!r}")
+                                   or population < 4):
+        # below 4 CMA-ES keeps one parent and its rank-mu update has a zero learning rate (a division by zero)
+        raise ParameterError(f"--population must be an integer >= 4, got {population!r}")
     from .._progress import progress_bar
 
     result = SearchResult(sigma0=sigma0)
