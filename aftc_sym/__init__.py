@@ -46,6 +46,7 @@ from .simulation._sampled import discrete_closed_loop
 from .simulation._open_loop import simulate_open_loop
 from .simulation._simulate import METHODS, IntegrationError, SignLawNotSupported, simulate
 from .controllers._surface import NTSMSurface
+from .controllers._tunable import RANGE_FACTOR, TunableGain
 from .simulation._trajectory import Trajectory, first_time_below
 from .core._version import __version__
 
@@ -130,5 +131,7 @@ __all__ = [
     "TerminalSMC",
     "Trajectory",
     "trajectory_metrics",
+    "TunableGain",
+    "RANGE_FACTOR",
     "verdicts_from_entries",
 ]

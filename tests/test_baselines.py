@@ -154,7 +154,7 @@ def test_lqr_gains_are_the_riccati_solution():
         assert kp == pytest.approx(math.sqrt(q[0] / r), rel=1e-10)
         assert kd == pytest.approx(math.sqrt(q[1] / r + 2 * math.sqrt(q[0] / r)), rel=1e-10)
     law = LQRFeedback()
-    assert (law.kp, law.kd) == pytest.approx((30.0, 17.0), rel=1e-10)     # poles -2 and -15
+    assert (law.gain_kp, law.gain_kd) == pytest.approx((30.0, 17.0), rel=1e-10)     # poles -2 and -15
     # on the feedback-linearised plant: e1'' + 17 e1' + 30 e1 = 0 from (1, 0)
     cl = A.ClosedLoop(_double_integrator(), law)
     tr = simulate(cl, x0=(1.0, 0.0), t_final=2.0, dt=1e-3)

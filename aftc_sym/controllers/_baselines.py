@@ -144,6 +144,14 @@ class SlidingModeBaseline(Controller):
         out["k_sw"] = (0.0, False)
         return out
 
+    def tunable_entries(self) -> tuple:
+        # the surface's gains, eta and K; rho where the boundary layer reads it. The exponents stay compiled in.
+        out = tuple((g, getattr(self, g), "axis", True, "gain", g) for g in self.surface_gains)
+        out += (("eta", self.eta, "axis", True, "gain", "eta"), ("k_sw", self.k_sw, "axis", False, "gain", "k_sw"))
+        if self.switch == "boundary":
+            out += (("rho", [self.rho], "scalar", True, "gain", "rho"),)
+        return out
+
     def options(self) -> dict:
         d = {"controller": self.kind}
         d.update({name: getattr(self, name).tolist() for name in self.surface_gains})
@@ -387,6 +395,11 @@ class FixedBoundAFTC(AFTCLaw):
         out["bounds"] = (0.0, False)
         return out
 
+    def tunable_entries(self) -> tuple:
+        out = self._surface_entries()
+        out += (("bounds", self.bounds, "vector", False, "gain", "bounds"),)
+        return out + self._rho_entry()
+
     def initial_state(self) -> np.ndarray:
         return np.zeros(self.n)
 
@@ -461,9 +474,11 @@ class LQRFeedback(Controller):
     r: float = 1.0
     u_min: object = None
     u_max: object = None
+    kp: object = None
+    kd: object = None
 
     kind = "lqr"
-    option_names = ("q", "r", "u_min", "u_max")
+    option_names = ("q", "r", "u_min", "u_max", "kp", "kd")
 
     def __post_init__(self):
         object.__setattr__(self, "n", check_int("n", self.n, low=1))
@@ -472,30 +487,50 @@ class LQRFeedback(Controller):
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "r", check_finite_scalar("r", self.r, low=0))
         kp, kd = lqr_gains(q, self.r)
-        object.__setattr__(self, "_k", (kp, kd))
+        # kp, kd given (a tuned pair, aftc tune) replace the Riccati solution's; None keeps it
+        for name in ("kp", "kd"):
+            v = getattr(self, name)
+            if v is not None:
+                v = check_finite_scalar(name, v, low=0)
+                object.__setattr__(self, name, v)
+        object.__setattr__(self, "_k", (kp if self.kp is None else self.kp, kd if self.kd is None else self.kd))
         self._limits(self, self.n)
 
     @property
-    def kp(self) -> float:
+    def gain_kp(self) -> float:
+        """``Kp`` in effect: ``kp`` if given, else the Riccati solution's."""
         return self._k[0]
 
     @property
-    def kd(self) -> float:
+    def gain_kd(self) -> float:
+        """``Kd`` in effect: ``kd`` if given, else the Riccati solution's."""
         return self._k[1]
 
     def gain_layout(self) -> tuple:
         return (("kp", self.n), ("kd", self.n))
 
     def gains(self) -> dict:
-        return {"kp": np.full(self.n, self.kp), "kd": np.full(self.n, self.kd)}
+        return {"kp": np.full(self.n, self.gain_kp), "kd": np.full(self.n, self.gain_kd)}
+
+    def tunable_entries(self) -> tuple:
+        return (("kp", [self.gain_kp], "scalar", True, "gain", "kp"), ("kd", [self.gain_kd], "scalar", True, "gain", "kd"))
+
+    def option_value(self, option):
+        return {"kp": self.gain_kp, "kd": self.gain_kd}.get(option) if option in ("kp", "kd") \
+            else super().option_value(option)
+
+    def option_is_scalar(self, option) -> bool:
+        return option in ("kp", "kd", "r")
 
     def gain_bounds(self) -> dict:
         return {"kp": (0.0, True), "kd": (0.0, True)}
 
     def options(self) -> dict:
+        # kp, kd only where given, so that the plain LQR's options (and hashes) stay as they were
         return {"controller": self.kind, "q": self.q.tolist(), "r": self.r,
                 "u_min": None if self.u_min is None else self.u_min.tolist(),
-                "u_max": None if self.u_max is None else self.u_max.tolist()}
+                "u_max": None if self.u_max is None else self.u_max.tolist(),
+                **{k: getattr(self, k) for k in ("kp", "kd") if getattr(self, k) is not None}}
 
     def control(self, ci: ControlInputs):
         gn = ci.gains
@@ -507,7 +542,7 @@ class LQRFeedback(Controller):
 
     def describe(self) -> str:
         return (f"LQR on the feedback-linearised plant, Q = diag({_fmt(self.q)}), R = {self.r:g}: "
-                f"Kp = {self.kp:.6g}, Kd = {self.kd:.6g}")
+                f"Kp = {self.gain_kp:.6g}, Kd = {self.gain_kd:.6g}")
 
 
 # -- the registry ---------------------------------------------------------------------------
@@ -599,7 +634,8 @@ def controller_option_names(name: str, base: Controller, plant) -> tuple:
     """
     if needs_bounds(name, base, plant):
         return FixedBoundAFTC.option_names
-    return make_controller(name, base, plant).option_names
+    ctrl = make_controller(name, base, plant)
+    return tuple(ctrl.option_names) + tuple(n for n in ctrl.tunable_names() if n not in ctrl.option_names)
 
 
 def _lqr(base, plant):

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..core._layout import Block, StateLayout
 from ..core._validate import ParameterError, as_vector, reject_unknown
+from ._tunable import gain_options, tunable_from_options
 
 __all__ = ["Controller", "ControlInputs", "SWITCHES"]
 
@@ -191,6 +192,73 @@ class Controller:
         """The gains as CasADi constants, keyed like :meth:`unpack_gains`."""
         return {k: ca.DM(np.atleast_1d(np.asarray(v, dtype=float))) for k, v in self.gains().items()}
 
+    # -- tunable gains (aftc_sym.controllers._tunable) -------------------------------------
+    def tunable_entries(self) -> tuple:
+        """``(option, values, kind, strict, target, layout)`` of each tunable option (a subclass lists its own)."""
+        return ()
+
+    def tunable_gains(self) -> tuple:
+        """The gains a tuner may change at run time, as :class:`~aftc_sym.TunableGain` (names, the model's
+        values as defaults, the default tuning ranges); see :mod:`aftc_sym.controllers._tunable`.
+
+        Examples
+        --------
+        >>> from aftc_sym import paper_law
+        >>> [g.name for g in paper_law().tunable_gains()]
+        ['k1', 'k2', 'k3', 'k4', 'eta', 'kappa0', 'kappa1', 'b_hat0_0', 'b_hat0_1']
+        >>> g = paper_law().tunable_gains()[4]
+        >>> g.default, g.low, g.high, g.log
+        (15.0, 3.75, 60.0, True)
+        """
+        return tunable_from_options(self.tunable_entries())
+
+    def tunable_names(self) -> tuple:
+        return tuple(g.name for g in self.tunable_gains())
+
+    def option_value(self, option):
+        """The current value of option ``option`` (for the tunable gains' options)."""
+        return getattr(self, option)
+
+    def option_is_scalar(self, option) -> bool:
+        """True for an option that takes one number (``rho``), False for one per axis or regressor."""
+        return option in ("rho",)
+
+    def with_gains(self, values: dict) -> "Controller":
+        """A copy with the tunable gains ``values`` (``{"k1": 6, "kappa0": 2}``), rebuilt with them as options.
+
+        This is the controller a closed loop compiles with those gains in it:
+        the reference the run-time gains (``ClosedLoop(gain_names=...)``) are
+        checked against.
+
+        Examples
+        --------
+        >>> from aftc_sym import paper_law
+        >>> law = paper_law().with_gains({"k1": 6.0, "kappa1": 0.1})
+        >>> law.surface.k1.tolist(), law.kappa.tolist()
+        ([6.0], [1.0, 0.1])
+        """
+        return self.replace(**dict(values)) if values else self
+
+    def run_time_gains(self, p_gain, names) -> dict:
+        """The gains by layout name, with the tunable gains ``names`` taken from the symbol ``p_gain``.
+
+        The others stay the numeric constants of :meth:`numeric_gains`, so a
+        loop that reads no gain at run time is the same graph as before.
+        """
+        known = {g.name: g for g in self.tunable_gains()}
+        out = self.numeric_gains()
+        for i, nm in enumerate(names):
+            g = known[nm]
+            if g.target != "gain":
+                raise ParameterError(f"gain {nm} sets the initial state {g.layout!r}, not the gain vector: give it "
+                                     "in xa(0) (a batch's gains do)")
+            cur = out[g.layout]
+            elems = [cur[k] for k in range(cur.numel())]
+            for k in (range(len(elems)) if g.index is None else (g.index,)):
+                elems[k] = p_gain[i]
+            out[g.layout] = ca.vertcat(*elems)
+        return out
+
     def saturate(self, u):
         """Clip ``u`` to the actuator limits, element by element (the paper has none)."""
         if self.u_min is not None:
@@ -216,7 +284,16 @@ class Controller:
 
         Unknown options are an error naming the ones this controller takes.
         """
-        reject_unknown(f"controller {self.kind!r}", options, self.option_names)
+        tunable = {g.name: g for g in self.tunable_gains()}
+        reject_unknown(f"controller {self.kind!r}", options, tuple(self.option_names) + tuple(tunable))
+        tuned = {k: options.pop(k) for k in list(options) if k not in self.option_names}
+        if tuned:
+            # a tunable gain by its own name (kappa0, b_hat0_1, k1): the option it is an element of
+            both = sorted({tunable[k].option for k in tuned} & set(options))
+            if both:
+                raise ParameterError(f"controller {self.kind!r}: option {both[0]!r} given both whole and by its "
+                                     f"tunable gains ({', '.join(k for k in tuned if tunable[k].option == both[0])})")
+            options.update(gain_options(self, tuned))
         return self._replace(**options)
 
     def _replace(self, **options):

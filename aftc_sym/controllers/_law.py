@@ -220,6 +220,26 @@ class AFTCLaw(Controller):
         # the remedies: epsilon > 0, sigma > 0.
         return {k: (0.0, True) for k in ("k1", "k2", "k3", "k4", "eta", "kappa", "rho", "epsilon", "sigma")}
 
+    def _surface_entries(self) -> tuple:
+        s = self.surface
+        return tuple((k, getattr(s, k), "axis", True, "gain", k) for k in SURFACE_GAINS) + \
+            (("eta", self.eta, "axis", True, "gain", "eta"),)
+
+    def _rho_entry(self) -> tuple:
+        return (("rho", [self.rho], "scalar", True, "gain", "rho"),) if self.switch == "boundary" else ()
+
+    def tunable_entries(self) -> tuple:
+        # Eq. (16)'s k1..k4, Eq. (29)'s eta, Eqs. (30)-(31)'s kappa and the estimates' start b_hat(0); rho where
+        # the boundary layer (Remark 2) reads it. alpha1, alpha2 pick the power functions: compiled in.
+        out = self._surface_entries() + (("kappa", self.kappa, "vector", True, "gain", "kappa"),
+                                         ("b_hat0", self.b_hat0, "vector", False, "state", "b_hat"))
+        return out + self._rho_entry()
+
+    def option_value(self, option):
+        if option in _SURFACE_OPTIONS:
+            return getattr(self.surface, option)
+        return super().option_value(option)
+
     def initial_state(self) -> np.ndarray:
         """``(Z(0) = 0, Bh(0) = b_hat0)``."""
         return np.concatenate([np.zeros(self.n), self.b_hat0])

@@ -72,6 +72,14 @@ class ClosedLoop:
         How to rebuild this closed loop from plain data (set by
         :func:`~aftc_sym.build_model`); needed to ship the model to other
         processes.
+    gain_names : tuple of str, optional
+        Tunable gains of the controller (:meth:`Controller.tunable_gains`,
+        those that enter the gain vector) read at run time: the loop's
+        Functions then take ``p_gain`` (these gains, in this order) after
+        ``p_model``, and the controller's values are only what
+        :meth:`gain_vector` returns by default. Empty (default): every gain
+        is a constant of the graph, as the generated C has it.
+        :meth:`with_gain_inputs` builds such a loop.
 
     Examples
     --------
@@ -93,6 +101,7 @@ class ClosedLoop:
     model_params: Mapping = field(default_factory=dict)
     reference: object = None
     spec: object = field(default=None, compare=False)
+    gain_names: tuple = ()
 
     def __post_init__(self):
         if not isinstance(self.plant, Plant):
@@ -114,6 +123,7 @@ class ClosedLoop:
             raise ParameterError(f"name must match {_NAME_RE.pattern} (a C identifier prefix), got {self.name!r}")
         object.__setattr__(self, "plant_params", _overrides(self.plant, "plant", self.plant_params))
         object.__setattr__(self, "model_params", _overrides(self.plant, "model", self.model_params))
+        self._check_gain_names()
         if self.reference is not None:
             if not callable(getattr(self.reference, "terms", None)):
                 raise ModelTypeError(f"reference must be an aftc_sym reference (SetPoint, Sinusoid, Quintic) or "
@@ -121,6 +131,52 @@ class ClosedLoop:
             if getattr(self.reference, "n", None) != self.plant.n:
                 raise ParameterError(f"reference dimension must equal plant.n = {self.plant.n}, got "
                                      f"{getattr(self.reference, 'n', None)!r}")
+
+    def _check_gain_names(self):
+        names = self.gain_names
+        if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+            raise ModelTypeError(f"gain_names must be a tuple of gain names, got {names!r}")
+        names = tuple(names)
+        known = {g.name: g for g in self.controller.tunable_gains()}
+        for nm in names:
+            if nm not in known or known[nm].target != "gain":
+                graph = [g.name for g in known.values() if g.target == "gain"]
+                raise ParameterError(f"gain_names: {nm!r} is not a run-time gain of controller "
+                                     f"{self.controller.kind!r}; those are {', '.join(graph) or 'none'}"
+                                     + (" (it sets the initial state, xa(0))" if nm in known else ""))
+        if len(set(names)) != len(names):
+            raise ParameterError(f"gain_names must not repeat a name, got {list(names)}")
+        object.__setattr__(self, "gain_names", names)
+
+    def with_gain_inputs(self, names=None) -> "ClosedLoop":
+        """The same loop with the tunable gains ``names`` read at run time (``p_gain``); None: all that enter
+        the gain vector (every tunable gain but the initial estimates).
+
+        The loop's Functions give the same numbers as this loop's with
+        :meth:`gain_vector` as ``p_gain``. There is no spec: rebuilt from plain
+        data, the loop would have its gains compiled in again.
+
+        Examples
+        --------
+        >>> from aftc_sym import paper_closed_loop
+        >>> cl = paper_closed_loop().with_gain_inputs()
+        >>> cl.gain_names, cl.rk4_step_function().name_in()
+        (('k1', 'k2', 'k3', 'k4', 'eta', 'kappa0', 'kappa1'), ['t', 'xa', 'p_plant', 'p_model', 'p_gain', 'dt'])
+        >>> cl.gain_vector().tolist()
+        [5.0, 10.0, 10.0, 5.0, 15.0, 1.0, 0.05]
+        """
+        if names is None:
+            names = tuple(g.name for g in self.controller.tunable_gains() if g.target == "gain")
+        return replace(self, gain_names=tuple(names), spec=None)
+
+    def gain_vector(self, values=None) -> np.ndarray:
+        """``p_gain``: the values of :attr:`gain_names`, the controller's own where ``values`` names none."""
+        known = {g.name: g.default for g in self.controller.tunable_gains()}
+        values = dict(values or {})
+        unknown = sorted(set(values) - set(self.gain_names))
+        if unknown:
+            raise ParameterError(f"unknown run-time gain(s) {unknown} of {self.name}; known: {list(self.gain_names)}")
+        return np.array([float(values.get(n, known[n])) for n in self.gain_names], dtype=float)
 
     # -- the AFTC name of the controller, kept for readers of the paper ---------------
     @property
@@ -307,6 +363,14 @@ class ClosedLoop:
         pm = ca.SX.sym("p_model", self.n_params)
         return t, xa, pp, pm
 
+    def _gain_symbol(self):
+        """``[p_gain]`` (the run-time gains of :attr:`gain_names`), or ``[]`` for a loop with its gains compiled in."""
+        return [ca.SX.sym("p_gain", len(self.gain_names))] if self.gain_names else []
+
+    @property
+    def _gain_in(self) -> list:
+        return ["p_gain"] if self.gain_names else []
+
     def reference_terms(self, t):
         """``(R, R', R'')`` at ``t``, or ``(None, None, None)`` for regulation."""
         if self.reference is None:
@@ -321,11 +385,13 @@ class ClosedLoop:
         f, g = self.plant.known(x1, x2, t, p_model)
         return ControlInputs(e1=e1, e2=e2, x1=x1, x2=x2, xc=xc, f=f, g=g, rdd=rdd, gains=gains)
 
-    def _loop(self, t, xa, pp, pm):
+    def _loop(self, t, xa, pp, pm, pg=None):
         parts = self.layout.split(xa)
         x1, x2 = parts["x1"], parts["x2"]
         blocks = [b.name for b in self.controller.state_blocks()]
-        ci = self.control_inputs(t, x1, x2, {b: parts[b] for b in blocks}, pm, self.controller.numeric_gains())
+        gains = self.controller.numeric_gains() if pg is None else \
+            self.controller.run_time_gains(pg, self.gain_names)
+        ci = self.control_inputs(t, x1, x2, {b: parts[b] for b in blocks}, pm, gains)
         u, s = self.controller.control(ci)
         f, g, d = self.plant.expressions(x1, x2, t, pp)        # the truth, disturbance included
         x2_dot = f + d + ca.mtimes(g, u)                       # Eq. (14) / (43)
@@ -333,18 +399,24 @@ class ClosedLoop:
         return ca.vertcat(x2, x2_dot, *[rates[b] for b in blocks]), u, s
 
     def rhs_function(self) -> ca.Function:
-        """``xa_dot = rhs(t, xa, p_plant, p_model)``: the closed-loop ODE, disturbance included."""
+        """``xa_dot = rhs(t, xa, p_plant, p_model)``: the closed-loop ODE, disturbance included.
+
+        A loop with :attr:`gain_names` takes ``p_gain`` (those gains, in that order) after ``p_model``,
+        here and in every Function of the loop below.
+        """
         t, xa, pp, pm = self._symbols()
-        xdot, _, _ = self._loop(t, xa, pp, pm)
-        return ca.Function(f"{self.name}_rhs", [t, xa, pp, pm], [xdot], ["t", "xa", "p_plant", "p_model"],
-                           ["xa_dot"])
+        pg = self._gain_symbol()
+        xdot, _, _ = self._loop(t, xa, pp, pm, *pg)
+        return ca.Function(f"{self.name}_rhs", [t, xa, pp, pm, *pg], [xdot],
+                           ["t", "xa", "p_plant", "p_model", *self._gain_in], ["xa_dot"])
 
     def output_function(self) -> ca.Function:
         """``(u, s) = out(t, xa, p_plant, p_model)``: the control input and the sliding variable."""
         t, xa, pp, pm = self._symbols()
-        _, u, s = self._loop(t, xa, pp, pm)
-        return ca.Function(f"{self.name}_out", [t, xa, pp, pm], [u, s], ["t", "xa", "p_plant", "p_model"],
-                           ["u", "s"])
+        pg = self._gain_symbol()
+        _, u, s = self._loop(t, xa, pp, pm, *pg)
+        return ca.Function(f"{self.name}_out", [t, xa, pp, pm, *pg], [u, s],
+                           ["t", "xa", "p_plant", "p_model", *self._gain_in], ["u", "s"])
 
     def controller_function(self) -> ca.Function:
         """``(u, s, xc_dot) = ctrl(t, x, xc, p_model)``: the controller alone, in continuous time.
@@ -381,18 +453,20 @@ class ClosedLoop:
 
         The control is re-evaluated in every stage (the law is a continuous-time
         feedback), which is what the paper's continuous analysis describes.
+        With :attr:`gain_names` the inputs are ``(t, xa, p_plant, p_model, p_gain, dt)``.
         """
         t, xa, pp, pm = self._symbols()
+        pg = self._gain_symbol()
         dt = ca.SX.sym("dt")
-        xdot, _, _ = self._loop(t, xa, pp, pm)
-        f = ca.Function("f", [t, xa, pp, pm], [xdot])
-        k1 = f(t, xa, pp, pm)
-        k2 = f(t + dt / 2, xa + dt / 2 * k1, pp, pm)
-        k3 = f(t + dt / 2, xa + dt / 2 * k2, pp, pm)
-        k4 = f(t + dt, xa + dt * k3, pp, pm)
+        xdot, _, _ = self._loop(t, xa, pp, pm, *pg)
+        f = ca.Function("f", [t, xa, pp, pm, *pg], [xdot])
+        k1 = f(t, xa, pp, pm, *pg)
+        k2 = f(t + dt / 2, xa + dt / 2 * k1, pp, pm, *pg)
+        k3 = f(t + dt / 2, xa + dt / 2 * k2, pp, pm, *pg)
+        k4 = f(t + dt, xa + dt * k3, pp, pm, *pg)
         xn = xa + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        return ca.Function(f"{self.name}_rk4", [t, xa, pp, pm, dt], [xn], ["t", "xa", "p_plant", "p_model", "dt"],
-                           ["xa_next"])
+        return ca.Function(f"{self.name}_rk4", [t, xa, pp, pm, *pg, dt], [xn],
+                           ["t", "xa", "p_plant", "p_model", *self._gain_in, "dt"], ["xa_next"])
 
     def rk4_output_step_function(self) -> ca.Function:
         """``(xa_next, u) = rk4_u(t, xa, p_plant, p_model, dt)``: the RK4 step and the control at ``(t, xa)``.
@@ -403,9 +477,11 @@ class ClosedLoop:
         """
         step, out = self.rk4_step_function(), self.output_function()
         t, xa, pp, pm = self._symbols()
+        pg = self._gain_symbol()
         dt = ca.SX.sym("dt")
-        return ca.Function(f"{self.name}_rk4_u", [t, xa, pp, pm, dt], [step(t, xa, pp, pm, dt), out(t, xa, pp, pm)[0]],
-                           ["t", "xa", "p_plant", "p_model", "dt"], ["xa_next", "u"])
+        return ca.Function(f"{self.name}_rk4_u", [t, xa, pp, pm, *pg, dt],
+                           [step(t, xa, pp, pm, *pg, dt), out(t, xa, pp, pm, *pg)[0]],
+                           ["t", "xa", "p_plant", "p_model", *self._gain_in, "dt"], ["xa_next", "u"])
 
     def open_loop_function(self, *, disturbance: bool = True) -> ca.Function:
         """``x_dot = ol(t, x, p_plant)``: the plant with ``u = 0`` (and its disturbance unless switched off)."""
