@@ -178,8 +178,9 @@ class SimdBatch:
             if not m or m.group(1) != src.digest:
                 raise StaleKernel(f"{source_file} was generated for hash {m.group(1) if m else '?'}, but the model "
                                   f"and options give {src.digest}; regenerate it (aftc codegen)")
-        self._output = None            # the control's Function, for the last sample of measured runs
-        self._key = (src.varying, src.varying_model, src.tied, self.metrics)
+        self._output = {}              # the control's Function, for the last sample of measured runs
+        self._gain_cl = None           # the loop with its tunable gains read at run time, made when first asked for
+        self._key = (src.varying, src.varying_model, src.tied, self.metrics, None)
         self._kernels = {self._key: Kernel(src, source_file=source_file, **self._opts)}
 
     # -- facts ----------------------------------------------------------------
@@ -218,10 +219,19 @@ class SimdBatch:
                 f"flags {' '.join(k.flags)}; {k.vector.describe()}; vector math {vm}"
                 + "".join(f"; {n}" for n in k.notes))
 
+    @property
+    def gain_loop(self):
+        """The closed loop with every tunable gain of the gain vector read at run time (``p_gain``)."""
+        if self._gain_cl is None:
+            self._gain_cl = self.cl.with_gain_inputs()
+        return self._gain_cl
+
     def _kernel_for(self, key: tuple) -> Kernel:
         if key not in self._kernels:
-            src = plan_simd(self.cl, varying=key[0], varying_model=key[1], tied=key[2],
-                            cheap_powers=self.cheap_powers, precision=self.precision, metrics=key[3])
+            cl = self.cl if key[4] is None else self.gain_loop
+            src = plan_simd(cl, varying=key[0], varying_model=key[1], tied=key[2],
+                            cheap_powers=self.cheap_powers, precision=self.precision, metrics=key[3],
+                            varying_gains=() if key[4] is None else key[4])
             self._kernels[key] = Kernel(src, source_file=None, **self._opts)
         return self._kernels[key]
 
@@ -291,7 +301,14 @@ class SimdBatch:
                 raise ParameterError(f"{name} must be a real number, got {v!r}")
         return step_count(float(t_final), float(dt))
 
-    def _measures(self, marr: dict, final, pp, pm, n_traj: int, n_steps: int, dt: float, t_final: float) -> dict:
+    def _output_for(self, pg) -> ca.Function:
+        key = pg is not None
+        if key not in self._output:    # built once per batch object, not once per call (chunked studies)
+            self._output[key] = (self.gain_loop if key else self.cl).output_function()
+        return self._output[key]
+
+    def _measures(self, marr: dict, final, pp, pm, n_traj: int, n_steps: int, dt: float, t_final: float,
+                  pg=None) -> dict:
         """The kernel's sums over ``u_0 .. u_(n-1)`` completed with ``u_n`` at the final state (CasADi)."""
         import casadi as ca
 
@@ -299,12 +316,12 @@ class SimdBatch:
         xa_n = np.array(final, dtype=np.float64)                   # (N, nxa)
         PP = np.broadcast_to(pp, (n_traj, pp.shape[-1])) if pp.ndim == 1 else pp
         PM = np.broadcast_to(pm, (n_traj, pm.shape[-1])) if pm.ndim == 1 else pm
-        if self._output is None:       # built once per batch object, not once per call (chunked studies)
-            self._output = cl.output_function()
-        out = self._output.map(n_traj)
+        out = self._output_for(pg).map(n_traj)
+        extra = [] if pg is None else [ca.DM(np.ascontiguousarray(
+            (np.broadcast_to(pg, (n_traj, pg.shape[-1])) if pg.ndim == 1 else pg).T))]
         with np.errstate(all="ignore"):
             u_n = np.asarray(out(t_final, ca.DM(xa_n.T), ca.DM(np.ascontiguousarray(PP.T)),
-                                 ca.DM(np.ascontiguousarray(PM.T)))[0]).T.reshape(n_traj, cl.n)
+                                 ca.DM(np.ascontiguousarray(PM.T)), *extra)[0]).T.reshape(n_traj, cl.n)
             e2, tv, umax, nf = (marr[k][:n_traj] for k in ("e2", "tv", "umax", "nf"))
             uf, ul = marr["uf"][:, :n_traj].T, marr["ul"][:, :n_traj].T
             if n_steps == 0:          # the grid is t_0 alone: u_0 = u_n
@@ -320,7 +337,7 @@ class SimdBatch:
     # -- the run --------------------------------------------------------------
     def batch(self, x0, *, t_final: float, dt: float, params=None, model_params=None, threads: int | None = None,
               progress: bool = True, history=None, block: int | None = None, metrics: bool | None = None,
-              settle_tol=None, dwell: float | None = None) -> BatchResult:
+              settle_tol=None, dwell: float | None = None, gains=None) -> BatchResult:
         """Run the closed loop from every row of ``x0`` over ``[0, t_final]`` with RK4 steps ``dt``.
 
         Parameters
@@ -362,6 +379,12 @@ class SimdBatch:
         dwell : float, optional
             Minimum time below the tolerance of a settled trajectory (default:
             :func:`aftc_sym.default_dwell` of ``t_final``).
+        gains : None, dict, (n_gains,) or (N, n_gains) array
+            The controller's tunable gains (:meth:`aftc_sym.Controller.tunable_names`, the columns' order),
+            as ``params`` takes parameters: None runs the kernel with the model's gains compiled in; otherwise
+            a kernel that reads them at run time -- shared scalars where every trajectory has the same,
+            per-trajectory arrays for those that differ (the initial estimates ``b_hat0`` go into ``xa(0)``).
+            Where every row equals the model's own gains, the compiled-in kernel runs.
 
         Returns
         -------
@@ -385,6 +408,18 @@ class SimdBatch:
                                  f"{n_steps}")
         pp = self._params("plant", cl.p_plant, params, n_traj)
         pm = self._params("model", cl.p_model, model_params, n_traj)
+        from .._gains import gain_rows, split_gains
+
+        G, g_names = gain_rows(cl.controller, gains, n_traj)
+        pg = None
+        if G is not None:
+            defaults = np.array([g.default for g in cl.controller.tunable_gains()])
+            if np.all(G == defaults):
+                G = None               # the model's own gains: the compiled-in kernel (today's speed path)
+        if G is not None:
+            (graph_names, pg), state_cols = split_gains(cl.controller, G, g_names)
+            if real is np.float32:
+                self._check_values("gains", pg, True)
         for name, arr in (("x0", x0), ("params", pp), ("model_params", pm)):
             self._check_values(name, arr, real is np.float32)
         for what, arr in (("plant parameter", pp), ("model parameter", pm)):
@@ -411,9 +446,13 @@ class SimdBatch:
         measure = self.metrics if metrics is None else metrics
         if measure not in (True, False):
             raise ParameterError(f"metrics must be True or False, got {metrics!r}")
-        key = (vary_p, vary_m, tied, bool(measure))
+        vary_g = None
+        if pg is not None:
+            vary_g = () if pg.ndim == 1 else tuple(nm for i, nm in enumerate(graph_names)
+                                                   if np.any(pg[:, i] != pg[0, i]))
+        key = (vary_p, vary_m, tied, bool(measure), vary_g)
         if key not in self._kernels and not tied and self._key[2] is False and self._key[3] == key[3] \
-                and set(vary_p) <= set(self._key[0]) and set(vary_m) <= set(self._key[1]):
+                and set(vary_p) <= set(self._key[0]) and set(vary_m) <= set(self._key[1]) and vary_g is None:
             key = self._key            # the kernel we have reads at least these per trajectory
         kern = self._kernel_for(key)
         src = kern.src
@@ -427,10 +466,15 @@ class SimdBatch:
         xa[:, :] = cl.initial_state(np.zeros(cl.nx))[:, None]
         xa[xs, :n_traj] = x0.T
         xa[xs, n_traj:] = x0[0][:, None]     # padding lanes repeat trajectory 0
+        if G is not None:
+            for (block_name, k), col in state_cols.items():      # b_hat0: the estimates' start, per trajectory
+                c = lay.slice(block_name).start + k
+                xa[c, :n_traj] = G[..., col]
+                xa[c, n_traj:] = G[col] if G.ndim == 1 else G[0, col]
 
-        def arrays(P, row, traj_names, shared_names):
-            vi = [names.index(nm) for nm in traj_names]
-            si = [names.index(nm) for nm in shared_names]
+        def arrays(P, row, traj_names, shared_names, cols=names):
+            vi = [cols.index(nm) for nm in traj_names]
+            si = [cols.index(nm) for nm in shared_names]
             traj = aligned((max(len(vi), 1), n_pad), dtype=real)
             if vi:
                 if P.ndim == 1:
@@ -443,6 +487,11 @@ class SimdBatch:
 
         p_traj, p_shared = arrays(pp, row_p, src.varying, src.shared)
         pm_traj, pm_shared = arrays(pm, row_m, src.varying_model, src.shared_model)
+        g_ptrs = []
+        if pg is not None:
+            pg_traj, pg_shared = arrays(pg, pg if pg.ndim == 1 else pg[0], src.varying_gains, src.shared_gains,
+                                        cols=graph_names)
+            g_ptrs = [pg_traj.ctypes.data, pg_shared.ctypes.data]
         settle = aligned((3, n_pad), dtype=mark)      # rows: entry at tol/2, tol, 2 tol
 
         hist_idx, h_every, h_order = self._history(history, n_traj, n_steps)
@@ -468,7 +517,7 @@ class SimdBatch:
 
         def call():
             status.append(kern.run(n_pad, n_steps, float(dt), xa.ctypes.data, p_traj.ctypes.data,
-                                   p_shared.ctypes.data, pm_traj.ctypes.data, pm_shared.ctypes.data,
+                                   p_shared.ctypes.data, pm_traj.ctypes.data, pm_shared.ctypes.data, *g_ptrs,
                                    weights.ctypes.data,
                                    settle.ctypes.data, *m_ptrs, h_every, hist_idx.size,
                                    hist_idx.ctypes.data if hist_idx.size else None, hist.ctypes.data, threads, block,
@@ -516,18 +565,21 @@ class SimdBatch:
             library=str(kern.library.path), vector_math=kern.vector_math, notes=list(kern.notes),
             varying=list(src.varying), shared=list(src.shared), varying_model=list(src.varying_model), tied=src.tied,
             generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest,
+            gains="compiled in" if pg is None else {"shared": list(src.shared_gains),
+                                                    "per trajectory": list(src.varying_gains)},
             settle_tol=settle_tol_json(tol), settle_dwell=dwell,
             n_nonfinite=n_bad, wall_s=wall,
             params={nm: (float(row_p[i]) if nm not in vp else "per trajectory") for i, nm in enumerate(names)},
             model_params={nm: (float(row_m[i]) if nm not in vm else "per trajectory") for i, nm in enumerate(names)},
         )
         xc = {b.name: np.array(final[:, lay.slice(b.name)], dtype=np.float64) for b in ctrl.state_blocks()}
-        measures = self._measures(marr, final, pp, pm, n_traj, n_steps, float(dt), float(t_final)) if measure else {}
+        measures = self._measures(marr, final, pp, pm, n_traj, n_steps, float(dt), float(t_final), pg) \
+            if measure else {}
         info["metrics"] = bool(measure)
         res = BatchResult(x0=x0.copy(), x_final=np.array(final[:, xs], dtype=np.float64), xc_final=xc,
                           finite=finite, info=info, metrics=measures, **verdicts)
         if hist_idx.size:
-            res.history.update(self._history_out(hist, h_order, hist_idx, h_every, n_rec, float(dt), pp, pm))
+            res.history.update(self._history_out(hist, h_order, hist_idx, h_every, n_rec, float(dt), pp, pm, pg))
         res.info["wall_total_s"] = time.perf_counter() - t_wall0
         return res
 
@@ -556,18 +608,19 @@ class SimdBatch:
         """Rows ``rows`` of parameters given as one shared row or one row per trajectory."""
         return np.tile(P, (len(rows), 1)) if P.ndim == 1 else P[rows]
 
-    def _history_out(self, hist, order, idx_sorted, every, n_rec, dt, pp, pm) -> dict:
+    def _history_out(self, hist, order, idx_sorted, every, n_rec, dt, pp, pm, pg=None) -> dict:
         cl = self.cl
         inv = np.empty_like(order)
         inv[order] = np.arange(order.size)
         xa = hist[inv].astype(np.float64)                # back to the caller's order
         t = np.arange(n_rec) * every * dt
         m = xa.shape[0]
-        out = cl.output_function().map(m * n_rec)
+        out = self._output_for(pg).map(m * n_rec)
         rows = idx_sorted[inv]
+        extra = [] if pg is None else [ca.DM(np.repeat(self._rows(pg, rows), n_rec, axis=0).T)]
         u, s = out(ca.DM(np.tile(t, m)).T, ca.DM(xa.reshape(-1, cl.nxa).T),
                    ca.DM(np.repeat(self._rows(pp, rows), n_rec, axis=0).T),
-                   ca.DM(np.repeat(self._rows(pm, rows), n_rec, axis=0).T))
+                   ca.DM(np.repeat(self._rows(pm, rows), n_rec, axis=0).T), *extra)
         lay = cl.layout
         blocks = {b.name: xa[..., lay.slice(b.name)] for b in cl.controller.state_blocks()}
         return dict(t=t, index=rows, x=xa[..., lay.slice("x")], **blocks,

@@ -479,9 +479,15 @@ class _KernelFacts:
         return () if self.tied else tuple(p for p in self.param_names if p not in self.varying_model)
 
     @property
+    def shared_gains(self) -> tuple:
+        return tuple(g for g in self.gain_names if g not in self.varying_gains)
+
+    @property
     def dims(self) -> tuple:
-        return (self.nxa, self.n_norm, len(self.varying), len(self.shared), len(self.varying_model),
-                len(self.shared_model))
+        d = (self.nxa, self.n_norm, len(self.varying), len(self.shared), len(self.varying_model),
+             len(self.shared_model))
+        # a kernel with run-time gains reports their counts too (and takes their arrays)
+        return d + (len(self.varying_gains), len(self.shared_gains)) if self.gain_names else d
 
     @property
     def stem(self) -> str:
@@ -514,6 +520,8 @@ class SimdPlan(_KernelFacts):
     precision: str
     metrics: bool = False
     n_u: int = 0
+    gain_names: tuple = ()
+    varying_gains: tuple = ()
     _parts: tuple = field(repr=False, compare=False, default=())
     _memo: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -523,7 +531,8 @@ class SimdPlan(_KernelFacts):
             cl, f, roles, traj, cheap_powers = self._parts
             g = _Graph(f, roles, traj, cheap_powers=cheap_powers)
             self._memo["src"] = _emit(cl, f, g, self.varying, self.varying_model, self.digest, self.name,
-                                      tied=self.tied, precision=self.precision, metrics=self.metrics)
+                                      tied=self.tied, precision=self.precision, metrics=self.metrics,
+                                      varying_gains=self.varying_gains)
         return self._memo["src"]
 
 
@@ -563,6 +572,9 @@ class SimdSource(_KernelFacts):
         (symbols and files get ``_m``).
     n_u : int
         Length of ``u`` (with ``metrics``).
+    gain_names, varying_gains : tuple of str
+        The controller's gains the kernel reads at run time (``cl.gain_names``, empty: compiled in), and
+        those of them read per trajectory (the others are shared scalars, like shared parameters).
     """
 
     name: str
@@ -580,7 +592,8 @@ class SimdSource(_KernelFacts):
     precision: str = "double"
     metrics: bool = False
     n_u: int = 0
-
+    gain_names: tuple = ()
+    varying_gains: tuple = ()
 
 
 def _digest(f: ca.Function, options: dict) -> str:
@@ -668,12 +681,17 @@ def generate_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap
 
 
 def plan_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap_powers: bool = True,
-              name: str | None = None, precision: str = "double", metrics: bool = False) -> "SimdPlan":
+              name: str | None = None, precision: str = "double", metrics: bool = False,
+              varying_gains=()) -> "SimdPlan":
     """What :func:`generate_simd` would generate -- names, sizes and the hash -- without writing the C.
 
     The hash needs only the SX graph of the step; walking it and writing the C
     (:meth:`SimdPlan.source`) is left until a kernel must be built, so a kernel
     already built for the same hash loads without it.
+
+    A loop with run-time gains (``cl.gain_names``, :meth:`aftc_sym.ClosedLoop.with_gain_inputs`) gives a
+    kernel that takes them as a third parameter vector (``pg_traj``, ``pg_shared``); ``varying_gains``
+    names those read per trajectory.
     """
     name = cl.name if name is None else name
     precision = check_precision(precision)
@@ -682,27 +700,42 @@ def plan_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap_pow
     names = cl.param_names
     varying = _varying(names, varying, "varying", cl.plant.name)
     varying_model = _varying(names, varying_model, "varying_model", cl.plant.name)
+    gain_names = tuple(getattr(cl, "gain_names", ()))
+    if isinstance(varying_gains, str):
+        varying_gains = (varying_gains,)
+    unknown = [v for v in varying_gains if v not in gain_names]
+    if unknown:
+        raise ParameterError(f"varying_gains names {unknown}, which {cl.name} does not read at run time; its "
+                             f"run-time gains: {list(gain_names) or 'none (build it with with_gain_inputs)'}")
+    varying_gains = tuple(g for g in gain_names if g in set(varying_gains))
     metrics = bool(metrics)
     f = cl.rk4_output_step_function() if metrics else cl.rk4_step_function()
     outs = ["xa_next", "u"] if metrics else ["xa_next"]
-    if f.name_in() != ["t", "xa", "p_plant", "p_model", "dt"] or f.name_out() != outs:
-        raise ModelTypeError(f"{f.name()} must map (t, xa, p_plant, p_model, dt) to {', '.join(outs)}, got "
-                             f"{f.name_in()} -> {f.name_out()}")
+    g_in = ["p_gain"] if gain_names else []
+    if f.name_in() != ["t", "xa", "p_plant", "p_model", *g_in, "dt"] or f.name_out() != outs:
+        raise ModelTypeError(f"{f.name()} must map (t, xa, p_plant, p_model, {''.join(g + ', ' for g in g_in)}dt) "
+                             f"to {', '.join(outs)}, got {f.name_in()} -> {f.name_out()}")
     roles = {"t": "time", "xa": "state", "p_plant": "param", "p_model": "param_model", "dt": "step"}
+    if gain_names:
+        roles["p_gain"] = "param_gain"
     if tied:
         if varying_model:
             raise ParameterError("a tied kernel (p_model = p_plant) has no varying_model parameters of its own")
-        t, xa, pp, dt = (ca.SX.sym(nm, f.sparsity_in(nm)) for nm in ("t", "xa", "p_plant", "dt"))
-        res = f(t, xa, pp, pp, dt)
-        f = ca.Function(f.name(), [t, xa, pp, dt], list(res) if metrics else [res], ["t", "xa", "p_plant", "dt"],
-                        outs)
+        keep = ["t", "xa", "p_plant", *g_in, "dt"]
+        sy = {nm: ca.SX.sym(nm, f.sparsity_in(nm)) for nm in keep}
+        res = f(sy["t"], sy["xa"], sy["p_plant"], sy["p_plant"], *[sy[g] for g in g_in], sy["dt"])
+        f = ca.Function(f.name(), [sy[nm] for nm in keep], list(res) if metrics else [res], keep, outs)
         del roles["p_model"]
     if f.sparsity_in("xa").nnz() != cl.nxa or f.sparsity_out("xa_next").nnz() != cl.nxa:
         raise ModelTypeError(f"{f.name()}: xa and xa_next must be dense of length nxa = {cl.nxa}")
     traj = {"param": {names.index(v) for v in varying}, "param_model": {names.index(v) for v in varying_model}}
+    if gain_names:
+        traj["param_gain"] = {gain_names.index(v) for v in varying_gains}
     n_norm = cl.layout.size_of("x")
     options = {"name": name, "varying": list(varying), "varying_model": list(varying_model), "norm_states": n_norm,
                "cheap_powers": bool(cheap_powers), "tied": bool(tied)}
+    if gain_names:                     # (a kernel with its gains compiled in keeps the hash it had)
+        options.update(gains=list(gain_names), varying_gains=list(varying_gains))
     if precision != "double":          # (the double kernel's hash is the one before precisions existed)
         options["precision"] = precision
     if metrics:
@@ -712,13 +745,14 @@ def plan_simd(cl, *, varying=(), varying_model=(), tied: bool = False, cheap_pow
                     param_names=tuple(names), varying=tuple(varying),
                     varying_model=() if tied else tuple(varying_model), digest=digest, tied=bool(tied),
                     precision=precision, metrics=metrics, n_u=cl.n if metrics else 0,
+                    gain_names=gain_names, varying_gains=varying_gains,
                     _parts=(cl, f, roles, traj, bool(cheap_powers)))
 
 
 # -- emission ---------------------------------------------------------------------
 
 def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = False,
-          precision: str = "double", metrics: bool = False) -> SimdSource:
+          precision: str = "double", metrics: bool = False, varying_gains=()) -> SimdSource:
     real, _, suffix = PRECISIONS[precision]
     single = precision == "single"
     S = f"{P}_simd{suffix}" + ("_m" if metrics else "")        # symbol stem
@@ -731,6 +765,12 @@ def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = F
                      {names.index(p): k for k, p in enumerate(shared)}, "q", "p_shared"),
            "param_model": ({names.index(p): k for k, p in enumerate(varying_model)},
                            {names.index(p): k for k, p in enumerate(shared_m)}, "m", "pm_shared")}
+    gain_names = tuple(getattr(cl, "gain_names", ()))
+    shared_g = tuple(p for p in gain_names if p not in varying_gains)
+    if gain_names:
+        pos["param_gain"] = ({gain_names.index(p): k for k, p in enumerate(varying_gains)},
+                             {gain_names.index(p): k for k, p in enumerate(shared_g)}, "g", "pg_shared")
+    gains = (tuple(varying_gains), shared_g) if gain_names else None
     prefix = {ONCE: "c", STEP: "h", TRAJ: "w"}
     lines = {ONCE: [], STEP: [], TRAJ: []}
     unary, binary = (_UNARY_F, _BINARY_F) if single else (_UNARY, _BINARY)
@@ -789,16 +829,18 @@ def _emit(cl, f, g: _Graph, varying, varying_model, digest, P, *, tied: bool = F
                 (u for u in used if u[0] == pfx), key=lambda u: int(u[1:]))]
         counts["rounded_to_float"] = len(used)
 
-    head = _header_comment(cl, P, S, digest, varying, shared, varying_model, shared_m, tied, precision)
-    h = _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_model, shared_m, precision, len(out_u))
-    c = _emit_c(S, SU, head, nxa, n_norm, len(varying), len(varying_model), lines, out, digest, precision, out_u)
+    head = _header_comment(cl, P, S, digest, varying, shared, varying_model, shared_m, tied, precision, gains)
+    h = _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_model, shared_m, precision, len(out_u),
+                gains)
+    c = _emit_c(S, SU, head, nxa, n_norm, len(varying), len(varying_model), lines, out, digest, precision, out_u,
+                gains)
     return SimdSource(name=P, c=c, h=h, nxa=nxa, n_norm=n_norm, state_names=tuple(cl.state_names),
                       param_names=tuple(names), varying=tuple(varying), varying_model=tuple(varying_model),
                       digest=digest, counts=counts, tied=tied, precision=precision, metrics=metrics,
-                      n_u=len(out_u))
+                      n_u=len(out_u), gain_names=gain_names, varying_gains=tuple(varying_gains))
 
 
-def _header_comment(cl, P, S, digest, varying, shared, varying_m, shared_m, tied, precision) -> str:
+def _header_comment(cl, P, S, digest, varying, shared, varying_m, shared_m, tied, precision, gains=None) -> str:
     law = cl.controller.describe()
     model = (" * Controller parameters (p_model): the plant's (a kernel for p_model = p_plant)." if tied else
              f" * Controller parameters (p_model), shared: {', '.join(shared_m) or '(none)'};"
@@ -814,14 +856,23 @@ def _header_comment(cl, P, S, digest, varying, shared, varying_m, shared_m, tied
         f" * Plant parameters (p_plant), shared: {', '.join(shared) or '(none)'};"
         f" per trajectory: {', '.join(varying) or '(none)'}.",
         model,
+        *([f" * Controller gains read at run time (p_gain), shared: {', '.join(gains[1]) or '(none)'};"
+           f" per trajectory: {', '.join(gains[0]) or '(none)'}."] if gains else []),
         *single,
         " * Meant for -O3 -march=native -ffast-math -fopenmp (vector math from glibc's libmvec);",
         " * also valid strict C99 without them. Non-finite results are detected on the bit pattern. */",
     ])
 
 
-def _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_m, shared_m, precision, n_u=0) -> str:
+def _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_m, shared_m, precision, n_u=0,
+            gains=None) -> str:
     R, M, _ = PRECISIONS[precision]
+    n_dims = 8 if gains else 6
+    g_defs = f"\n#define {SU}_NPG_TRAJ {len(gains[0])}\n#define {SU}_NPG_SHARED {len(gains[1])}" if gains else ""
+    g_args = f", const {R} *pg_traj, const double *pg_shared" if gains else ""
+    g_doc = (f" *   pg_traj, pg_shared  the same for the controller's run-time gains ({len(gains[0])} and "
+             f"{len(gains[1])})\n") if gains else ""
+    g_dims = ", then of the run-time gains" if gains else ""
     m_args = ", double *m_e2, double *m_tv, double *m_umax, double *m_nf, double *m_uf, double *m_ul" if n_u else ""
     m_doc = f""" *   m_e2 .. m_ul  (this kernel measures the control u, {n_u} component(s), on the grid t_0 .. t_(n-1)):
  *             m_e2 sum_k ||u_k||^2, m_tv sum_(k>=1) ||u_k - u_(k-1)||_1, m_umax max_k max_i |u_k,i|
@@ -853,15 +904,15 @@ def _emit_h(S, SU, cl, head, nxa, n_norm, varying, shared, varying_m, shared_m, 
 #define {SU}_NP_TRAJ {len(varying)}
 #define {SU}_NP_SHARED {len(shared)}
 #define {SU}_NPM_TRAJ {len(varying_m)}
-#define {SU}_NPM_SHARED {len(shared_m)}
+#define {SU}_NPM_SHARED {len(shared_m)}{g_defs}
 
 #ifdef __cplusplus
 extern "C" {{
 #endif
 
 /* Dimensions: nxa, n_norm (leading states in ||x||), per-trajectory and shared counts of the
- * plant's parameters, then of the controller's. */
-void {S}_dims(long long dims[6]);
+ * plant's parameters, then of the controller's{g_dims}. */
+void {S}_dims(long long dims[{n_dims}]);
 
 /* Model+options hash of this kernel (16 hex digits). */
 const char *{S}_digest(void);
@@ -871,7 +922,7 @@ const char *{S}_digest(void);
  *   p_traj    {len(varying)} x n_traj per-trajectory plant parameters, same layout (NULL if none)
  *   p_shared  {len(shared)} shared plant parameters
  *   pm_traj, pm_shared  the same for the controller's parameters ({len(varying_m)} and {len(shared_m)})
-{settle_doc}
+{g_doc}{settle_doc}
 {m_doc} *   hist_every, n_hist, hist_idx, hist: every hist_every-th state (step 0 included) of the
  *             trajectories hist_idx[0..n_hist-1] (ascending) into
  *             hist[(h*(n_steps/hist_every + 1) + r)*{nxa} + c]; n_hist = 0 for none
@@ -880,7 +931,7 @@ const char *{S}_digest(void);
  *   cancel    if not NULL and *cancel becomes non-zero, every block stops before its next step
  * Returns 0; 1 for invalid sizes; 2 when cancelled (the states are then partial). */
 int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R} *p_traj,
-    const double *p_shared, const {R} *pm_traj, const double *pm_shared, const double *settle_w, {M} *settle{m_args},
+    const double *p_shared, const {R} *pm_traj, const double *pm_shared{g_args}, const double *settle_w, {M} *settle{m_args},
     long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist, int n_threads,
     long long block, long long *progress, const volatile int *cancel);
 
@@ -896,8 +947,15 @@ long long {S}_nonfinite(long long n_traj, long long n_comp, const {R} *xa, unsig
 
 
 def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, digest, precision,
-            out_u=()) -> str:
+            out_u=(), gains=None) -> str:
     R, M, _ = PRECISIONS[precision]
+    n_traj_gains = len(gains[0]) if gains else 0
+    g_args = f", const {R} *pg_traj, const double *pg_shared" if gains else ""
+    g_pass = ", pg_traj, pg_shared" if gains else ""
+    n_dims = 8 if gains else 6
+    g_dims = f"\n  dims[6] = {SU}_NPG_TRAJ;\n  dims[7] = {SU}_NPG_SHARED;" if gains else ""
+    g_check = (f"\n  if (({n_traj_gains} > 0 && !pg_traj) || ({SU}_NPG_SHARED > 0 && !pg_shared)) return 1;"
+               if gains else "")
     single = precision == "single"
     n_u = len(out_u)
     m_args = ", double *m_e2, double *m_tv, double *m_umax, double *m_nf, double *m_uf, double *m_ul" if n_u else ""
@@ -929,6 +987,7 @@ def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, d
     x_ptrs = "\n".join(f"  {R} *const x_{c} = xa + {c}*n_traj;" for c in range(nxa))
     q_ptrs = "\n".join(f"  const {R} *const q_{k} = p_traj + {k}*n_traj;" for k in range(n_traj_params))
     m_ptrs = "\n".join(f"  const {R} *const m_{k} = pm_traj + {k}*n_traj;" for k in range(n_traj_model))
+    g_ptrs = "\n".join(f"  const {R} *const g_{k} = pg_traj + {k}*n_traj;" for k in range(n_traj_gains))
     once = "\n".join("  " + s for s in lines[ONCE])
     step = "\n".join(ind3 + s for s in lines[STEP])
     traj = "\n".join(ind4 + s for s in lines[TRAJ])
@@ -949,10 +1008,14 @@ def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, d
         unused.append("  (void)p_shared;")
     if "pm_shared" not in body:
         unused.append("  (void)pm_shared;")
+    if gains and n_traj_gains == 0:
+        unused.append("  (void)pg_traj;")
+    if gains and "pg_shared" not in body:
+        unused.append("  (void)pg_shared;")
     if "dt" not in once and "dt" not in step:
         unused.append("  (void)dt;")
     unused = "\n".join(unused)
-    ptrs = "\n".join(x for x in (x_ptrs, q_ptrs, m_ptrs) if x)
+    ptrs = "\n".join(x for x in (x_ptrs, q_ptrs, m_ptrs, g_ptrs) if x)
     m_mask = "\n  const uint64_t exp_mask_u = (uint64_t)0x7ff << 52;" if n_u else ""
     if single:
         includes = "#include <limits.h>\n#include <math.h>\n#include <stdint.h>\n#include <string.h>\n"
@@ -1010,14 +1073,14 @@ def _emit_c(S, SU, head, nxa, n_norm, n_traj_params, n_traj_model, lines, out, d
 #define {SU}_PARALLEL
 #endif
 
-void {S}_dims(long long dims[6])
+void {S}_dims(long long dims[{n_dims}])
 {{
   dims[0] = {nxa};
   dims[1] = {n_norm};
   dims[2] = {SU}_NP_TRAJ;
   dims[3] = {SU}_NP_SHARED;
   dims[4] = {SU}_NPM_TRAJ;
-  dims[5] = {SU}_NPM_SHARED;
+  dims[5] = {SU}_NPM_SHARED;{g_dims}
 }}
 
 const char *{S}_digest(void)
@@ -1027,7 +1090,7 @@ const char *{S}_digest(void)
 
 /* One block of trajectories [lo, hi) through the whole time loop; returns 1 if cancelled. */
 static int {S}_block(long long lo, long long hi, long long n_traj, long long n_steps, double dt,
-    {R} *xa, const {R} *p_traj, const double *p_shared, const {R} *pm_traj, const double *pm_shared,
+    {R} *xa, const {R} *p_traj, const double *p_shared, const {R} *pm_traj, const double *pm_shared{g_args},
     const {tol_type} *sw, {M} *settle{m_args}, long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist,
     long long *progress, const volatile int *cancel)
 {{
@@ -1086,7 +1149,7 @@ static int {S}_block(long long lo, long long hi, long long n_traj, long long n_s
 }}
 
 int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R} *p_traj,
-    const double *p_shared, const {R} *pm_traj, const double *pm_shared, const double *settle_w, {M} *settle{m_args},
+    const double *p_shared, const {R} *pm_traj, const double *pm_shared{g_args}, const double *settle_w, {M} *settle{m_args},
     long long hist_every, long long n_hist, const long long *hist_idx, {R} *hist, int n_threads,
     long long block, long long *progress, const volatile int *cancel)
 {{
@@ -1095,7 +1158,7 @@ int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R}
   {tol_type} sw[4];
   if (n_traj < 0 || n_steps < 0 || block < 1 || n_hist < 0 || (n_hist > 0 && hist_every < 1)) return 1;{size_check}
   if (!xa || !settle || !settle_w || ({n_traj_params} > 0 && !p_traj) || ({SU}_NP_SHARED > 0 && !p_shared){m_check}) return 1;
-  if (({n_traj_model} > 0 && !pm_traj) || ({SU}_NPM_SHARED > 0 && !pm_shared)) return 1;
+  if (({n_traj_model} > 0 && !pm_traj) || ({SU}_NPM_SHARED > 0 && !pm_shared)) return 1;{g_check}
   if (n_hist > 0 && (!hist_idx || !hist)) return 1;
   sw[0] = {sw_init.format(i=0)}; sw[1] = {sw_init.format(i=1)}; sw[2] = {sw_init.format(i=2)}; sw[3] = {sw_init.format(i=3)};
   n_blocks = (n_traj + block - 1)/block;
@@ -1108,7 +1171,7 @@ int {S}_batch(long long n_traj, long long n_steps, double dt, {R} *xa, const {R}
   for (b = 0; b < n_blocks; ++b) {{
     const long long lo = b*block;
     const long long hi = lo + block < n_traj ? lo + block : n_traj;
-    if ({S}_block(lo, hi, n_traj, n_steps, dt, xa, p_traj, p_shared, pm_traj, pm_shared, sw, settle{m_pass},
+    if ({S}_block(lo, hi, n_traj, n_steps, dt, xa, p_traj, p_shared, pm_traj, pm_shared{g_pass}, sw, settle{m_pass},
         hist_every, n_hist, hist_idx, hist, progress, cancel)) {{
       {SU}_ATOMIC
       stopped |= 1;

@@ -343,7 +343,8 @@ class Kernel:
     def _load(self, path):
         S = self.src.stem
         lib = ctypes.CDLL(str(path))
-        dims = (_LL * 6)()
+        gains = bool(getattr(self.src, "gain_names", ()))
+        dims = (_LL * (8 if gains else 6))()
         getattr(lib, f"{S}_dims")(dims)
         digest_fn = getattr(lib, f"{S}_digest")
         digest_fn.restype = ctypes.c_char_p
@@ -353,8 +354,9 @@ class Kernel:
                               f"{digest_fn().decode()}, expected {want} and {self.src.digest}")
         run = getattr(lib, f"{S}_batch")
         measures = [_P] * 6 if getattr(self.src, "metrics", False) else []     # m_e2 .. m_ul
-        run.argtypes = [_LL, _LL, ctypes.c_double, _P, _P, _P, _P, _P, _P, _P, *measures, _LL, _LL, _P,
-                        _P, ctypes.c_int, _LL, _P, _P]
+        gain_args = [_P, _P] if gains else []                                   # pg_traj, pg_shared
+        run.argtypes = [_LL, _LL, ctypes.c_double, _P, _P, _P, _P, _P, *gain_args, _P, _P, *measures, _LL, _LL,
+                        _P, _P, ctypes.c_int, _LL, _P, _P]
         run.restype = ctypes.c_int
         bad = getattr(lib, f"{S}_nonfinite")
         bad.argtypes = [_LL, _LL, _P, _P]
