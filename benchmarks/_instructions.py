@@ -156,25 +156,45 @@ def _per_traj_step(folder: Path, sources: list, include: str, call: str, toggle:
 
 
 def count_generated(cl, x0: np.ndarray, n_steps: int = 20, *, tied: bool = True, folder: Path | None = None,
-                    mix: bool = False, **options) -> dict:
+                    mix: bool = False, gains: str | None = None, **options) -> dict:
     """Instructions per trajectory-step of the SIMD kernel of ``cl`` (``plan_simd(cl, tied=..., **options)``).
 
     ``x0``: ``(n_traj, nx)`` initial states (``n_traj`` a multiple of 16); one thread, one block.
+    ``gains``: None (compiled in), ``"shared"`` (every tunable gain of the gain vector read at run time, one
+    value for the batch) or ``"traj"`` (read per trajectory, each trajectory its own, 1 % apart).
     """
     from codegen.simd import plan_simd
 
+    n_traj = x0.shape[0]
+    pg = np.zeros(0)
+    if gains is not None:
+        if gains not in ("shared", "traj"):
+            raise ValueError(f"gains must be None, 'shared' or 'traj', got {gains!r}")
+        cl = cl.with_gain_inputs()
+        row = cl.gain_vector()
+        if gains == "traj":
+            options["varying_gains"] = cl.gain_names
+            scale = 1.0 + 0.01 * (np.arange(n_traj) % 3)            # different gains per trajectory
+            pg = (row[:, None] * scale[None, :]).ravel()           # component-major (gain, trajectory)
+        else:
+            pg = row
     src = plan_simd(cl, tied=tied, **options).source()
     folder = Path(folder or tempfile.mkdtemp(prefix="aftc-instr-"))
     folder.mkdir(parents=True, exist_ok=True)
     (folder / src.c_name).write_text(src.c)
     (folder / src.h_name).write_text(src.h)
     xa0 = np.stack([cl.initial_state(x) for x in x0])
-    p = np.concatenate([np.asarray(cl.p_plant, float), np.asarray(cl.p_model, float)])
+    p = np.concatenate([np.asarray(cl.p_plant, float), np.asarray(cl.p_model, float), pg])
     n_p = len(cl.p_plant)
     fn = src.c_name[:-2] + "_batch"
+    g_args = ""
+    if gains == "traj":
+        g_args = f"p + {2 * n_p}, NULL, "
+    elif gains == "shared":
+        g_args = f"NULL, p + {2 * n_p}, "
     # the settle test of the whole state at tolerance 1e-3 (weights 1/TOL^2, 1/TOL^2, 0, 0)
     call = (f"{{ const double w[4] = {{1e6, 1e6, 0., 0.}}; {fn}(n, steps, 1e-3, xa, NULL, p, NULL, p + {n_p}, "
-            f"w, settle, 0, 0, NULL, NULL, 1, n, NULL, NULL); }}")
+            f"{g_args}w, settle, 0, 0, NULL, NULL, 1, n, NULL, NULL); }}")
     out = _per_traj_step(folder, [folder / src.c_name], f'#include "{src.h_name}"', call, fn, xa0, p, n_steps,
                          mix=mix)
     out["counts"] = dict(src.counts)

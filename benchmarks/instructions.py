@@ -13,6 +13,7 @@ Examples
 --------
     python benchmarks/instructions.py
     python benchmarks/instructions.py --n 64 --steps 20 --models arm2 --mix
+    python benchmarks/instructions.py --gains
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=20, help="RK4 steps of the shorter run")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--mix", action="store_true", help="also split the kernels' own instructions into classes")
+    ap.add_argument("--gains", action="store_true",
+                    help="also count the kernel that reads the controller's tunable gains at run time, shared by the "
+                         "batch and per trajectory (aftc tune's candidates)")
     args = ap.parse_args(argv)
     if args.n < 16 or args.n % 16:
         ap.error(f"--n must be a positive multiple of 16, got {args.n}")
@@ -54,7 +58,7 @@ def main(argv=None) -> int:
     lines = [f"Instructions per trajectory-step (callgrind, 1 thread, {args.n} trajectories, {2 * args.steps} minus "
              f"{args.steps} steps; {' '.join(VALGRIND_FLAGS)}).", "",
              "| model | SIMD kernel | hand-written SIMD C | kernel / hand-written |", "|---|---|---|---|"]
-    mixes = []
+    mixes, gain_rows = [], []
     for name in models:
         cl = aftc_sym.build_model(name)
         box = np.asarray(cl.plant.box)
@@ -63,8 +67,18 @@ def main(argv=None) -> int:
         hr = count_handwritten(cl, x0, args.steps, mix=args.mix)
         g, h = gr["per_traj_step"], hr["per_traj_step"]
         lines.append(f"| {cl.name} | {g:,.1f} | {h:,.1f} | {g / h:.2f}x |")
+        if args.gains:
+            for mode in ("shared", "traj"):
+                k = count_generated(cl, x0, args.steps, gains=mode)["per_traj_step"]
+                gain_rows.append(f"| {cl.name} | {g:,.1f} | {mode.replace('traj', 'per trajectory')} | {k:,.1f} | "
+                                 f"{k / g - 1:+.1%} |")
         if args.mix:
             mixes.append((cl.name, gr["mix"], hr["mix"]))
+    if gain_rows:
+        lines += ["", "The kernel with the controller's tunable gains read at run time (the gain vector's; "
+                      "b_hat0 is the initial state), against the kernel with them compiled in:", "",
+                  "| model | gains compiled in | gains as inputs | instructions | difference |", "|---|---|---|---|---|"]
+        lines += gain_rows
     for name, gm, hm in mixes:
         lines += ["", f"{name}: the kernels' own code (vector-math library excluded), instructions per "
                       "trajectory-step by class", "", "| class | SIMD kernel | hand-written | difference |",

@@ -285,7 +285,7 @@ class Controller:
         Unknown options are an error naming the ones this controller takes.
         """
         tunable = {g.name: g for g in self.tunable_gains()}
-        reject_unknown(f"controller {self.kind!r}", options, tuple(self.option_names) + tuple(tunable))
+        reject_unknown(f"controller {self.kind!r}", options, set(self.option_names) | set(tunable))
         tuned = {k: options.pop(k) for k in list(options) if k not in self.option_names}
         if tuned:
             # a tunable gain by its own name (kappa0, b_hat0_1, k1): the option it is an element of
