@@ -245,7 +245,8 @@ def verify_simd(n_traj: int = 10000, *, cl=None, t_final: float | None = None, d
 def simd_sections(ctx: VerifyContext) -> list:
     """Rows for two kernels: the model folder's (its own ``p_model``, as ``generated/`` ships it) and the
     one batches run when ``p_model = p_plant`` (tied); each final quantity relative to the trajectory's
-    scale, and the settle times; then the single-precision kernel (:func:`single_precision_rows`).
+    scale, and the settle times; the kernel with per-trajectory gains (:func:`codegen.verify._gains.gain_rows`);
+    then the single-precision kernel (:func:`single_precision_rows`).
 
     ``ctx.options``: ``only`` (``"simd"``, ``"f32"``), ``box``, and the build (``portable``,
     ``vector_width``).
@@ -302,6 +303,12 @@ def simd_sections(ctx: VerifyContext) -> list:
                                    rep["settle_max_diff"], rep["settle_max_diff"] / max(t_final, 1e-300),
                                    rep["settle_equal"] == n_traj and rep["all_finite"], "equal, all finite", note,
                                    worst=rep["settle_worst"], repro="--only simd"))
+    if (only is None or "simd" in only) and ctx.cl.controller.tunable_gains():
+        # the kernel that reads the gains at run time, each trajectory its own (codegen.verify._gains)
+        from ._gains import gain_rows
+
+        rows += gain_rows(ctx.cl, t_final=min(1.0, float(t_final)), dt=dt, seed=ctx.seed, box=box,
+                          name=ctx.model.name, **build)
     if only is None or "f32" in only:
         rows += single_precision_rows(ctx.cl, n_traj, t_final=t_final, dt=dt, seed=ctx.seed, box=box,
                                       name=ctx.model.name, **build)
