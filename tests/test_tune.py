@@ -83,7 +83,7 @@ class FakeEvaluator:
     calls = 0
     stop_at = None
 
-    def __init__(self, study, space, ctrl, **kw):
+    def __init__(self, study, *args, **kw):
         self.seed = study.seed
         self.kind = "toy"
 
@@ -95,6 +95,7 @@ class FakeEvaluator:
 
 
 def test_determinism_heldout_and_interrupt(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(tune_run, "CandidateEvaluator", FakeEvaluator)
     monkeypatch.setattr(tune_run, "StudyEvaluator", FakeEvaluator)
     def args(seed):
         return ["tune", "--n", "32", "--t-final", "2", "--tune", "k1=1:10,eta=5:30", "--budget", "20", "--seed",
@@ -180,10 +181,16 @@ def test_end_to_end_replay_through_montecarlo(tmp_path):
         return json.loads((tmp_path / where / "montecarlo.json").read_text())["results"]["aftc"]["1"]
 
     assert replay(8, "held") == best["heldout"]
+    # the training draws give the training statistics (from the kernel that reads the gains at run time: the
+    # same settle times, the rest to rounding), which differ from the held-out ones, so that the equality above
+    # is not one any seed would pass
     train = replay(3, "train")
-    # the training draws give the training statistics, which differ from the held-out ones (so the equality
-    # above is not one any seed would pass)
-    assert train == best["train"] and train != best["heldout"]
+    assert train != best["heldout"]
+    for k, v in train.items():
+        if k in ("settle_median", "settle_p95", "success_rate", "n", "diverged_count", "singular_count"):
+            assert best["train"][k] == v, k
+        else:
+            assert best["train"][k] == pytest.approx(v, rel=1e-12, abs=1e-12), k
 
 
 @pytest.mark.skipif(not HAS_CC, reason="no C compiler on PATH")

@@ -128,9 +128,10 @@ def register(sub) -> None:
     t = p.add_argument_group("tuning")
     t.add_argument("--tune", default=None, metavar="NAME=LO:HI[:log],...",
                    help="the gains searched and their ranges, e.g. k1=1:20:log,eta=5:40; a gain with one value per "
-                        "axis sets every axis, one per regressor is named per element (kappa0, kappa1) (default: "
-                        "the controller's tunable gains -- aftc: k1 k2 k3 k4 eta kappa0 kappa1 -- each over its "
-                        "model value divided and multiplied by 4, log scale)")
+                        "axis sets every axis, one per regressor is named per element (kappa0, kappa1, b_hat0_0) "
+                        "(default: every tunable gain of the controller -- aftc: k1 k2 k3 k4 eta kappa0 kappa1 "
+                        "b_hat0_0 b_hat0_1 -- over its documented range: the model's value divided and multiplied "
+                        "by 4 on a log scale, [0, 4 d] linear for a gain that may be 0, [0, 1] at 0)")
     t.add_argument("--objective", default=None, metavar="EXPR",
                    help="what is minimised: settle_p95, settle_median, energy_median, chatter_median, u_max_p95, or "
                         "a weighted sum such as settle_p95+0.01*energy_median (default: settle_p95)")

@@ -6,10 +6,19 @@ candidate). Every candidate runs on the study's initial states, parameter
 draws and disturbance scale (common random numbers), so that candidates
 differ only by their gains.
 
+:class:`CandidateEvaluator` runs a whole population in one
+:func:`codegen.montecarlo.run_candidates` call: the candidates stacked along
+the trajectory axis of one kernel that reads the gains at run time, one
+kernel call per chunk whatever the population. The search uses it.
+
 :class:`StudyEvaluator` runs one :class:`~codegen.montecarlo.Study` per
-candidate with the candidate's gains as the controller's options: exact, the
-same path as ``aftc montecarlo --gain``, and each gain set compiles (or finds
-in the cache) a kernel of its own.
+candidate with the candidate's gains as the controller's options, compiled
+into the kernel: the path of ``aftc montecarlo --gain``, so that its numbers
+are the ones a replay of the result through ``aftc montecarlo`` prints, bit
+for bit. The held-out runs of the baseline and the best use it. The two
+agree to rounding: the settle times exactly, energies, chattering and the
+estimates to about 1e-15 relative (the compiler folds constant gains
+differently from gains read at run time).
 """
 
 from __future__ import annotations
@@ -18,7 +27,7 @@ import dataclasses
 import logging
 from contextlib import contextmanager
 
-__all__ = ["StudyEvaluator", "quiet_dask_logs"]
+__all__ = ["CandidateEvaluator", "StudyEvaluator", "quiet_dask_logs"]
 
 
 @contextmanager
@@ -79,3 +88,32 @@ class StudyEvaluator:
             data, _, _, _ = run_study(st, threads=self.threads, progress=False, dask_client=self.client)
             out.append(statistics(st, data)[self.controller][scale])
         return out
+
+
+class CandidateEvaluator:
+    """``evaluate(candidates)``: the whole population in one :func:`~codegen.montecarlo.run_candidates` call.
+
+    Parameters
+    ----------
+    study : Study
+        One controller, one disturbance scale; its ``gains`` are the options held fixed.
+    threads : int, optional
+        OpenMP threads per chunk here.
+    client : distributed.Client, optional
+        Run the chunks on this cluster instead.
+    """
+
+    def __init__(self, study, *, threads=None, client=None):
+        if len(study.controllers) != 1 or len(study.disturbance_scales) != 1:
+            raise ValueError("a tuning study has one controller and one disturbance scale")
+        self.study, self.threads, self.client = study, threads, client
+        self.controller = study.controllers[0]
+        self.kind = "run_candidates, a population per kernel call"
+
+    def __call__(self, candidates: list) -> list:
+        from ..montecarlo import run_candidates
+
+        out = run_candidates(self.study, self.controller, [dict(c) for c in candidates], threads=self.threads,
+                             progress=False, dask_client=self.client)
+        # the statistics of the study's one scale, as montecarlo.json has them per entry
+        return [{k: v for k, v in r.items() if k not in ("gains", "scales")} for r in out]

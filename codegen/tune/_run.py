@@ -13,7 +13,7 @@ import time
 
 from aftc_sym import ParameterError, replace_controller
 
-from ._evaluate import StudyEvaluator, quiet_dask_logs
+from ._evaluate import CandidateEvaluator, StudyEvaluator, quiet_dask_logs
 from ._search import SIGMA0, require_cmaes, search
 
 __all__ = ["tune", "tuned_controller", "montecarlo_cli", "SCHEMA"]
@@ -56,7 +56,7 @@ def _entry(result, i) -> dict:
 
 def tune(study, space, objective, constraints, *, budget: int, heldout_seed: int, population: int | None = None,
          sigma0: float = SIGMA0, threads: int | None = None, scheduler: str | None = None, progress: bool = True,
-         evaluator=None, stream=None) -> tuple:
+         stream=None) -> tuple:
     """Tune the gains of ``study``'s controller; returns ``(tune.json's document, info)``.
 
     Parameters
@@ -75,8 +75,6 @@ def tune(study, space, objective, constraints, *, budget: int, heldout_seed: int
         CMA-ES's population (default: its own, ``4 + floor(3 ln d)``).
     threads, scheduler
         Where the studies run (as ``aftc montecarlo``).
-    evaluator : callable, optional
-        ``evaluator(study) -> evaluate`` (default: :class:`StudyEvaluator`); a test gives a fake one.
 
     ``info`` holds ``wall_s``, the training ``search_s``, ``stopped`` and the evaluator's ``kind``.
     """
@@ -89,17 +87,16 @@ def tune(study, space, objective, constraints, *, budget: int, heldout_seed: int
     held_study = dataclasses.replace(study, seed=heldout_seed)
     t0 = time.perf_counter()
     client = None
-    with quiet_dask_logs(scheduler is not None and evaluator is None):
+    with quiet_dask_logs(scheduler is not None):
         try:
-            if evaluator is None:
-                if scheduler is not None:
-                    from distributed import Client
+            if scheduler is not None:
+                from distributed import Client
 
-                    client = Client(scheduler)
-
-                def evaluator(st):
-                    return StudyEvaluator(st, space, ctrl, threads=threads, client=client)
-            train, held = evaluator(study), evaluator(held_study)
+                client = Client(scheduler)
+            # the search on the kernel that reads the gains at run time, a population per call; the held-out
+            # runs on montecarlo's own path, so that best.cli replays them bit for bit
+            train = CandidateEvaluator(study, threads=threads, client=client)
+            held = StudyEvaluator(held_study, space, ctrl, threads=threads, client=client)
             result = search(train, space, objective, constraints, budget=budget, seed=study.seed,
                             population=population, sigma0=sigma0, progress=progress, stream=stream)
             search_s = time.perf_counter() - t0

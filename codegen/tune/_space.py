@@ -1,12 +1,13 @@
 """The search space of ``aftc tune``: which gains vary, over which range, in which coordinates.
 
-A controller's tunable gains are scalar coordinates. A gain with one value
-per axis (``k1``, ``eta``, ``c``, ``k_sw``) is one coordinate that sets every
-axis to the same value; a gain with one value per regressor or weight
-(``kappa``, ``bounds``, ``q``, ``b_hat0``) is one coordinate per element,
-named like :meth:`aftc_sym.Controller.gain_labels` does (``kappa0``,
-``kappa1``; ``b_hat0_0``, ``b_hat0_1``). Exponents (``alpha1``, ``q_p``) are not tunable: they pick the
-power functions compiled into the kernels.
+The coordinates are the controller's tunable gains as it declares them
+(:meth:`aftc_sym.Controller.tunable_gains`, :mod:`aftc_sym.controllers._tunable`):
+a gain with one value per axis (``k1``, ``eta``, ``c``, ``k_sw``) is one
+coordinate that sets every axis where the model's axes share a value
+(``k1_0``, ``k1_1`` otherwise); a gain with one value per regressor is one
+coordinate per element (``kappa0``, ``kappa1``, ``b_hat0_0``, ``b_hat0_1``).
+Exponents (``alpha1``, ``q_p``) are not tunable: they pick the power
+functions compiled into the kernels.
 
 The optimiser searches the unit cube: each coordinate is mapped linearly, or
 logarithmically where asked (``NAME=LO:HI:log``), from ``[LO, HI]`` to
@@ -23,27 +24,7 @@ import numpy as np
 
 from aftc_sym import ParameterError
 
-__all__ = ["Gain", "SearchSpace", "TUNABLE", "DEFAULT_FACTOR", "tunable_gains", "parse_tune"]
-
-#: The gains ``aftc tune`` varies by default, per controller (the model's values are the baseline).
-TUNABLE = {
-    "aftc": ("k1", "k2", "k3", "k4", "eta", "kappa"),
-    "aftc_fixed": ("k1", "k2", "k3", "k4", "eta", "bounds"),
-    "smc": ("c", "eta", "k_sw"),
-    "tsm": ("beta", "eta", "k_sw"),
-    "ftsm": ("alpha", "beta", "eta", "k_sw"),
-    "ntsm": ("beta", "eta", "k_sw"),
-    "lqr": ("q", "r"),
-}
-#: Gains that may be tuned when asked (``--tune``) but are left out of the default set.
-EXTRA = {"aftc": ("b_hat0",)}
-#: Gains with one value per regressor or weight: one coordinate per element.
-PER_ELEMENT = ("kappa", "bounds", "q", "b_hat0")
-#: Lower end of each gain's domain and whether it is excluded: Eq. (16) k1..k4 > 0, Eq. (29) eta > 0,
-#: Eqs. (30)-(31) kappa > 0 and b_hat(0) >= 0; the baselines' surface gains > 0, K >= 0; LQR weights > 0.
-_DOMAIN = {"k_sw": False, "b_hat0": False, "bounds": False}
-#: The default range: the model's value divided and multiplied by this, on a log scale.
-DEFAULT_FACTOR = 4.0
+__all__ = ["Gain", "SearchSpace", "tunable_gains", "parse_tune"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +41,8 @@ class Gain:
     lo: float
     hi: float
     log: bool
+    minimum: float = 0.0
+    strict: bool = True
 
     def to_unit(self, v):
         v = np.asarray(v, dtype=float)
@@ -80,52 +63,22 @@ class Gain:
                 "model_value": self.default}
 
 
-def _coordinates(controller: str, ctrl, names) -> dict:
-    """``{coordinate name: (option, index, model value)}`` for the options ``names`` of the built ``ctrl``."""
-    opts = ctrl.options()
-    out = {}
-    for opt in names:
-        if opt not in opts or opts[opt] is None:
-            continue
-        v = np.atleast_1d(np.asarray(opts[opt], dtype=float))
-        if opt in PER_ELEMENT:
-            for i, x in enumerate(v):
-                # kappa0, kappa1 as gain_labels() names them; b_hat0_0 where the name ends in a digit
-                out[f"{opt}_{i}" if opt[-1].isdigit() else f"{opt}{i}"] = (opt, i, float(x))
-        else:
-            # one value for every axis; the model's own per-axis values start the search at their geometric mean
-            if np.all(v == v[0]):
-                mid = float(v[0])
-            else:
-                mid = float(np.exp(np.mean(np.log(v)))) if np.all(v > 0) else float(np.mean(v))
-            out[opt] = (opt, None, mid)
-    return out
+def tunable_gains(ctrl) -> dict:
+    """Every gain of the built controller ``ctrl`` that ``--tune`` may name, over its default range.
 
-
-def tunable_gains(controller: str, ctrl) -> dict:
-    """Every gain of ``controller`` (built as ``ctrl``) that ``--tune`` may name, with its default range.
-
-    Returns ``({name: Gain}, [names of the default set])``: the default set (:data:`TUNABLE`) first, then the
-    gains tuned only when asked (:data:`EXTRA`). A gain's default range is its model value divided and multiplied by
-    :data:`DEFAULT_FACTOR` on a log scale; a model value of 0 gets ``[0, 1]``, linear.
+    The controller declares them (:meth:`aftc_sym.Controller.tunable_gains`): names, the model's values and
+    the documented default ranges, a factor of :data:`aftc_sym.RANGE_FACTOR` either way of the model's value
+    on a log scale for a gain that must be > 0, ``[0, 4 d]`` linear for one that may be 0 (``[0, 1]`` at 0).
 
     Examples
     --------
     >>> from aftc_sym import load_model
-    >>> cl = load_model("hps")
-    >>> g, default = tunable_gains("aftc", cl.controller)
-    >>> default, list(g)[7:], (g["kappa1"].lo, g["kappa1"].hi, g["kappa1"].log)
-    (['k1', 'k2', 'k3', 'k4', 'eta', 'kappa0', 'kappa1'], ['b_hat0_0', 'b_hat0_1'], (0.0125, 0.2, True))
+    >>> g = tunable_gains(load_model("hps").controller)
+    >>> list(g), (g["kappa1"].lo, g["kappa1"].hi, g["kappa1"].log), (g["b_hat0_0"].lo, g["b_hat0_0"].hi)
+    (['k1', 'k2', 'k3', 'k4', 'eta', 'kappa0', 'kappa1', 'b_hat0_0', 'b_hat0_1'], (0.0125, 0.2, True), (0.0, 1.0))
     """
-    out = {}
-    for names, default in ((TUNABLE.get(controller, ()), True), (EXTRA.get(controller, ()), False)):
-        for name, (opt, idx, v) in _coordinates(controller, ctrl, names).items():
-            if v > 0:
-                lo, hi, log = v / DEFAULT_FACTOR, v * DEFAULT_FACTOR, True
-            else:
-                lo, hi, log = 0.0, 1.0, False
-            out[name] = (Gain(name, opt, idx, v, lo, hi, log), default)
-    return {k: g for k, (g, _) in out.items()}, [k for k, (_, d) in out.items() if d]
+    return {t.name: Gain(t.name, t.option, t.index, float(t.default), float(t.low), float(t.high), bool(t.log),
+                         float(t.minimum), bool(t.strict)) for t in ctrl.tunable_gains()}
 
 
 @dataclass(frozen=True)
@@ -157,28 +110,12 @@ class SearchSpace:
         return {g.name: g.default for g in self.gains}
 
     def options(self, values: dict, ctrl) -> dict:
-        """The controller options that set ``values``, where they differ from the model's (``ctrl``, the built
-        controller): ``{"k1": 2.0, "kappa": [1.2, 0.05]}``.
+        """The controller options that set ``values`` where they differ from the model's (``ctrl``, the built
+        controller): ``{"k1": [2.0], "kappa": [1.2, 0.05]}``; the baseline's are ``{}``, the model itself."""
+        from aftc_sym.controllers._tunable import gain_options
 
-        Elements of a per-regressor gain that are not searched keep the model's value; a per-axis gain at its
-        model value (:meth:`baseline`) keeps the model's own per-axis values, so that the baseline's options
-        are ``{}``, the model itself.
-        """
-        opts = ctrl.options()
-        out = {}
-        for g in self.gains:
-            model = [float(x) for x in np.atleast_1d(opts[g.option])]
-            v = float(values[g.name])
-            if g.index is None:
-                if v != g.default:
-                    out[g.option] = v
-            else:
-                cur = out.get(g.option, model)
-                cur = list(cur)
-                cur[g.index] = v
-                if cur != model or g.option in out:
-                    out[g.option] = cur
-        return out
+        changed = {g.name: float(values[g.name]) for g in self.gains if float(values[g.name]) != g.default}
+        return gain_options(ctrl, changed) if changed else {}
 
     def to_json(self) -> list:
         return [g.to_json() for g in self.gains]
@@ -205,11 +142,11 @@ def parse_tune(text: str | None, controller: str, ctrl) -> SearchSpace:
     >>> sp.names, sp.gains[0].log, sp.gains[1].log
     (('k1', 'eta'), True, False)
     """
-    known, default = tunable_gains(controller, ctrl)
+    known = tunable_gains(ctrl)
     if not known:
         raise ParameterError(f"controller {controller!r} declares no tunable gains")
     if text is None:
-        return SearchSpace(controller, tuple(known[k] for k in default))
+        return SearchSpace(controller, tuple(known.values()))
     gains = []
     seen = set()
     for item in text.split(","):
@@ -231,11 +168,11 @@ def parse_tune(text: str | None, controller: str, ctrl) -> SearchSpace:
         if not lo < hi:
             raise ParameterError(f"--tune {name}: LO must be < HI, got {lo:g}:{hi:g}")
         g0 = known[name]
-        strict = _DOMAIN.get(g0.option, True)
         if log and lo <= 0:
             raise ParameterError(f"--tune {name}: a log range needs LO > 0, got LO = {lo:g}")
-        if lo < 0 or (strict and lo == 0):
-            raise ParameterError(f"--tune {name}: the gain must be {'> 0' if strict else '>= 0'}, so LO must be "
-                                 f"{'> 0' if strict else '>= 0'}, got LO = {lo:g}")
-        gains.append(Gain(name, g0.option, g0.index, g0.default, lo, hi, log))
+        op = ">" if g0.strict else ">="
+        if lo < g0.minimum or (g0.strict and lo == g0.minimum):
+            raise ParameterError(f"--tune {name}: the gain must be {op} {g0.minimum:g}, so LO must be {op} "
+                                 f"{g0.minimum:g}, got LO = {lo:g}")
+        gains.append(Gain(name, g0.option, g0.index, g0.default, lo, hi, log, g0.minimum, g0.strict))
     return SearchSpace(controller, tuple(gains))
