@@ -137,6 +137,7 @@ def test_determinism_heldout_and_interrupt(tmp_path, monkeypatch, capsys):
     (["--objective", "settle_p95+-1*energy_median"], "a weight must be a finite number > 0, got -1"),
     (["--constraint", "speed<=3"], "--constraint speed<=3: unknown metric 'speed'"),
     (["--constraint", "u_max_p95<3"], "expected METRIC>=V or METRIC<=V"),
+    (["--controller", "smc", "--constraint", "b_hat_final_max<=1"], "controller 'smc' has no estimates"),
     (["--budget", "0"], "--budget must be an integer >= 1 (candidate evaluations, the baseline's included), got 0"),
     (["--population", "3"], "--population must be an integer >= 4, got 3"),
     (["--heldout-seed", "0"], "--heldout-seed must differ from --seed"),

@@ -125,6 +125,10 @@ def register(sub) -> None:
     add_model_options(p, gain_help="an option of the tuned controller held fixed, repeatable: NAME=V[,V...] or "
                                    "CONTROLLER.NAME=V[,V...] (--gain aftc_fixed.bounds=0.1,0.2) (default: the "
                                    "controller's)")
+    # the model options' --controller names the controller tuned here (the model keeps its own)
+    p._option_string_actions["--controller"].help = (
+        "the controller whose gains are tuned, one of " + ", ".join(CONTROLLERS) + " (default: aftc, the model's "
+        "AFTC law); a baseline takes over the model's eta, switch, rho and actuator limits, as in aftc montecarlo")
     t = p.add_argument_group("tuning")
     t.add_argument("--tune", default=None, metavar="NAME=LO:HI[:log],...",
                    help="the gains searched and their ranges, e.g. k1=1:20:log,eta=5:40; a gain with one value per "

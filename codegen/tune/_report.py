@@ -107,10 +107,10 @@ def _figures(doc: dict, out_dir: Path) -> None:
         tr, ho = e["train"], e["heldout"]
         label += "" if e["feasible"] else " (infeasible)"
         if tr.get("energy_median") is not None and tr.get("settle_p95") is not None:
-            ax.plot([tr["energy_median"]], [tr["settle_p95"]], marker, ms=13, color=color, mec="k",
+            ax.plot([tr["energy_median"]], [tr["settle_p95"]], marker, ms=10, color=color, mec="k",
                     label=f"{label}, training draws")
         if ho.get("energy_median") is not None and ho.get("settle_p95") is not None:
-            ax.plot([ho["energy_median"]], [ho["settle_p95"]], marker, ms=13, mfc="none", mec=color, mew=2,
+            ax.plot([ho["energy_median"]], [ho["settle_p95"]], marker, ms=18, mfc="none", mec=color, mew=1.5,
                     label=f"{label}, held-out draws")
     ax.set_xlabel("energy median  int u^2 dt")
     ax.set_ylabel("settle time p95 (s)")

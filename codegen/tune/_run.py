@@ -84,6 +84,10 @@ def tune(study, space, objective, constraints, *, budget: int, heldout_seed: int
                              f"never saw), got {heldout_seed} for both")
     ctrl = tuned_controller(study)
     controller = study.controllers[0]
+    if any(c.metric == "b_hat_final_max" for c in constraints) and \
+            not any(b.name == "b_hat" for b in ctrl.state_blocks()):
+        raise ParameterError(f"--constraint b_hat_final_max: controller {controller!r} has no estimates (only the "
+                             "AFTC law adapts any); leave out that constraint")
     held_study = dataclasses.replace(study, seed=heldout_seed)
     t0 = time.perf_counter()
     client = None
