@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 
 import pytest
@@ -64,6 +65,18 @@ def test_nothing_feasible_the_least_violating_wins():
     assert not any(h["feasible"] for h in r.history)
     assert r.best["gains"]["k1"] == pytest.approx(6.0, abs=0.1)
     assert r.best["violation"] == pytest.approx((0.99 - 0.9) / 0.99, rel=1e-2)
+
+
+def test_progress_bar_shows_the_best_so_far():
+    import io
+
+    buf = io.StringIO()
+    r = search(lambda cs: [toy(c) for c in cs], space(), parse_objective(None), parse_constraints(None), budget=12,
+               seed=0, progress=True, stream=buf)
+    shown = [float(v) for v in re.findall(r"best settle_p95 = ([0-9.]+)", buf.getvalue())]
+    # the last value shown is the best feasible objective of all 12 evaluations (4 significant digits)
+    assert shown and shown[-1] == pytest.approx(r.best["objective"], rel=1e-3)
+    assert "12/12" in buf.getvalue()
 
 
 def test_log_coordinates_and_weighted_objective():

@@ -142,10 +142,11 @@ def search(evaluate, space, objective, constraints, *, budget: int, seed: int, p
             a = assess(s, objective, constraints)
             result.history.append({"gains": dict(v), "metrics": dict(s), **a, "generation": generation})
             keys.append(rank_key(a, len(result.history) - 1))
-        bar.update(len(values))
         best = result.best
+        bar.update(len(values))
+        # drawn at every population (one per second or slower in a real study), whatever tqdm's own interval
         bar.set_postfix_str(f"best {objective.text} = {best['objective']:.4g}" if best["feasible"]
-                            else "no feasible candidate yet", refresh=False)
+                            else "no feasible candidate yet", refresh=True)
         return keys
 
     try:
