@@ -180,6 +180,19 @@ def test_f32_bounds_detect_a_wrong_trajectory(host, reference):
 
 
 @needs_cc
+def test_f32_bound_on_s_is_relative_to_its_terms(host, reference):
+    # s = x2 + z: an error of s is measured against the largest of s, x2 and z (float resolves a sum to the
+    # size of its terms), so an error of 3 bounds of that scale fails and one of half a bound passes
+    _, tr = host["float"]
+    scale = max(np.max(np.abs(reference.s)), np.max(np.abs(reference.x2)), np.max(np.abs(reference.xc["z"])))
+    for factor, fails in ((3.0, True), (0.5, False)):
+        s = reference.s.copy()
+        s[len(s) // 2] += factor * F32_BOUNDS["s"] * scale * np.sign(s[len(s) // 2] + 1e-300)
+        bad = type(tr)(t=reference.t, x=reference.x, u=reference.u, s=s, xc=reference.xc)
+        assert any(v.startswith("s") for v in f32_violations(bad, reference)) is fails
+
+
+@needs_cc
 def test_host_replay_of_measurements_matches_controller_function(host, reference):
     b, _ = host["double"]
     rows = np.column_stack([reference.t, reference.x])[:500].tolist()

@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from aftc_sym import ClosedLoop, discrete_closed_loop
+from aftc_sym.core._layout import axis_names
 from aftc_sym.controllers._implicit import sampled_only
 
 from .._generation import StaleGenerated, check_folder, model_hash
@@ -51,9 +52,9 @@ IMPLICIT_DOUBLE_RTOL = 1e-8
 #: M4F double against host double (different libm), same measure
 M4_DOUBLE_RTOL = 1e-10
 #: single precision against double, per column family, relative to the double column's largest
-#: magnitude. u is split: "u" where both see the same sign(s); where the signs differ the
-#: switching term flips (bounded separately, n = 1 with estimates). At most "flips" of the samples
-#: may disagree on sign(s).
+#: magnitude (s: the largest of s, x2 and z of its axis). u is split: "u" where both see the same
+#: sign(s); where the signs differ the switching term flips (bounded separately, n = 1 with
+#: estimates). At most "flips" of the (sample, axis) pairs may disagree on sign(s).
 F32_BOUNDS = {"x1": 1e-5, "x2": 1e-3, "z": 5e-4, "s": 2e-3, "u": 2e-3, "b_hat": 1e-4, "flips": 0.01}
 #: symbols the controller objects must not reference
 HEAP_SYMBOLS = ("malloc", "calloc", "realloc", "free", "aligned_alloc", "posix_memalign")
@@ -93,10 +94,17 @@ def f32_violations(a, ref, cl: ClosedLoop | None = None) -> list:
     []
     """
     out = []
+    s_scale = _s_scales(ref)
     for e in trajectory_errors(a, ref):
         fam = _family(e.column)
-        if fam in F32_BOUNDS and fam != "u" and e.max_scaled > F32_BOUNDS[fam]:
-            out.append(f"{e.column}: relative error {e.max_scaled:.3g} > {F32_BOUNDS[fam]:g} (t = {e.at_t:g})")
+        if fam == "s":
+            # s = x2 + z (e2 + z when tracking) is a difference of terms that float resolves to their own
+            # size, not to the size of s: scale its error by the largest of the three columns of its axis
+            scaled = e.max_abs / s_scale[e.column]
+        else:
+            scaled = e.max_scaled
+        if fam in F32_BOUNDS and fam != "u" and scaled > F32_BOUNDS[fam]:
+            out.append(f"{e.column}: relative error {scaled:.3g} > {F32_BOUNDS[fam]:g} (t = {e.at_t:g})")
     flips = sign_disagreements(a, ref)
     du = np.abs(a.u - ref.u).max(axis=1)
     u_scale = max(float(np.max(np.abs(ref.u))), 1e-300)
@@ -105,8 +113,25 @@ def f32_violations(a, ref, cl: ClosedLoop | None = None) -> list:
     jump = _switch_jump(cl, ref) if cl is not None else None
     if jump is not None and np.any(du[flips] > jump[flips] + F32_BOUNDS["u"] * u_scale):
         out.append("u: |error| exceeds the switching jump 2 (b_hat . phi) / |g| where sign(s) differs")
-    if flips.mean() > F32_BOUNDS["flips"]:
-        out.append(f"sign(s) differs at {flips.sum()} of {flips.size} samples (> {F32_BOUNDS['flips']:.0%})")
+    # the share of (sample, axis) pairs: each axis slides on its own surface, so n axes see n times the
+    # chances of a rounding-sized disagreement that one axis does
+    elem = np.sign(a.s) != np.sign(ref.s)
+    if elem.mean() > F32_BOUNDS["flips"]:
+        out.append(f"sign(s) differs at {elem.sum()} of {elem.size} (sample, axis) pairs "
+                   f"(> {F32_BOUNDS['flips']:.0%})")
+    return out
+
+
+def _s_scales(ref) -> dict:
+    """Per ``s`` column, the largest magnitude among it and the ``x2`` and ``z`` columns of the same axis."""
+    n = ref.s.shape[1]
+    out = {}
+    for i in range(n):
+        parts = [ref.s[:, i], ref.x[:, n + i]]
+        if "z" in ref.xc and ref.xc["z"].shape[1] == n:
+            parts.append(ref.xc["z"][:, i])
+        name = axis_names("s", n)[i]
+        out[name] = max(max(float(np.max(np.abs(p))) for p in parts), 1e-300)
     return out
 
 
