@@ -8,6 +8,9 @@ Expensive simulations shared by several tests are session-scoped fixtures.
 
 from __future__ import annotations
 
+import hashlib
+import json
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -111,3 +114,20 @@ def paper_sign_run():
     from aftc_sym import paper_closed_loop, simulate
 
     return simulate(paper_closed_loop(switch="sign"), t_final=10.0, dt=1e-4, method="rk4")
+
+
+def _rehash_manifest(folder, name: str) -> None:
+    """Record an edited file's hash in a model folder's manifest, as a generator that wrote it so would have.
+
+    The folder is then whole, and the check under test (not the manifest's) has to catch the planted fault.
+    """
+    man_path = Path(folder) / "MANIFEST.json"
+    man = json.loads(man_path.read_text())
+    man["files"][name]["sha256"] = hashlib.sha256((Path(folder) / name).read_bytes()).hexdigest()
+    man_path.write_text(json.dumps(man, indent=2) + "\n")
+
+
+@pytest.fixture
+def rehash_manifest():
+    """:func:`_rehash_manifest`: a planted fault in a model folder that its manifest does not give away."""
+    return _rehash_manifest

@@ -269,17 +269,6 @@ def test_wrapper_passes_gains_and_parameters_in_the_functions_order(tmp_path):
 
 
 # -- the command line -----------------------------------------------------------
-def _as_generated(folder, name: str) -> None:
-    """Record an edited file's hash in the manifest, as a generator that wrote it so would have: the folder is
-    whole, and the check under test (not the manifest's) has to catch the fault."""
-    import hashlib
-
-    man_path = Path(folder) / "MANIFEST.json"
-    man = json.loads(man_path.read_text())
-    man["files"][name]["sha256"] = hashlib.sha256((Path(folder) / name).read_bytes()).hexdigest()
-    man_path.write_text(json.dumps(man, indent=2) + "\n")
-
-
 @needs_cc
 def test_embedded_command_host_only(capsys, tmp_path):
     gen = tmp_path / "generated"
@@ -292,7 +281,7 @@ def test_embedded_command_host_only(capsys, tmp_path):
 
 
 @needs_cc
-def test_embedded_command_fails_on_a_perturbed_controller(tmp_path, capsys):
+def test_embedded_command_fails_on_a_perturbed_controller(tmp_path, capsys, rehash_manifest):
     # u off by 1e-9 (relative ~3e-11 of max |u|) must already break the 1e-12 check.
     gen = tmp_path / "generated"
     shutil.copytree(GEN, gen / "hps_aftc")
@@ -300,7 +289,7 @@ def test_embedded_command_fails_on_a_perturbed_controller(tmp_path, capsys):
     code = step.read_text()
     assert code.count("res[0][0]=") == 1
     step.write_text(code.replace("res[0][0]=", "res[0][0]=1e-9+"))
-    _as_generated(gen / "hps_aftc", "hps_aftc_step.c")
+    rehash_manifest(gen / "hps_aftc", "hps_aftc_step.c")
     assert aftc_main(["embedded", "--host-only", "--generated", str(gen), "--report",
                       str(tmp_path / "r.json")]) == 1
     assert "host double vs Python: u relative error" in capsys.readouterr().out

@@ -38,30 +38,19 @@ def test_the_committed_code_passes_every_check_that_can_run_here(tmp_path):
             assert v["findings"] == 0
 
 
-def _as_generated(folder, name: str) -> None:
-    """Record an edited file's hash in the manifest, as a generator that wrote it so would have: the folder is
-    whole, and the check under test (not the manifest's) has to catch the fault."""
-    import hashlib
-
-    man_path = Path(folder) / "MANIFEST.json"
-    man = json.loads(man_path.read_text())
-    man["files"][name]["sha256"] = hashlib.sha256((Path(folder) / name).read_bytes()).hexdigest()
-    man_path.write_text(json.dumps(man, indent=2) + "\n")
-
-
-def _broken_copy(tmp_path, old: str, new: str) -> Path:
+def _broken_copy(tmp_path, rehash_manifest, old: str, new: str) -> Path:
     folder = tmp_path / "hps_aftc"
     shutil.copytree(GEN, folder)
     wrapper = folder / "hps_aftc_controller.c"
     text = wrapper.read_text()
     assert text.count(old) == 1
     wrapper.write_text(text.replace(old, new))
-    _as_generated(folder, "hps_aftc_controller.c")
+    rehash_manifest(folder, "hps_aftc_controller.c")
     return folder
 
 
-def test_the_sanitizers_catch_an_out_of_bounds_write(tmp_path):
-    folder = _broken_copy(tmp_path, "    memcpy(c->u_held, c->u_new, sizeof c->u_held);",
+def test_the_sanitizers_catch_an_out_of_bounds_write(tmp_path, rehash_manifest):
+    folder = _broken_copy(tmp_path, rehash_manifest, "    memcpy(c->u_held, c->u_new, sizeof c->u_held);",
                           "    memcpy(c->u_held, c->u_new, sizeof c->u_held);\n"
                           "    { volatile int n = HPS_AFTC_NXC + 64; ((hps_aftc_real *)c)[n * 64] = 0; }")
     rep = memcheck(CL, folder, tmp_path / "build", fuzz=False, valgrind=False, cppcheck=False)
@@ -71,9 +60,9 @@ def test_the_sanitizers_catch_an_out_of_bounds_write(tmp_path):
 
 
 @pytest.mark.skipif(shutil.which("clang") is None, reason="clang (libFuzzer) not installed")
-def test_the_fuzzer_catches_a_non_finite_command(tmp_path):
+def test_the_fuzzer_catches_a_non_finite_command(tmp_path, rehash_manifest):
     # a wrapper that outputs NaN on a refused sample instead of holding the last command
-    folder = _broken_copy(tmp_path, "    for (i = 0; i < HPS_AFTC_NU; ++i) u[i] = c->u_held[i];",
+    folder = _broken_copy(tmp_path, rehash_manifest, "    for (i = 0; i < HPS_AFTC_NU; ++i) u[i] = c->u_held[i];",
                           "    for (i = 0; i < HPS_AFTC_NU; ++i) u[i] = (hps_aftc_real)NAN;")
     corpus = tmp_path / "build" / "corpus_double"
     corpus.mkdir(parents=True)
