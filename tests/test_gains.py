@@ -203,3 +203,22 @@ def test_a_planted_wrong_gain_column_fails_the_verify_rows(hps_batch, monkeypatc
     bad = gain_rows(hps_batch.cl, n_traj=6, t_final=0.5, kernel=hps_batch)
     assert not all(r.passed for r in bad)
     assert max(r.max_rel for r in bad) > 1e-6
+
+
+def test_compiled_casadi_batch_takes_per_trajectory_gains():
+    from codegen import CompiledModel
+
+    cl = paper_closed_loop()
+    m = CompiledModel.for_closed_loop(cl, gains=True)
+    names = cl.controller.tunable_names()
+    x0 = np.array([[-2.0, 1.0], [1.5, -0.5]])
+    gains = {"k2": [10.0, 4.0], "kappa1": [0.05, 0.3], "b_hat0_0": [0.2, 0.0]}
+    res = m.batch(x0, t_final=T, dt=DT, gains=gains, progress=False)
+    for j in range(2):
+        g = {k: v[j] for k, v in gains.items()}
+        tr = simulate(cl.with_controller(cl.controller.with_gains(g)), x0=x0[j], t_final=T, dt=DT)
+        np.testing.assert_allclose(np.concatenate([res.x_final[j], res.xc_final["z"][j], res.xc_final["b_hat"][j]]),
+                                   _final(tr), rtol=1e-11, atol=1e-13)
+    assert names[0] == "k1"
+    with pytest.raises(ParameterError, match="compiled in"):
+        CompiledModel.for_closed_loop(cl).batch(x0, t_final=0.01, dt=DT, gains=gains, progress=False)

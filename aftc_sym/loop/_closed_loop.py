@@ -80,6 +80,11 @@ class ClosedLoop:
         :meth:`gain_vector` returns by default. Empty (default): every gain
         is a constant of the graph, as the generated C has it.
         :meth:`with_gain_inputs` builds such a loop.
+    gain_params : tuple of str, optional
+        The same gains read from ``p_model`` instead, as parameters
+        ``gain_<name>`` the plant carries (and ignores): for back ends whose
+        only per-trajectory inputs are the parameter vectors (CasADi's
+        compiled batch). :meth:`with_gain_parameters` builds such a loop.
 
     Examples
     --------
@@ -102,6 +107,7 @@ class ClosedLoop:
     reference: object = None
     spec: object = field(default=None, compare=False)
     gain_names: tuple = ()
+    gain_params: tuple = ()
 
     def __post_init__(self):
         if not isinstance(self.plant, Plant):
@@ -168,6 +174,34 @@ class ClosedLoop:
         if names is None:
             names = tuple(g.name for g in self.controller.tunable_gains() if g.target == "gain")
         return replace(self, gain_names=tuple(names), spec=None)
+
+    def with_gain_parameters(self, names=None) -> "ClosedLoop":
+        """The same loop with the tunable gains ``names`` (None: all that enter the gain vector) read from
+        ``p_model``: the plant gets one parameter ``gain_<name>`` per gain (default the controller's value,
+        bounded as the gain is), which only the controller reads. Named ``<name>_g``; no spec.
+
+        Examples
+        --------
+        >>> from aftc_sym import paper_closed_loop
+        >>> cl = paper_closed_loop().with_gain_parameters(("k1", "eta"))
+        >>> cl.name, cl.param_names[-2:], cl.p_model[-2:].tolist()
+        ('hps_aftc_g', ('gain_k1', 'gain_eta'), [5.0, 15.0])
+        """
+        known = {g.name: g for g in self.controller.tunable_gains()}
+        if names is None:
+            names = tuple(n for n, g in known.items() if g.target == "gain")
+        names = tuple(names)
+        probe = replace(self, gain_names=names, spec=None)        # validates the names as gain_names does
+        params = dict(self.plant.params)
+        bounds = dict(self.plant.bounds)
+        for nm in probe.gain_names:
+            key = f"gain_{nm}"
+            if key in params:
+                raise ParameterError(f"plant {self.plant.name!r} already has a parameter {key}")
+            params[key] = known[nm].default
+            bounds[key] = (known[nm].minimum, None, known[nm].strict)
+        plant = replace(self.plant, params=params, bounds=bounds)
+        return replace(self, plant=plant, name=f"{self.name}_g", spec=None, gain_params=probe.gain_names)
 
     def gain_vector(self, values=None) -> np.ndarray:
         """``p_gain``: the values of :attr:`gain_names`, the controller's own where ``values`` names none."""
@@ -385,12 +419,20 @@ class ClosedLoop:
         f, g = self.plant.known(x1, x2, t, p_model)
         return ControlInputs(e1=e1, e2=e2, x1=x1, x2=x2, xc=xc, f=f, g=g, rdd=rdd, gains=gains)
 
+    def _gains(self, pm, pg=None) -> dict:
+        """The controller's gains: constants, or read from ``p_gain`` (:attr:`gain_names`) or ``p_model``
+        (:attr:`gain_params`)."""
+        if self.gain_params:
+            names = self.plant.param_names
+            return self.controller.run_time_gains(
+                ca.vertcat(*[pm[names.index(f"gain_{n}")] for n in self.gain_params]), self.gain_params)
+        return self.controller.numeric_gains() if pg is None else self.controller.run_time_gains(pg, self.gain_names)
+
     def _loop(self, t, xa, pp, pm, pg=None):
         parts = self.layout.split(xa)
         x1, x2 = parts["x1"], parts["x2"]
         blocks = [b.name for b in self.controller.state_blocks()]
-        gains = self.controller.numeric_gains() if pg is None else \
-            self.controller.run_time_gains(pg, self.gain_names)
+        gains = self._gains(pm, pg)
         ci = self.control_inputs(t, x1, x2, {b: parts[b] for b in blocks}, pm, gains)
         u, s = self.controller.control(ci)
         f, g, d = self.plant.expressions(x1, x2, t, pp)        # the truth, disturbance included
@@ -433,7 +475,7 @@ class ClosedLoop:
         ctrl = self.controller
         parts = ctrl.state_layout.split(xc)
         ci = self.control_inputs(t, self.layout.get(x, "x1"), self.layout.get(x, "x2"), parts, pm,
-                                 ctrl.numeric_gains())
+                                 self._gains(pm))
         u, s = ctrl.control(ci)
         rates = ctrl.state_rate(ci, s)
         xc_dot = ca.vertcat(*[rates[b.name] for b in ctrl.state_blocks()]) if ctrl.state_blocks() else ca.SX(0, 1)

@@ -250,6 +250,7 @@ class CompiledModel:
         self.param_names = tuple(lay["param_names"])
         self.gain_vector = np.array(lay["gain_vector"])
         self.xc0 = np.array(lay["xc0"])
+        self._gain_controller = None         # set by for_closed_loop(gains=True)
         rk4 = self.functions[f"{self.name}_rk4"]
         if rk4.shape_in("xa") != (self._nxa, 1) or rk4.shape_in("p_plant") != (len(self.p_nominal), 1):
             raise StaleGenerated(f"{self.folder}: manifest layout disagrees with the compiled {rk4.name}; "
@@ -258,12 +259,16 @@ class CompiledModel:
     # -- construction helpers ---------------------------------------------------
     @classmethod
     def for_closed_loop(cls, cl: ClosedLoop, *, name: str | None = None, flags=None, openmp: bool = True,
-                        cc: str | None = None, cache_dir=None, force: bool = False) -> "CompiledModel":
+                        cc: str | None = None, cache_dir=None, force: bool = False,
+                        gains: bool = False) -> "CompiledModel":
         """Generate ``cl`` into the cache (once per model hash) and compile it.
 
         The model folder goes to the build cache
         (:func:`codegen._generation.cached_folder`); the other options are
-        those of the constructor.
+        those of the constructor. ``gains=True`` builds the loop with the
+        controller's tunable gains read from ``p_model``
+        (:meth:`aftc_sym.ClosedLoop.with_gain_parameters`, model ``<name>_g``),
+        so that :meth:`batch` takes them per trajectory (``gains=``).
 
         Examples
         --------
@@ -274,8 +279,13 @@ class CompiledModel:
         """
         if name is not None:
             cl = cl.renamed(name)
+        ctrl = cl.controller
+        if gains:
+            cl = cl.with_gain_parameters()
         folder = cached_folder(cl, generators=["codegen.casadi_c._generator:casadi_generator"], cache_dir=cache_dir)
-        return cls(folder, flags=flags, openmp=openmp, cc=cc, cache_dir=cache_dir, force=force)
+        model = cls(folder, flags=flags, openmp=openmp, cc=cc, cache_dir=cache_dir, force=force)
+        model._gain_controller = ctrl if gains else None
+        return model
 
     def _declare_batch(self):
         lib, m = self._lib, self.name
@@ -461,7 +471,7 @@ class CompiledModel:
 
     def batch(self, x0, *, t_final: float, dt: float, params=None, model_params=None, threads: int | None = None,
               progress: bool = True, block: int | None = None, settle_tol=None,
-              dwell: float | None = None) -> BatchResult:
+              dwell: float | None = None, gains=None) -> BatchResult:
         """Many trajectories in parallel in C (``<m>_batch``); final values and settle times.
 
         Parameters
@@ -489,6 +499,11 @@ class CompiledModel:
         dwell : float, optional
             Minimum time below it of a settled trajectory (default
             :func:`aftc_sym.default_dwell` of ``t_final``).
+        gains : None, dict, (n_gains,) or (N, n_gains) array
+            The controller's tunable gains per trajectory, as
+            :meth:`codegen.SimdBatch.batch` takes them (a model built with
+            ``for_closed_loop(cl, gains=True)``; they set its ``gain_*``
+            columns of ``p_model``, and ``b_hat0`` the initial estimates).
 
         Returns
         -------
@@ -514,6 +529,9 @@ class CompiledModel:
         for what, P in (("plant", PP), ("model", PM)):
             if not np.all(np.isfinite(P)):
                 raise ParameterError(f"batch: {what} params must be finite")
+        xa0 = np.ascontiguousarray(np.hstack([x0, np.tile(self.xc0, (n_traj, 1))]))
+        if gains is not None:
+            PM, pm_stride, pm_kind = self._gain_columns(PM, pm_stride, gains, n_traj, xa0)
         PP, PM = np.ascontiguousarray(PP), np.ascontiguousarray(PM)
         shared_time = all(bool(np.all(P[:, cols] == P[0, cols]))
                           for P, cols in ((PP, self._time_cols.get("p_plant", [])),
@@ -524,7 +542,6 @@ class CompiledModel:
             block = max(1, min(64, -(-n_traj // threads)))
         if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
             raise ParameterError(f"block must be an integer >= 1, got {block!r}")
-        xa0 = np.ascontiguousarray(np.hstack([x0, np.tile(self.xc0, (n_traj, 1))]))
         xa = np.empty_like(xa0)
         settle = np.empty((n_traj, 3))           # entry times at tol/2, tol, 2 tol
         work = n_traj * n_steps
@@ -571,6 +588,25 @@ class CompiledModel:
         xc = {name: parts[name].copy() for name, _ in self.blocks if name not in ("x1", "x2")}
         return BatchResult(x0=x0.copy(), x_final=xa[:, : self._nx].copy(), xc_final=xc, finite=finite, info=info,
                            **verdicts)
+
+
+    def _gain_columns(self, PM, pm_stride, gains, n_traj, xa0):
+        """``p_model`` rows with the gains of ``gains`` in their ``gain_*`` columns; ``b_hat0`` into ``xa0``."""
+        from .._gains import gain_rows, split_gains
+
+        ctrl = self._gain_controller
+        if ctrl is None:
+            raise ParameterError(f"gains: model {self.name!r} has its gains compiled in; build it with "
+                                 "CompiledModel.for_closed_loop(cl, gains=True) to give them per trajectory")
+        G, names = gain_rows(ctrl, gains, n_traj)
+        (graph, cols), state = split_gains(ctrl, G, names)
+        P = np.array(np.broadcast_to(PM, (n_traj, PM.shape[1])) if pm_stride == 0 else PM, dtype=float)
+        for i, nm in enumerate(graph):
+            P[:, self.param_names.index(f"gain_{nm}")] = cols[..., i]
+        offsets = {b: sum(size for _, size in self.blocks[:k]) for k, (b, _) in enumerate(self.blocks)}
+        for (block, k), col in state.items():
+            xa0[:, offsets[block] + k] = G[..., col]
+        return P, P.shape[1], "per-trajectory"
 
 
 def _batch_signature(name: str) -> str:
