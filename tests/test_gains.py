@@ -222,3 +222,17 @@ def test_compiled_casadi_batch_takes_per_trajectory_gains():
     assert names[0] == "k1"
     with pytest.raises(ParameterError, match="compiled in"):
         CompiledModel.for_closed_loop(cl).batch(x0, t_final=0.01, dt=DT, gains=gains, progress=False)
+
+
+def test_run_candidates_on_a_dask_cluster_equals_the_local_run():
+    distributed = pytest.importorskip("distributed")
+    from codegen.montecarlo import Study, run_candidates
+
+    study = Study(ModelSpec("hps"), ("aftc",), 32, seed=6, t_final=1.0, chunk=16)
+    cands = np.array([[5.0, 10.0, 10.0, 5.0, 15.0, 1.0, 0.05, 0.0, 0.0],
+                      [8.0, 10.0, 10.0, 5.0, 20.0, 1.0, 0.05, 0.0, 0.1]])
+    local = run_candidates(study, "aftc", cands, progress=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                                  silence_logs=40) as cluster, distributed.Client(cluster) as client:
+        remote = run_candidates(study, "aftc", cands, progress=False, dask_client=client)
+    assert remote == local

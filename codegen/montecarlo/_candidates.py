@@ -4,10 +4,11 @@
 initial states and plant-parameter draws of a :class:`Study` (its seed and
 chunking: chunk ``c`` draws from ``(seed, c)`` exactly as ``run_study`` does),
 so that the candidates differ by their gains alone. Within a chunk the
-candidates are stacked along the trajectory axis -- ``m x rows`` trajectories,
-the gains per trajectory -- and run in one call of the SIMD kernel that reads
-the gains at run time (:meth:`codegen.SimdBatch.batch`, ``gains=``): one
-kernel call per chunk and disturbance scale, whatever ``m``. The chunks run
+candidates and the disturbance scales are stacked along the trajectory axis
+-- ``m x scales x rows`` trajectories, the gains and the disturbance scale
+per trajectory -- and run in one call of the SIMD kernel that reads the gains
+at run time (:meth:`codegen.SimdBatch.batch`, ``gains=``): one kernel call
+per chunk, whatever ``m``. The chunks run
 here or on a ``dask.distributed`` cluster, with the same numbers either way.
 """
 
@@ -29,40 +30,41 @@ __all__ = ["run_candidates", "CandidateTask", "run_candidate_task"]
 
 @dataclass(frozen=True)
 class CandidateTask:
-    """One chunk of a study at one disturbance scale, for every candidate gain set (what a Dask worker runs)."""
+    """One chunk of a study at every disturbance scale, for every candidate gain set (what a Dask worker runs)."""
 
     study: Study
     controller: str
     gains: np.ndarray          # (m, n_gains) over the controller's tunable gains
-    scale: float
     chunk: int
 
     @property
     def rows(self) -> int:
         r = self.study.chunk_rows(self.chunk)
-        return (r.stop - r.start) * self.gains.shape[0]
+        return (r.stop - r.start) * self.gains.shape[0] * len(self.study.disturbance_scales)
 
 
 def run_candidate_task(task: CandidateTask, *, threads: int | None = None) -> dict:
-    """Run one chunk for all candidates in one kernel call; per-trajectory arrays of shape ``(m, rows, ...)``."""
+    """Run one chunk for all candidates and scales in one kernel call; per-trajectory arrays of shape
+    ``(m, scales, rows, ...)``."""
     study = task.study
     cl, kernel = _kernel(study, task.controller)
     x0, spread = study.draws(task.chunk, cl)
-    m, k = task.gains.shape[0], x0.shape[0]
-    # candidate i holds trajectories i*k .. (i+1)*k - 1: the chunk's draws, repeated for every candidate
-    params = {name: np.tile(v, m) for name, v in spread.items()}
-    params["d_scale"] = np.full(m * k, task.scale)
+    m, S, k = task.gains.shape[0], len(study.disturbance_scales), x0.shape[0]
+    # trajectory (i*S + j)*k + r: candidate i, scale j, row r of the chunk's draws (the same for all)
+    params = {name: np.tile(v, m * S) for name, v in spread.items()}
+    params["d_scale"] = np.tile(np.repeat(np.asarray(study.disturbance_scales, dtype=float), k), m)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)     # diverged trajectories are counted, not warned about
-        res = kernel.batch(np.tile(x0, (m, 1)), t_final=study.t_final, dt=study.dt, params=params,
+        res = kernel.batch(np.tile(x0, (m * S, 1)), t_final=study.t_final, dt=study.dt, params=params,
                            model_params=cl.p_model, threads=threads, progress=False, metrics=True,
-                           settle_tol=study.settle_tol, dwell=study.dwell, gains=np.repeat(task.gains, k, axis=0))
+                           settle_tol=study.settle_tol, dwell=study.dwell,
+                           gains=np.repeat(task.gains, S * k, axis=0))
 
     def per(v):
         v = np.asarray(v)
-        return v.reshape((m, k) + v.shape[1:])
+        return v.reshape((m, S, k) + v.shape[1:])
 
-    return {"scale": task.scale, "chunk": task.chunk, "settle_tol": res.info["settle_tol"],
+    return {"chunk": task.chunk, "settle_tol": res.info["settle_tol"],
             "settle_time": per(res.settle_time), "finite": per(res.finite), "late": per(res.late),
             "marginal": per(res.marginal), "x_final": per(res.x_final), "b_hat_final": per(res.b_hat_final),
             "energy": per(res.metrics["energy"]), "chatter": per(res.metrics["chatter"]),
@@ -152,8 +154,7 @@ def run_candidates(study: Study, controller: str, candidates, *, scheduler: str 
     G = _candidate_rows(ctrl, candidates)
     names = ctrl.tunable_names()
     m = G.shape[0]
-    tasks = [CandidateTask(study, controller, G, scale, c) for scale in study.disturbance_scales
-             for c in range(study.n_chunks)]
+    tasks = [CandidateTask(study, controller, G, c) for c in range(study.n_chunks)]
     bar = progress_bar(sum(t.rows for t in tasks), enabled=progress, desc=f"{controller} x {m} candidates",
                        unit="traj")
     results = []
@@ -168,20 +169,19 @@ def run_candidates(study: Study, controller: str, candidates, *, scheduler: str 
         bar.close()
     # the per-trajectory arrays of each candidate, in montecarlo's (controllers, scales, n) layout
     view = replace(study, controllers=(controller,), gains={controller: opts} if opts else {})
-    si = {s: j for j, s in enumerate(study.disturbance_scales)}
-    S, N = len(si), study.n
+    S, N = len(study.disturbance_scales), study.n
     out = []
     for i in range(m):
         data = {}
         for r in results:
-            rows, j = study.chunk_rows(r["chunk"]), si[r["scale"]]
+            rows = study.chunk_rows(r["chunk"])
             for key in ("settle_time", "finite", "late", "marginal", "energy", "chatter", "u_max", "nonfinite_at",
                         "x_final", "b_hat_final"):
-                v = np.asarray(r[key][i])
+                v = np.asarray(r[key][i])                  # (S, rows, ...)
                 if key not in data:
-                    data[key] = np.full((1, S, N) + v.shape[1:], np.nan if v.dtype.kind == "f" else False,
+                    data[key] = np.full((1, S, N) + v.shape[2:], np.nan if v.dtype.kind == "f" else False,
                                         dtype=v.dtype)
-                data[key][0, j, rows] = v
+                data[key][0, :, rows] = v
         stats = statistics(view, data)[controller]
         first = stats[f"{study.disturbance_scales[0]:g}"]
         out.append({"gains": dict(zip(names, G[i].tolist())), **first, "scales": stats})
@@ -206,7 +206,7 @@ def _on_cluster(tasks, scheduler, dask_client, bar) -> list:
         for fut in as_completed(futures):
             r = fut.result()
             results.append(r)
-            bar.update(next(t.rows for t in tasks if t.chunk == r["chunk"] and t.scale == r["scale"]))
+            bar.update(next(t.rows for t in tasks if t.chunk == r["chunk"]))
     except (CancelledError, CommClosedError) as exc:
         raise ClusterLost(f"the Dask scheduler at {address} went away after {time.perf_counter() - t0:.1f} s "
                           f"({type(exc).__name__}); {len(results)} of {len(tasks)} chunks were done; run the "
