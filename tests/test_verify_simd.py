@@ -11,8 +11,11 @@ def test_simd_section_rows_pass_and_cover_every_final_quantity():
                      sections=["codegen.verify._simd:simd_sections"])
     names = [r.name.split(": ")[1] for r in rep.rows]
     # the committed (general) kernel and the kernel for p_model = p_plant, every state and the settle times;
-    # then the single-precision kernel step by step and its settled verdicts (all clear on the paper's box)
-    assert names == ["x1", "x2", "z", "b0_hat", "b1_hat", "settle_time"] * 2 + ["steps", "settled (clear verdicts)"]
+    # then the kernel with per-trajectory gains, every state; then the single-precision kernel step by step and
+    # its settled verdicts (all clear on the paper's box)
+    assert names == ["x1", "x2", "z", "b0_hat", "b1_hat", "settle_time"] * 2 + ["x1", "x2", "z", "b0_hat", "b1_hat"] \
+        + ["steps", "settled (clear verdicts)"]
+    assert sum("(gains per trajectory)" in r.name for r in rep.rows) == 5
     assert sum("(tied)" in r.name for r in rep.rows) == 6
     assert sum(r.name.startswith("hps_aftc_simd_f32: ") for r in rep.rows) == 2
     assert rep.passed

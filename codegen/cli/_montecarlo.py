@@ -160,9 +160,10 @@ def register(sub) -> None:
                     "dwell (--settle-dwell); a marginal trajectory's verdict changes when the tolerance is halved "
                     "or doubled.",
     )
-    add_model_options(p, gain_help="an option of the controllers, repeatable: CONTROLLER.NAME=V[,V...] for one "
-                                   "(--gain aftc_fixed.bounds=0.1,0.2, --gain smc.c=3), NAME=V for every controller "
-                                   "that has it (default: each controller's)")
+    add_model_options(p, gain_help="an option or tunable gain of the controllers, repeatable: "
+                                   "CONTROLLER.NAME=V[,V...] for one (--gain aftc_fixed.bounds=0.1,0.2, --gain smc.c=3, "
+                                   "--gain aftc.kappa0=2, --gain aftc.b_hat0_1=0.1, --gain lqr.kp=40), NAME=V for every "
+                                   "controller that has it (default: each controller's)")
     p.add_argument("--controllers", default=None, metavar="NAME,...",
                    help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLERS)}; aftc_fixed "
                         "only where the plant declares d_bound)")

@@ -91,7 +91,8 @@ def add_reference_options(p: argparse.ArgumentParser) -> None:
 
 _GAIN_HELP = ("any option of the chosen controller by name, one value or one per axis/regressor, repeatable: c, alpha, "
               "beta, k_sw (the fixed switching gain K), q_p, p_q of the baselines; bounds of aftc_fixed; q (two "
-              "weights) and r of lqr; and the AFTC options below (default: the controller's)")
+              "weights) and r, or kp and kd directly, of lqr; the AFTC options below; and any tunable gain by its "
+              "own name (kappa0, b_hat0_1, bounds0; aftc_sym's Controller.tunable_gains) (default: the controller's)")
 
 
 def add_model_options(p: argparse.ArgumentParser, *, default_model: str = "hps", params: bool = True,
