@@ -52,7 +52,7 @@ def test_kernel_per_trajectory_gains_match_the_paper_equations_and_the_rebuilt_l
     G = np.tile(_defaults(cl.controller), (3, 1))
     G[1] = [7.0, 6.0, 12.0, 2.0, 25.0, 1.5, 0.2, 0.05, 0.0]
     G[2] = [3.0, 14.0, 8.0, 9.0, 9.0, 0.5, 0.01, 0.0, 0.1]
-    res = hps_batch.batch(x0, t_final=T, dt=DT, progress=False, gains=G)
+    res = hps_batch.batch(x0, t_final=T, dt=DT, progress=False, gains=G, history={"index": [2, 1], "every": 100})
     assert res.info["gains"]["per trajectory"] == ["k1", "k2", "k3", "k4", "eta", "kappa0", "kappa1"]
     got = np.hstack([res.x_final, res.xc_final["z"], res.xc_final["b_hat"]])
     for j in range(3):
@@ -65,6 +65,9 @@ def test_kernel_per_trajectory_gains_match_the_paper_equations_and_the_rebuilt_l
         tuned = cl.with_controller(cl.controller.with_gains(g))
         tr = simulate(tuned, x0=x0[j], t_final=T, dt=DT)
         np.testing.assert_allclose(got[j], _final(tr), rtol=1e-11, atol=1e-13)
+        if j:                                   # the recorded control, from each trajectory's own gains
+            h = list(res.history["index"]).index(j)
+            np.testing.assert_allclose(res.history["u"][h, :, 0], tr.u[::100, 0], rtol=1e-9, atol=1e-9)
     # the three trajectories did differ by their gains
     assert np.min(np.abs(got[1] - got[0])) > 0 and np.min(np.abs(got[2] - got[1])) > 0
 
