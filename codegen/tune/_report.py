@@ -45,6 +45,13 @@ def format_summary(doc: dict) -> str:
     return "\n".join(lines) + f"\n\nbest gains (evaluation {t['evaluation']}): {gains}"
 
 
+def _model_label(model) -> str:
+    """The model's name for a title: a built-in name, or a model file by its name (not its absolute path)."""
+    name = model.get("model", "") if isinstance(model, dict) else str(model)
+    path, sep, fn = name.rpartition(":")
+    return f"{Path(path).name}:{fn}" if sep and path.endswith(".py") else name
+
+
 def _figures(doc: dict, out_dir: Path) -> None:
     from matplotlib.figure import Figure
 
@@ -62,7 +69,7 @@ def _figures(doc: dict, out_dir: Path) -> None:
         if ok and o < cur:
             cur = o
         best_so_far.append(cur if math.isfinite(cur) else np.nan)
-    title = (f"{s['controller']} on {s['model']['model'] if isinstance(s['model'], dict) else s['model']}: "
+    title = (f"{s['controller']} on {_model_label(s['model'])}: "
              f"{s['n']} trajectories, disturbance scale {s['disturbance_scale']:g}, seed {s['seed']}")
 
     # the objective against evaluations: every candidate, and the best feasible so far

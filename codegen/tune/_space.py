@@ -98,7 +98,8 @@ class SearchSpace:
 
     def to_unit(self, values: dict) -> np.ndarray:
         """The unit-cube point of ``{name: value}`` (outside ``[0, 1]`` where a value is outside its range)."""
-        return np.array([float(g.to_unit(values[g.name])) for g in self.gains])
+        with np.errstate(divide="ignore"):       # a model value of 0 on a log range: -inf, clipped by the caller
+            return np.array([float(g.to_unit(values[g.name])) for g in self.gains])
 
     def from_unit(self, u) -> dict:
         """``{name: value}`` of a unit-cube point (clipped to ``[0, 1]``: the range's ends)."""
