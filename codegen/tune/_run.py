@@ -9,11 +9,14 @@ The result is the document ``tune.json`` holds.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 from aftc_sym import ParameterError, replace_controller
+from aftc_sym.core._schema import schema_meta
 
 from ._evaluate import CandidateEvaluator, StudyEvaluator, quiet_dask_logs
+from ._objective import assess
 from ._search import SIGMA0, require_cmaes, search
 
 __all__ = ["tune", "tuned_controller", "montecarlo_cli", "SCHEMA"]
@@ -48,10 +51,15 @@ def montecarlo_cli(controller: str, options: dict) -> list:
     return out
 
 
+def _json_number(v):
+    # an undefined constraint metric is an infinite violation: null in JSON, which has no infinity
+    return v if v is None or math.isfinite(v) else None
+
+
 def _entry(result, i) -> dict:
     h = result.history[i]
     return {"gains": h["gains"], "evaluation": i, "objective": h["objective"], "feasible": h["feasible"],
-            "violation": h["violation"], "train": h["metrics"]}
+            "violation": _json_number(h["violation"]), "train": h["metrics"]}
 
 
 def tune(study, space, objective, constraints, *, budget: int, heldout_seed: int, population: int | None = None,
@@ -111,7 +119,6 @@ def tune(study, space, objective, constraints, *, budget: int, heldout_seed: int
             if client is not None:
                 client.close()
     held_of = dict(zip(picks, held_stats))
-    from ._objective import assess
 
     def entry(i):
         e = _entry(result, i)
@@ -138,12 +145,11 @@ def tune(study, space, objective, constraints, *, budget: int, heldout_seed: int
                               "coordinates": "each gain mapped to [0, 1], linearly or on a log scale"},
                 "seed": study.seed, "heldout_seed": heldout_seed}
     settings.pop("disturbance_scales", None)
-    from aftc_sym.core._schema import schema_meta
-
     doc = {**schema_meta(SCHEMA), "settings": settings, "baseline": baseline, "best": best,
            "stopped": result.stopped, "evaluations": len(result.history),
            "history": [{"gains": h["gains"], "objective": h["objective"], "feasible": h["feasible"],
-                        "violation": h["violation"], "generation": h["generation"], "metrics": h["metrics"]}
+                        "violation": _json_number(h["violation"]), "generation": h["generation"],
+                        "metrics": h["metrics"]}
                        for h in result.history]}
     info = {"wall_s": time.perf_counter() - t0, "search_s": search_s, "stopped": result.stopped,
             "kind": getattr(train, "kind", type(train).__name__), "best_so_far": result.best_so_far()}
