@@ -34,14 +34,15 @@ def space(text="k1=1:10,eta=5:30"):
     return parse_tune(text, "aftc", CTRL)
 
 
-def test_toy_optimum_with_a_constraint_and_infeasible_never_wins():
+@pytest.mark.parametrize("bound", ["u_max_p95<=2", "u_max_p95<=0.4*baseline"])    # the baseline's is k1 = 5
+def test_toy_optimum_with_a_constraint_and_infeasible_never_wins(bound):
     sp = space()
     obj = parse_objective("settle_p95")
     free = search(lambda cs: [toy(c) for c in cs], sp, obj, parse_constraints(["none"]), budget=150, seed=2,
                   progress=False)
     assert free.best["gains"]["k1"] == pytest.approx(3.0, abs=0.05)
     assert free.best["gains"]["eta"] == pytest.approx(20.0, abs=1.0)
-    cons = parse_constraints(["u_max_p95<=2", "success_rate>=0.99"])
+    cons = parse_constraints([bound, "success_rate>=0.99"])
     r = search(lambda cs: [toy(c) for c in cs], sp, obj, cons, budget=150, seed=2, progress=False)
     best = r.best
     # the constrained optimum of the toy: k1 on the bound 2, eta unchanged at 20 (analytic)
@@ -54,6 +55,7 @@ def test_toy_optimum_with_a_constraint_and_infeasible_never_wins():
     assert any(h["objective"] < best["objective"] for h in infeasible)
     assert all(h["violation"] > 0 for h in infeasible)
     assert len(r.history) == 150 and r.history[0]["generation"] == 0
+    assert r.constraints[0].bound == pytest.approx(2.0, rel=1e-12)
 
 
 def test_nothing_feasible_the_least_violating_wins():
@@ -149,7 +151,8 @@ def test_determinism_heldout_and_interrupt(tmp_path, monkeypatch, capsys):
     (["--objective", "settle_p99"], "--objective: unknown metric 'settle_p99'"),
     (["--objective", "settle_p95+-1*energy_median"], "a weight must be a finite number > 0, got -1"),
     (["--constraint", "speed<=3"], "--constraint speed<=3: unknown metric 'speed'"),
-    (["--constraint", "u_max_p95<3"], "expected METRIC>=V or METRIC<=V"),
+    (["--constraint", "u_max_p95<3"], "expected METRIC>=V, METRIC<=V or METRIC<=F*baseline"),
+    (["--constraint", "u_max_p95<=0*baseline"], "the factor of the baseline must be a finite number > 0, got 0"),
     (["--controller", "smc", "--constraint", "b_hat_final_max<=1"], "controller 'smc' has no estimates"),
     (["--budget", "0"], "--budget must be an integer >= 1 (candidate evaluations, the baseline's included), got 0"),
     (["--population", "3"], "--population must be an integer >= 4, got 3"),

@@ -141,8 +141,9 @@ def register(sub) -> None:
                         "a weighted sum such as settle_p95+0.01*energy_median (default: settle_p95)")
     t.add_argument("--constraint", action="append", default=None, metavar="METRIC>=V|METRIC<=V",
                    help="a bound a candidate must meet, repeatable, e.g. success_rate>=0.99, u_max_p95<=50, "
-                        "b_hat_final_max<=1; 'none' for none; given ones replace the default (default: "
-                        "success_rate>=0.99)")
+                        "b_hat_final_max<=1, or relative to the baseline's training value, u_max_p95<=1.2*baseline "
+                        "(u_max_p95<=baseline: no more than the model's gains); 'none' for none; given ones "
+                        "replace the default (default: success_rate>=0.99)")
     t.add_argument("--budget", type=_integer, default=60, metavar="N",
                    help="candidate evaluations on the training draws, the baseline's included (default: "
                         "%(default)s)")

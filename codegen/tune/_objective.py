@@ -2,7 +2,8 @@
 
 The objective is one of montecarlo's per-entry statistics or a weighted sum
 of them (``settle_p95+0.01*energy_median``); constraints bound others
-(``success_rate>=0.99``, ``u_max_p95<=50``). Candidates are ranked
+(``success_rate>=0.99``, ``u_max_p95<=50``), by a number or relative to the
+baseline, the model's own gains (``u_max_p95<=1.2*baseline``). Candidates are ranked
 lexicographically: every feasible candidate before every infeasible one;
 feasible ones by the objective, infeasible ones by their constraint
 violation (the sum over the constraints of how far each is missed, relative
@@ -66,18 +67,37 @@ class Objective:
 
 @dataclass(frozen=True)
 class Constraint:
-    """``metric >= bound`` (``op`` ">=") or ``metric <= bound``."""
+    """``metric >= bound`` (``op`` ">=") or ``metric <= bound``; with ``factor``, the bound is ``factor`` times
+    the baseline's value of ``metric`` (``u_max_p95<=1.2*baseline``), set by :meth:`resolve` once the baseline
+    has run (``bound`` None until then)."""
 
     metric: str
     op: str
-    bound: float
+    bound: float | None
+    factor: float | None = None
 
     @property
     def text(self) -> str:
-        return f"{self.metric}{self.op}{self.bound:g}"
+        if self.factor is None:
+            return f"{self.metric}{self.op}{self.bound:g}"
+        rel = f"{self.metric}{self.op}{self.factor:g}*baseline"
+        return rel if self.bound is None else f"{rel} = {self.bound:.6g}"
+
+    def resolve(self, baseline: dict) -> "Constraint":
+        """The constraint with a relative bound made absolute from the baseline's statistics."""
+        if self.factor is None:
+            return self
+        v = metric_value(baseline, self.metric)
+        if v is None or not math.isfinite(v):
+            raise ParameterError(f"--constraint {self.metric}{self.op}{self.factor:g}*baseline: the baseline's "
+                                 f"{self.metric} is undefined (no settled trajectory), so the bound is too; give "
+                                 "a number")
+        return Constraint(self.metric, self.op, self.factor * v, self.factor)
 
     def violation(self, metrics: dict) -> float:
         """0 when satisfied, else how far it is missed relative to the bound (inf: the metric is undefined)."""
+        if self.bound is None:
+            raise ValueError(f"{self.text}: a bound relative to the baseline is resolved before use")
         v = metric_value(metrics, self.metric)
         if v is None or not math.isfinite(v):
             return math.inf
@@ -113,25 +133,36 @@ def parse_objective(text: str | None) -> Objective:
 
 
 def parse_constraints(items) -> tuple:
-    """``["METRIC>=V", "METRIC<=V", ...]`` (None: the default; ``["none"]``: no constraint) -> Constraints.
+    """``["METRIC>=V", "METRIC<=V", "METRIC<=F*baseline", ...]`` (None: the default; ``["none"]``: no
+    constraint) -> Constraints; ``F*baseline`` (or ``baseline``) bounds by F times the baseline's value.
 
     Examples
     --------
-    >>> [c.text for c in parse_constraints(["success_rate>=0.99", "u_max_p95<=50"])]
-    ['success_rate>=0.99', 'u_max_p95<=50']
+    >>> [c.text for c in parse_constraints(["success_rate>=0.99", "u_max_p95<=50", "energy_median<=1.1*baseline"])]
+    ['success_rate>=0.99', 'u_max_p95<=50', 'energy_median<=1.1*baseline']
+    >>> parse_constraints(["u_max_p95<=baseline"])[0].resolve({"u_max_p95": 166.0}).text
+    'u_max_p95<=1*baseline = 166'
     """
     items = list(DEFAULT_CONSTRAINTS if items is None else items)
     if [i.strip() for i in items] == ["none"]:
         return ()
     out = []
     for item in items:
-        m = re.fullmatch(rf"([a-z_0-9]+)(>=|<=)({_NUMBER})", item.replace(" ", ""))
+        m = re.fullmatch(rf"([a-z_0-9]+)(>=|<=)(?:({_NUMBER})|(?:({_NUMBER})\*)?baseline)", item.replace(" ", ""))
         if not m:
-            raise ParameterError(f"--constraint: expected METRIC>=V or METRIC<=V (or none), got {item!r}")
+            raise ParameterError(f"--constraint: expected METRIC>=V, METRIC<=V or METRIC<=F*baseline (or none), "
+                                 f"got {item!r}")
         if m.group(1) not in CONSTRAINT_METRICS:
             raise ParameterError(f"--constraint {item}: unknown metric {m.group(1)!r}; known: "
                                  f"{', '.join(CONSTRAINT_METRICS)}")
-        c = Constraint(m.group(1), m.group(2), float(m.group(3)))
+        if m.group(3) is not None:
+            c = Constraint(m.group(1), m.group(2), float(m.group(3)))
+        else:
+            factor = 1.0 if m.group(4) is None else float(m.group(4))
+            if not (math.isfinite(factor) and factor > 0):
+                raise ParameterError(f"--constraint {item}: the factor of the baseline must be a finite number > 0, "
+                                     f"got {m.group(4)}")
+            c = Constraint(m.group(1), m.group(2), None, factor)
         if any(o.metric == c.metric and o.op == c.op for o in out):
             raise ParameterError(f"--constraint: {c.metric}{c.op} given twice")
         out.append(c)

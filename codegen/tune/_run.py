@@ -123,7 +123,7 @@ def tune(study, space, objective, constraints, *, budget: int, heldout_seed: int
     def entry(i):
         e = _entry(result, i)
         e["heldout"] = held_of[i]
-        a = assess(held_of[i], objective, constraints)
+        a = assess(held_of[i], objective, result.constraints)
         e["heldout_objective"], e["heldout_feasible"] = a["objective"], a["feasible"]
         e["options"] = space.options(e["gains"], ctrl)
         return e
@@ -139,7 +139,7 @@ def tune(study, space, objective, constraints, *, budget: int, heldout_seed: int
                 "disturbance_scale": study.disturbance_scales[0],
                 "fixed_options": study.gains.get(controller, {}),
                 "tune": space.to_json(), "objective": objective.text,
-                "constraints": [c.text for c in constraints], "budget": budget,
+                "constraints": [c.text for c in result.constraints], "budget": budget,
                 "optimiser": {"method": "CMA-ES", "library": f"cmaes {cmaes.__version__}",
                               "population": result.population, "sigma0": sigma0,
                               "coordinates": "each gain mapped to [0, 1], linearly or on a log scale"},

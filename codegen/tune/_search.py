@@ -49,10 +49,11 @@ class SearchResult:
     """Every evaluation in order (the baseline first) and why the search stopped.
 
     ``history[i]`` is ``{"gains", "metrics", "objective", "violation", "feasible", "generation"}``;
-    ``stopped`` is ``"budget"``, ``"converged"`` (CMA-ES's own stopping test) or ``"interrupted"``.
+    ``constraints`` the constraints as applied (a bound relative to the baseline made absolute); ``stopped`` is ``"budget"``, ``"converged"`` (CMA-ES's own stopping test) or ``"interrupted"``.
     """
 
     history: list = field(default_factory=list)
+    constraints: tuple = ()
     stopped: str = "budget"
     population: int = 0
     sigma0: float = SIGMA0
@@ -150,7 +151,11 @@ def search(evaluate, space, objective, constraints, *, budget: int, seed: int, p
         return keys
 
     try:
-        record([space.baseline()], evaluate([space.baseline()]), 0)
+        stats0 = evaluate([space.baseline()])
+        # a bound relative to the baseline is fixed by the baseline's training statistics, here and held out
+        constraints = tuple(c.resolve(stats0[0]) for c in constraints) if stats0 else tuple(constraints)
+        result.constraints = constraints
+        record([space.baseline()], stats0, 0)
         if budget > 1:
             # start at the baseline (inside the cube; a baseline outside the range starts at its nearest point)
             mean = np.clip(space.to_unit(space.baseline()), 0.0, 1.0)
