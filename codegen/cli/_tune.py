@@ -174,8 +174,8 @@ def register(sub) -> None:
     src.add_argument("--chunk", type=positive_int, default=4096, metavar="K",
                      help="trajectories per chunk, a multiple of 16; the draws depend on it (default: %(default)s)")
     src.add_argument("--sampled", type=positive_float, default=None, metavar="TS",
-                     help="the sampled-data loop at period TS: refused while aftc montecarlo has no sampled mode (default: the "
-                          "continuous-time loop)")
+                     help="the sampled-data loop at period TS: refused while aftc montecarlo has no sampled mode "
+                          "(default: the continuous-time loop)")
     add_settle_options(p)
     p.add_argument("--threads", type=thread_count, default=None, metavar="K",
                    help="OpenMP threads per chunk here, at most 1024 (default: all CPUs available)")
