@@ -49,7 +49,8 @@ class SearchResult:
     """Every evaluation in order (the baseline first) and why the search stopped.
 
     ``history[i]`` is ``{"gains", "metrics", "objective", "violation", "feasible", "generation"}``;
-    ``constraints`` the constraints as applied (a bound relative to the baseline made absolute); ``stopped`` is ``"budget"``, ``"converged"`` (CMA-ES's own stopping test) or ``"interrupted"``.
+    ``constraints`` the constraints as applied (a bound relative to the baseline made absolute); ``stopped`` is
+    ``"budget"``, ``"converged"`` (CMA-ES's own stopping test) or ``"interrupted"``.
     """
 
     history: list = field(default_factory=list)
