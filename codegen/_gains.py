@@ -76,11 +76,10 @@ def split_gains(ctrl, G, names):
     tun = {g.name: g for g in ctrl.tunable_gains()}
     cols = [i for i, n in enumerate(names) if tun[n].target == "gain"]
     state = {}
+    sizes = {b.name: b.size for b in ctrl.state_blocks()}
     for i, n in enumerate(names):
         g = tun[n]
         if g.target == "state":
-            block = ctrl.state_layout.slice(g.layout) if hasattr(ctrl.state_layout, "slice") else None
-            size = block.stop - block.start
-            for k in (range(size) if g.index is None else (g.index,)):
+            for k in (range(sizes[g.layout]) if g.index is None else (g.index,)):
                 state[(g.layout, k)] = i
     return (tuple(names[i] for i in cols), G[..., cols]), state

@@ -102,6 +102,13 @@ def test_default_gains_reproduce_the_compiled_in_kernel_and_functions_exactly(hp
     assert plain.info["gains"] == "compiled in"
     np.testing.assert_array_equal(with_gains.x_final[:2], plain.x_final)
     np.testing.assert_array_equal(with_gains.b_hat_final[:2], plain.b_hat_final)
+    # the initial estimates alone: the compiled-in kernel, started from them
+    start = hps_batch.batch(x0, t_final=T, dt=DT, progress=False, gains={"b_hat0_0": [0.0, 0.3, 0.0]})
+    assert start.info["gains"] == "compiled in"
+    tr = simulate(cl.with_controller(cl.controller.with_gains({"b_hat0_0": 0.3})), x0=x0[1], t_final=T, dt=DT)
+    np.testing.assert_allclose(np.concatenate([start.x_final[1], start.xc_final["z"][1], start.b_hat_final[1]]),
+                               _final(tr), rtol=1e-11, atol=1e-13)
+    np.testing.assert_array_equal(start.x_final[0], plain.x_final[0])
     # every controller's step, with its tunable gains as inputs at the model's values, is the compiled-in one
     rng = np.random.default_rng(5)
     for base in (paper_closed_loop(), load_model("arm2")):

@@ -411,14 +411,13 @@ class SimdBatch:
         from .._gains import gain_rows, split_gains
 
         G, g_names = gain_rows(cl.controller, gains, n_traj)
-        pg = None
-        if G is not None:
-            defaults = np.array([g.default for g in cl.controller.tunable_gains()])
-            if np.all(G == defaults):
-                G = None               # the model's own gains: the compiled-in kernel (today's speed path)
+        pg, state_cols = None, {}
         if G is not None:
             (graph_names, pg), state_cols = split_gains(cl.controller, G, g_names)
-            if real is np.float32:
+            defaults = np.array([g.default for g in cl.controller.tunable_gains() if g.target == "gain"])
+            if np.all(pg == defaults):
+                pg = None              # the model's own gain vector: the compiled-in kernel (today's speed path)
+            elif real is np.float32:
                 self._check_values("gains", pg, True)
         for name, arr in (("x0", x0), ("params", pp), ("model_params", pm)):
             self._check_values(name, arr, real is np.float32)
@@ -466,7 +465,7 @@ class SimdBatch:
         xa[:, :] = cl.initial_state(np.zeros(cl.nx))[:, None]
         xa[xs, :n_traj] = x0.T
         xa[xs, n_traj:] = x0[0][:, None]     # padding lanes repeat trajectory 0
-        if G is not None:
+        if state_cols:
             for (block_name, k), col in state_cols.items():      # b_hat0: the estimates' start, per trajectory
                 c = lay.slice(block_name).start + k
                 xa[c, :n_traj] = G[..., col]
