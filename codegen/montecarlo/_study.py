@@ -74,7 +74,9 @@ class Study:
         Trajectories per chunk (a multiple of 16, the kernel's block).
     gains : dict
         ``{controller: {option: value}}`` on top of each controller's defaults
-        (``{"aftc_fixed": {"bounds": (0.1, 0.2)}}``, needed on a plant without ``d_bound``).
+        (``{"aftc_fixed": {"bounds": (0.1, 0.2)}}``, needed on a plant without ``d_bound``); a tunable gain
+        may be named on its own (``{"aftc": {"kappa0": 2.0, "b_hat0_1": 0.1}}``), as
+        :func:`~codegen.montecarlo.run_candidates` names them.
     """
 
     spec: ModelSpec
