@@ -150,7 +150,7 @@ def test_run_candidates_equals_separate_studies():
 def test_montecarlo_replays_tunable_gains_given_by_name(tmp_path):
     from codegen.cli import main
 
-    from codegen.montecarlo import Study, run_study, statistics
+    from codegen.montecarlo import Study, replay_options, run_candidates, run_study, statistics
 
     args = ["montecarlo", "--n", "16", "--chunk", "16", "--t-final", "1", "--controllers", "aftc,smc", "--seed", "2",
             "--no-figures", "--no-progress", "--quiet"]
@@ -163,6 +163,16 @@ def test_montecarlo_replays_tunable_gains_given_by_name(tmp_path):
     for c in ("aftc", "smc"):
         assert doc["results"][c]["1"]["energy_median"] == pytest.approx(ref[c]["1"]["energy_median"], rel=1e-12)
         assert doc["results"][c]["1"]["b_hat_final_max"] == pytest.approx(ref[c]["1"]["b_hat_final_max"], rel=1e-12)
+    # a candidate's gains, every digit, replayed through the command line
+    study = Study(ModelSpec("hps"), ("aftc",), 16, seed=2, t_final=1.0, chunk=16)
+    cand = run_candidates(study, "aftc", [{"k1": 5.0 / 3.0, "eta": 0.1 + 17.2}], progress=False)[0]
+    assert main(args[:8] + ["aftc"] + args[9:] + replay_options("aftc", cand["gains"])
+                + ["--out", str(tmp_path / "b")]) == 0
+    doc = json.loads((tmp_path / "b" / "montecarlo.json").read_text())
+    assert doc["settings"]["gains"]["aftc"]["k1"] == 5.0 / 3.0
+    for key in ("success_rate", "settle_median", "settle_p95"):
+        assert doc["results"]["aftc"]["1"][key] == pytest.approx(cand[key], abs=1e-3)
+    assert doc["results"]["aftc"]["1"]["energy_median"] == pytest.approx(cand["energy_median"], rel=1e-9)
 
 
 @pytest.mark.parametrize("gains, words", [

@@ -7,10 +7,10 @@ ones, in the SIMD kernel with per-trajectory metrics computed on the way
 cluster, with the same result either way.
 """
 
-from ._candidates import run_candidates
+from ._candidates import replay_options, run_candidates
 from ._report import FILES, format_statistics, statistics, write_results
 from ._run import assemble, run_study
 from ._study import PRECISIONS, Study, Task, run_task
 
-__all__ = ["FILES", "PRECISIONS", "Study", "Task", "assemble", "format_statistics", "run_candidates", "run_study",
-           "run_task", "statistics", "write_results"]
+__all__ = ["FILES", "PRECISIONS", "Study", "Task", "assemble", "format_statistics", "replay_options", "run_candidates",
+           "run_study", "run_task", "statistics", "write_results"]

@@ -25,7 +25,7 @@ from aftc_sym import CONTROLLERS, ParameterError, replace_controller
 from .._progress import progress_bar
 from ._study import Study, _kernel
 
-__all__ = ["run_candidates", "CandidateTask", "run_candidate_task"]
+__all__ = ["run_candidates", "CandidateTask", "run_candidate_task", "replay_options"]
 
 
 @dataclass(frozen=True)
@@ -185,6 +185,24 @@ def run_candidates(study: Study, controller: str, candidates, *, scheduler: str 
         stats = statistics(view, data)[controller]
         first = stats[f"{study.disturbance_scales[0]:g}"]
         out.append({"gains": dict(zip(names, G[i].tolist())), **first, "scales": stats})
+    return out
+
+
+def replay_options(controller: str, gains: dict) -> list:
+    """``aftc montecarlo`` options that set ``gains`` (a candidate's ``gains``) for ``controller``.
+
+    Every value is written with ``repr``, so the command line reads back the same double.
+
+    Examples
+    --------
+    >>> replay_options("aftc", {"k1": 5.5, "kappa0": 0.1 + 0.2})
+    ['--gain', 'aftc.k1=5.5', '--gain', 'aftc.kappa0=0.30000000000000004']
+    """
+    if controller not in CONTROLLERS:
+        raise ParameterError(f"unknown controller {controller!r}; known: {', '.join(CONTROLLERS)}")
+    out = []
+    for name, value in dict(gains).items():
+        out += ["--gain", f"{controller}.{name}={float(value)!r}"]
     return out
 
 
