@@ -102,6 +102,13 @@ def test_default_gains_reproduce_the_compiled_in_kernel_and_functions_exactly(hp
     assert plain.info["gains"] == "compiled in"
     np.testing.assert_array_equal(with_gains.x_final[:2], plain.x_final)
     np.testing.assert_array_equal(with_gains.b_hat_final[:2], plain.b_hat_final)
+    # the initial estimates alone: the compiled-in kernel, started from them
+    start = hps_batch.batch(x0, t_final=T, dt=DT, progress=False, gains={"b_hat0_0": [0.0, 0.3, 0.0]})
+    assert start.info["gains"] == "compiled in"
+    tr = simulate(cl.with_controller(cl.controller.with_gains({"b_hat0_0": 0.3})), x0=x0[1], t_final=T, dt=DT)
+    np.testing.assert_allclose(np.concatenate([start.x_final[1], start.xc_final["z"][1], start.b_hat_final[1]]),
+                               _final(tr), rtol=1e-11, atol=1e-13)
+    np.testing.assert_array_equal(start.x_final[0], plain.x_final[0])
     # every controller's step, with its tunable gains as inputs at the model's values, is the compiled-in one
     rng = np.random.default_rng(5)
     for base in (paper_closed_loop(), load_model("arm2")):
@@ -143,7 +150,7 @@ def test_run_candidates_equals_separate_studies():
 def test_montecarlo_replays_tunable_gains_given_by_name(tmp_path):
     from codegen.cli import main
 
-    from codegen.montecarlo import Study, run_study, statistics
+    from codegen.montecarlo import Study, replay_options, run_candidates, run_study, statistics
 
     args = ["montecarlo", "--n", "16", "--chunk", "16", "--t-final", "1", "--controllers", "aftc,smc", "--seed", "2",
             "--no-figures", "--no-progress", "--quiet"]
@@ -156,6 +163,16 @@ def test_montecarlo_replays_tunable_gains_given_by_name(tmp_path):
     for c in ("aftc", "smc"):
         assert doc["results"][c]["1"]["energy_median"] == pytest.approx(ref[c]["1"]["energy_median"], rel=1e-12)
         assert doc["results"][c]["1"]["b_hat_final_max"] == pytest.approx(ref[c]["1"]["b_hat_final_max"], rel=1e-12)
+    # a candidate's gains, every digit, replayed through the command line
+    study = Study(ModelSpec("hps"), ("aftc",), 16, seed=2, t_final=1.0, chunk=16)
+    cand = run_candidates(study, "aftc", [{"k1": 5.0 / 3.0, "eta": 0.1 + 17.2}], progress=False)[0]
+    assert main(args[:8] + ["aftc"] + args[9:] + replay_options("aftc", cand["gains"])
+                + ["--out", str(tmp_path / "b")]) == 0
+    doc = json.loads((tmp_path / "b" / "montecarlo.json").read_text())
+    assert doc["settings"]["gains"]["aftc"]["k1"] == 5.0 / 3.0
+    for key in ("success_rate", "settle_median", "settle_p95"):
+        assert doc["results"]["aftc"]["1"][key] == pytest.approx(cand[key], abs=1e-3)
+    assert doc["results"]["aftc"]["1"]["energy_median"] == pytest.approx(cand["energy_median"], rel=1e-9)
 
 
 @pytest.mark.parametrize("gains, words", [
