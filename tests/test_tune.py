@@ -219,5 +219,6 @@ def test_local_and_on_a_local_cluster_the_same(tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   silence_logs=40) as cluster:
         assert main([*argv, "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "dask")]) == 0
-    # the chunks draw from (seed, chunk) and the results are put in order: where they ran does not matter
+    # the chunks draw from (seed, chunk) and the results are put in order, and on the cluster each population is
+    # cut into a group per worker: neither where the chunks ran nor how the candidates were grouped matters
     assert (tmp_path / "local" / "tune.json").read_text() == (tmp_path / "dask" / "tune.json").read_text()

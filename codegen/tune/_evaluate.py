@@ -110,10 +110,34 @@ class CandidateEvaluator:
         self.controller = study.controllers[0]
         self.kind = "run_candidates, a population per kernel call"
 
+    def groups(self, m: int) -> int:
+        """How many groups a population of ``m`` is cut into: one here; on a cluster one per worker thread (at
+        most ``m``), since ``run_candidates`` sends a chunk with all its candidates as one task, and a study of
+        one chunk would otherwise keep one worker busy."""
+        if self.client is None:
+            return 1
+        workers = self.client.scheduler_info().get("workers", {})
+        threads = sum(int(w.get("nthreads", 1)) for w in workers.values()) or 1
+        return max(1, min(m, threads))
+
     def __call__(self, candidates: list) -> list:
         from ..montecarlo import run_candidates
 
-        out = run_candidates(self.study, self.controller, [dict(c) for c in candidates], threads=self.threads,
-                             progress=False, dask_client=self.client)
+        cands = [dict(c) for c in candidates]
+        k = self.groups(len(cands))
+        if k == 1:
+            out = run_candidates(self.study, self.controller, cands, threads=self.threads, progress=False,
+                                 dask_client=self.client)
+        else:
+            from concurrent.futures import ThreadPoolExecutor
+
+            # contiguous groups, their results put back in order; every trajectory of the kernel is computed
+            # alone (one lane), so how the candidates are grouped changes no number
+            bounds = [round(i * len(cands) / k) for i in range(k + 1)]
+            parts = [cands[a:b] for a, b in zip(bounds, bounds[1:]) if b > a]
+            with ThreadPoolExecutor(len(parts)) as pool:
+                done = list(pool.map(lambda part: run_candidates(self.study, self.controller, part, progress=False,
+                                                                 dask_client=self.client), parts))
+            out = [r for part in done for r in part]
         # the statistics of the study's one scale, as montecarlo.json has them per entry
-        return [{k: v for k, v in r.items() if k not in ("gains", "scales")} for r in out]
+        return [{k_: v for k_, v in r.items() if k_ not in ("gains", "scales")} for r in out]
