@@ -60,7 +60,9 @@ def cmd_tune(args) -> int:
         _, x0 = load_table(args.x0, columns=list(cl.layout.labels("x")), what="initial-state")
         n = x0.shape[0]
         note = ("note: with --x0 FILE the held-out study runs the same initial states; only its plant parameter "
-                "draws (--param-spread) differ")
+                "draws (--param-spread) differ" if args.param_spread else
+                "note: with --x0 FILE and no --param-spread the held-out study draws nothing: it is the training "
+                "study again")
     else:
         n = args.n
         box = tuple(map(tuple, state_box(cl, args.box).tolist()))

@@ -13,6 +13,7 @@ candidate.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -133,7 +134,9 @@ def search(evaluate, space, objective, constraints, *, budget: int, seed: int, p
         raise ParameterError(f"--population must be an integer >= 4, got {population!r}")
     from .._progress import progress_bar
 
-    result = SearchResult(sigma0=sigma0)
+    # CMA-ES's default population (its Eq. 48), recorded even when the budget ends before the first generation
+    pop = int(population) if population is not None else 4 + int(math.floor(3 * math.log(space.dim)))
+    result = SearchResult(sigma0=sigma0, population=pop)
     bar = progress_bar(budget, enabled=progress, desc="tune", unit="eval", stream=stream)
 
     def record(values: list, stats: list, generation: int) -> list:
@@ -161,8 +164,7 @@ def search(evaluate, space, objective, constraints, *, budget: int, seed: int, p
             # start at the baseline (inside the cube; a baseline outside the range starts at its nearest point)
             mean = np.clip(space.to_unit(space.baseline()), 0.0, 1.0)
             opt = cmaes.CMA(mean=mean, sigma=sigma0, bounds=np.tile([0.0, 1.0], (space.dim, 1)), seed=seed,
-                            population_size=population)
-            result.population = opt.population_size
+                            population_size=pop)
             generation = 0
             while len(result.history) < budget:
                 generation += 1
