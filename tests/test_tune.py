@@ -157,7 +157,7 @@ def test_determinism_heldout_and_interrupt(tmp_path, monkeypatch, capsys):
     (["--budget", "0"], "--budget must be an integer >= 1 (candidate evaluations, the baseline's included), got 0"),
     (["--population", "3"], "--population must be an integer >= 4, got 3"),
     (["--heldout-seed", "0"], "--heldout-seed must differ from --seed"),
-    (["--sampled", "0.001"], "--sampled 0.001: aftc montecarlo has no sampled-data mode"),
+    (["--sampled", "0.001"], "--sampled 0.001: aftc tune evaluates candidates in the continuous-time kernel"),
     (["--gain", "aftc.k1=3", "--tune", "k1=1:5"], "a gain held fixed cannot also be tuned"),
 ])
 def test_bad_options_one_clear_error(argv, message, tmp_path, capsys):

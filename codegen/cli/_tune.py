@@ -40,8 +40,9 @@ def cmd_tune(args) -> int:
     name = "aftc" if args.controller is None else args.controller
     args.controller = None               # the model keeps its own controller; the study runs `name` (montecarlo's way)
     if args.sampled is not None:
-        raise ParameterError(f"--sampled {args.sampled:g}: aftc montecarlo has no sampled-data mode, so aftc tune "
-                             "cannot tune in one; tune in continuous time (leave out --sampled)")
+        raise ParameterError(f"--sampled {args.sampled:g}: aftc tune evaluates candidates in the continuous-time "
+                             "kernel that reads the gains at run time and has no sampled-data mode; leave out "
+                             "--sampled, and check the tuned gains in the sampled-data loop afterwards")
     if (args.n is None) == (args.x0 is None):
         raise ParameterError("give one of --n (initial states drawn from --box) or --x0 FILE")
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controller
@@ -176,8 +177,8 @@ def register(sub) -> None:
     src.add_argument("--chunk", type=positive_int, default=4096, metavar="K",
                      help="trajectories per chunk, a multiple of 16; the draws depend on it (default: %(default)s)")
     src.add_argument("--sampled", type=positive_float, default=None, metavar="TS",
-                     help="the sampled-data loop at period TS: refused while aftc montecarlo has no sampled mode "
-                          "(default: the continuous-time loop)")
+                     help="the sampled-data loop at period TS: refused, the candidates run in the continuous-time "
+                          "kernel (default: the continuous-time loop)")
     add_settle_options(p)
     p.add_argument("--threads", type=thread_count, default=None, metavar="K",
                    help="OpenMP threads per chunk here, at most 1024 (default: all CPUs available)")
