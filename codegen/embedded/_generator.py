@@ -45,7 +45,7 @@ __all__ = ["firmware_generator", "config_header", "plausibility_limits", "FIRMWA
            "FIRMWARE_GENERATOR_VERSION", "X_MAX_MARGIN", "B_HAT_MAX_MARGIN"]
 
 #: Bumped whenever the emitted C changes for the same model.
-FIRMWARE_GENERATOR_VERSION = "2"
+FIRMWARE_GENERATOR_VERSION = "3"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 #: The files of a model folder a firmware project takes (``{m}`` the model name).
 FIRMWARE_FILES = ("{m}_step.c", "{m}_step.h", "{m}_controller.c", "{m}_controller.h", "{m}_config.h")

@@ -109,7 +109,7 @@ class SampledLoop:
         self._run = getattr(lib, f"{m}_loop_sampled")
         L, D, I = ctypes.c_long, ctypes.c_double, ctypes.c_int
         self._run.argtypes = [L, L, D, I, I, _P, _P, L, _P, L, _P, _P, ctypes.c_ulonglong, _P, L, L, _P,
-                              _P, _P, _P, _P, _P, _P, _P, _P, I, _P, _P]
+                              _P, _P, _P, _P, _P, _P, _P, _P, _P, L, _P, I, _P, _P]
         self._run.restype = I
         self._noise = getattr(lib, f"{m}_loop_noise")
         self._noise.argtypes = [ctypes.c_ulonglong, L, L, _P, _P]
@@ -153,7 +153,7 @@ class SampledLoop:
     def run(self, x0, *, t_final: float, ts: float, substeps: int = 1, noise=None, seed: int = 0,
             delay: bool = False, params=None, model_params=None, gains=None, record_every: int | None = None,
             band_window: float = 1.0, threads: int | None = None, progress: bool = True, settle_tol=None,
-            dwell: float | None = None) -> BatchResult:
+            dwell: float | None = None, measures: bool = False) -> BatchResult:
         """Run the loop from every row of ``x0`` over ``[0, t_final]`` with sample period ``ts``.
 
         Parameters
@@ -189,13 +189,22 @@ class SampledLoop:
         dwell : float, optional
             Minimum time below it of a settled trajectory (default
             :func:`aftc_sym.default_dwell` of ``t_final``).
+        measures : bool
+            Also measure, on the way in the loop (no history kept), what
+            :func:`aftc_sym.trajectory_metrics` and
+            :func:`aftc_sym.simulation._chattering.chattering_index` measure on a
+            sampled trajectory's ``u_k``: ``energy`` (trapezoid of ``||u_k||^2``),
+            ``u_max``, ``chatter_index`` and ``nonfinite_at`` (time of the first
+            non-finite ``u_k``, NaN if none); energy and index are NaN for a
+            trajectory whose state stopped being finite, the index also where the
+            run is shorter than its moving average's window.
 
         Returns
         -------
         BatchResult
             With ``metrics``: ``band``, ``chatter`` (sum of ``|u_k - u_{k-1}|``
             over the time), ``refused`` (samples the controller refused),
-            ``u_final``.
+            ``u_final`` (and with ``measures`` those above).
         """
         from .._threads import resolve_threads
 
@@ -244,6 +253,17 @@ class SampledLoop:
         chatter = np.empty(n_traj)
         refused = np.zeros(n_traj, dtype=np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32)
         finite = np.zeros(n_traj, dtype=np.intc)
+        if not isinstance(measures, bool):
+            raise ParameterError(f"measures must be True or False, got {measures!r}")
+        meas = work = None
+        chatter_h = 0
+        if measures:
+            from aftc_sym.simulation._chattering import window_half_width
+
+            chatter_h = window_half_width(ts)
+            meas = np.empty((n_traj, 4))
+            # one ring of the moving mean per thread: the C loop indexes it by the OpenMP thread number
+            work = np.empty((threads, 2 * chatter_h + 1, self._nu))
         counter = ctypes.c_longlong(0)
         cancel = ctypes.c_int(0)
         status = []
@@ -255,8 +275,9 @@ class SampledLoop:
             status.append(self._run(n_traj, n_samples, ts, substeps, int(delay), ptr(x0), ptr(pp), pp_stride,
                                     ptr(pm), pm_stride, ptr(k), ptr(std), int(seed) & (2**64 - 1), ptr(weights),
                                     band_from, rec, ptr(record), ptr(x_final), ptr(xc_final), ptr(u_final),
-                                    ptr(settle), ptr(band), ptr(chatter), ptr(refused), ptr(finite), threads,
-                                    ctypes.addressof(counter), ctypes.addressof(cancel)))
+                                    ptr(settle), ptr(band), ptr(chatter), ptr(refused), ptr(finite), ptr(meas),
+                                    chatter_h, ptr(work), threads, ctypes.addressof(counter),
+                                    ctypes.addressof(cancel)))
 
         total = n_traj * (n_samples + 1)
         t0 = time.perf_counter()
@@ -295,6 +316,9 @@ class SampledLoop:
         res = BatchResult(x0=x0.copy(), x_final=x_final, xc_final=xc, finite=finite.astype(bool), **verdicts,
                           info=info, metrics={"band": band, "chatter": chatter, "refused": refused.astype(np.int64),
                                               "u_final": u_final})
+        if measures:
+            res.metrics.update(energy=meas[:, 0], u_max=meas[:, 1], chatter_index=meas[:, 2],
+                               nonfinite_at=np.where(meas[:, 3] >= 0, meas[:, 3] * ts, np.nan))
         if rec:
             t = np.arange(n_rec) * rec * ts
             # rows a trajectory did not reach (it stopped: no longer finite, or cancelled) hold NaN

@@ -27,6 +27,8 @@
 
 #define N_TRAJ 5
 #define N_STEPS 2000
+/* half-width of the chattering index's moving mean: 21 ms at 1 ms samples */
+#define CHATTER_H 10
 
 static int finite(double v)
 {
@@ -49,7 +51,7 @@ int main(void)
     long dims[5], nx, nxc, j, c, n_bad = 0;
     casadi_int nxa, nxd, np, ntt;
     long long sdims[6];
-    double *xa0, *xa, *soa, *settle, *x0, *x_final, *xc_final, *u_final, *band, *chatter;
+    double *xa0, *xa, *soa, *settle, *x0, *x_final, *xc_final, *u_final, *band, *chatter, *measures, *work;
     long *refused;
     int *fin, rc, failures = 0;
     /* settle weights of ||x|| < 1e-3: q1 = ||x||^2 / 1e-6, q2 = 0 */
@@ -76,8 +78,10 @@ int main(void)
     chatter = calloc(N_TRAJ, sizeof *chatter);
     refused = calloc(N_TRAJ, sizeof *refused);
     fin = calloc(N_TRAJ, sizeof *fin);
+    measures = calloc(4 * N_TRAJ, sizeof *measures);
+    work = calloc((size_t)((2 * CHATTER_H + 1) * dims[2]), sizeof *work);     /* one thread's ring */
     if (!xa0 || !xa || !soa || !settle || !x0 || !x_final || !xc_final || !u_final || !band || !chatter || !refused ||
-        !fin)
+        !fin || !measures || !work)
         return 2;
     for (j = 0; j < N_TRAJ; ++j) {
         for (c = 0; c < nx; ++c) {
@@ -118,7 +122,7 @@ int main(void)
         const double noise[2] = {1e-4, 1e-3};
         rc = AFTC_FN(_loop_sampled)(N_TRAJ, N_STEPS, 1e-3, 2, 1, x0, NULL, 0, NULL, 0, NULL, nx == 2 ? noise : NULL,
                                     7u, settle_w, N_STEPS - 1000, 0, NULL, x_final, xc_final, u_final, settle, band,
-                                    chatter, refused, fin, 1, NULL, NULL);
+                                    chatter, refused, fin, measures, CHATTER_H, work, 1, NULL, NULL);
         for (j = 0, n_bad = 0; j < N_TRAJ; ++j) {
             n_bad += !fin[j];
             failures += check("firmware loop", j, fin[j], settle[3 * j + 1]);
@@ -139,6 +143,8 @@ int main(void)
     free(chatter);
     free(refused);
     free(fin);
+    free(measures);
+    free(work);
     printf("%s\n", failures ? "FAILED" : "ok");
     return failures ? 1 : 0;
 }

@@ -222,13 +222,22 @@ static int hps_aftc_loop_one(long j, long n_samples, double ts, int substeps, in
                          const double *pp, const double *pm, const double *gains, const double *noise_std,
                          unsigned long long seed, const double *settle_w, long band_from, long record_every,
                          double *record, double *x_final, double *xc_final, double *u_final, double *settle_time,
-                         double *band, double *chatter, long *refused, int *finite, long long *progress,
-                         const volatile int *cancel, int *init_rc)
+                         double *band, double *chatter, long *refused, int *finite, double *measures,
+                         long chatter_h, double *ring, long long *progress, const volatile int *cancel,
+                         int *init_rc)
 {
     hps_aftc_controller ctl;
     hps_aftc_loop_rng g;
     double x[HPS_AFTC_NX], r[HPS_AFTC_ATLEAST1(HPS_AFTC_NR)], ud[HPS_AFTC_NU], u_prev_cmd[HPS_AFTC_NU], applied[HPS_AFTC_NU];
     double max_norm = 0, chat = 0;
+    /* the measures of a trajectory, as running sums (no history kept): sum_k ||u_k||^2 for the trapezoid
+     * energy, max |u_k,i|, the first sample of a non-finite u, and the chattering index: the centred moving
+     * mean of u over L = 2 chatter_h + 1 samples from a ring of the last L, its deviation at the centre
+     * c = k - chatter_h summed over the second half of the run (aftc_sym.simulation._chattering) */
+    const long ring_len = 2 * chatter_h + 1;
+    const double half_t = 0.5 * ((double)n_samples * ts);
+    double e2 = 0, u0_sq = 0, uk_sq = 0, u_max = 0, dev = 0, wsum[HPS_AFTC_NU];
+    long nonfinite_k = -1, dev_n = 0;
     /* the squared factors 1/2, 1, 2 of the tolerance whose entry times are tracked */
     static const double f2[3] = {0.25, 1.0, 4.0};
     const double h = ts / substeps;
@@ -247,7 +256,7 @@ static int hps_aftc_loop_one(long j, long n_samples, double ts, int substeps, in
     }
     if (noise_std != NULL) hps_aftc_loop_rng_init(&g, seed, j);
     for (i = 0; i < HPS_AFTC_NX; ++i) x[i] = x0[j * HPS_AFTC_NX + i];
-    for (i = 0; i < HPS_AFTC_NU; ++i) u_prev_cmd[i] = applied[i] = 0;
+    for (i = 0; i < HPS_AFTC_NU; ++i) u_prev_cmd[i] = applied[i] = wsum[i] = 0;
     for (k = 0; k <= n_samples; ++k) {
         const double t = (double)k * ts;
         hps_aftc_real xm[HPS_AFTC_NX], u[HPS_AFTC_NU], s[HPS_AFTC_NS], rm[HPS_AFTC_ATLEAST1(HPS_AFTC_NR)], xc_before[HPS_AFTC_ATLEAST1(HPS_AFTC_NXC)];
@@ -286,6 +295,42 @@ static int hps_aftc_loop_one(long j, long n_samples, double ts, int substeps, in
             ud[i] = (double)u[i];
             if (k > 0) chat += fabs(ud[i] - u_prev_cmd[i]);
         }
+        if (measures != NULL) {
+            double q = 0;
+            for (i = 0; i < HPS_AFTC_NU; ++i) {
+                const double a = fabs(ud[i]);
+                q += ud[i] * ud[i];
+                if (!(a - a == 0)) {                   /* NaN or inf */
+                    if (nonfinite_k < 0) nonfinite_k = k;
+                    u_max = INFINITY;
+                } else if (a > u_max) {
+                    u_max = a;
+                }
+            }
+            e2 += q;
+            uk_sq = q;
+            if (k == 0) u0_sq = q;
+            if (ring != NULL && chatter_h > 0) {
+                double *slot = ring + (k % ring_len) * HPS_AFTC_NU;
+                for (i = 0; i < HPS_AFTC_NU; ++i) {
+                    if (k >= ring_len) wsum[i] -= slot[i];   /* u_(k-L) leaves the window */
+                    slot[i] = ud[i];
+                    wsum[i] += ud[i];
+                }
+                if (k % ring_len == ring_len - 1) {          /* summed afresh once per window: no drift */
+                    long r;
+                    for (i = 0; i < HPS_AFTC_NU; ++i) wsum[i] = 0;
+                    for (r = 0; r < ring_len; ++r)
+                        for (i = 0; i < HPS_AFTC_NU; ++i) wsum[i] += ring[r * HPS_AFTC_NU + i];
+                }
+                /* the window [k - 2h, k] is whole: its centre c = k - h lies inside the run by construction */
+                if (k >= ring_len - 1 && (double)(k - chatter_h) * ts >= half_t) {
+                    const double *uc = ring + ((k - chatter_h) % ring_len) * HPS_AFTC_NU;
+                    for (i = 0; i < HPS_AFTC_NU; ++i) dev += fabs(uc[i] - wsum[i] / (double)ring_len);
+                    dev_n += HPS_AFTC_NU;
+                }
+            }
+        }
         if (record != NULL && record_every > 0 && k % record_every == 0) {
             double *row = record + (j * n_rec + k / record_every) * HPS_AFTC_LOOP_RECORD_COLS;
             row[0] = t;
@@ -317,6 +362,13 @@ static int hps_aftc_loop_one(long j, long n_samples, double ts, int substeps, in
     if (chatter != NULL) chatter[j] = n_samples > 0 ? chat / ((double)n_samples * ts) : 0;
     if (refused != NULL) refused[j] = bad;
     if (finite != NULL) finite[j] = ok;
+    if (measures != NULL) {
+        /* a trajectory that stopped (its state no longer finite) has no integral and no index */
+        measures[4 * j + 0] = !ok ? NAN : n_samples > 0 ? ts * (e2 - 0.5 * u0_sq - 0.5 * uk_sq) : 0;
+        measures[4 * j + 1] = u_max;
+        measures[4 * j + 2] = !ok || dev_n == 0 ? NAN : dev / (double)dev_n;
+        measures[4 * j + 3] = (double)nonfinite_k;
+    }
     hps_aftc_controller_release(&ctl);
     return 0;
 }
@@ -326,8 +378,8 @@ int hps_aftc_loop_sampled(long n_traj, long n_samples, double ts, int substeps, 
                       const double *gains, const double *noise_std, unsigned long long seed,
                       const double *settle_w, long band_from, long record_every, double *record,
                       double *x_final, double *xc_final, double *u_final, double *settle_time, double *band,
-                      double *chatter, long *refused, int *finite, int n_threads, long long *progress,
-                      const volatile int *cancel)
+                      double *chatter, long *refused, int *finite, double *measures, long chatter_h,
+                      double *work, int n_threads, long long *progress, const volatile int *cancel)
 {
     static const double p_plant_default[HPS_AFTC_NP] = HPS_AFTC_P_PLANT;
     static const double p_model_default[HPS_AFTC_NP] = HPS_AFTC_P_MODEL;
@@ -335,7 +387,7 @@ int hps_aftc_loop_sampled(long n_traj, long n_samples, double ts, int substeps, 
     long j;
     int stopped = 0, init_rc = 0;
     if (n_traj < 0 || n_samples < 0 || !(ts > 0) || substeps < 1 || x0 == NULL || pp_stride < 0 || pm_stride < 0 ||
-        record_every < 0 || settle_w == NULL)
+        record_every < 0 || settle_w == NULL || chatter_h < 0 || (measures != NULL && chatter_h > 0 && work == NULL))
         return 1;
     if (p_plant == NULL) {
         p_plant = p_plant_default;
@@ -354,9 +406,16 @@ int hps_aftc_loop_sampled(long n_traj, long n_samples, double ts, int substeps, 
     HPS_AFTC_LOOP_PARALLEL
     for (j = 0; j < n_traj; ++j) {
         int rc_j = 0;
+        /* each thread its own ring of the moving mean, in the caller's work (no heap here) */
+#ifdef _OPENMP
+        double *ring = work != NULL ? work + (long)omp_get_thread_num() * (2 * chatter_h + 1) * HPS_AFTC_NU : NULL;
+#else
+        double *ring = work;
+#endif
         if (hps_aftc_loop_one(j, n_samples, ts, substeps, delay, x0, p_plant + j * pp_stride, p_model + j * pm_stride,
                           gains, noise_std, seed, settle_w, band_from, record_every, record, x_final, xc_final,
-                          u_final, settle_time, band, chatter, refused, finite, progress, cancel, &rc_j)) {
+                          u_final, settle_time, band, chatter, refused, finite, measures, chatter_h, ring,
+                          progress, cancel, &rc_j)) {
             HPS_AFTC_LOOP_ATOMIC
             stopped |= 1;
         }

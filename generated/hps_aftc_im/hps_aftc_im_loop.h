@@ -73,6 +73,14 @@ int hps_aftc_im_loop_replay(FILE *out, FILE *in, double ts);
  *     over samples k >= band_from), chatter (sum over k of |u_k - u_{k-1}|, over the time),
  *     refused (samples refused), finite (0 if the plant state stopped being finite: the
  *     trajectory ends there); any output pointer may be NULL
+ *   measures [4] per trajectory (NULL: none): the energy (trapezoid of ||u_k||^2 over the samples),
+ *     max_k max_i |u_k,i| (inf once a u is not finite), the chattering index (mean |u_k - moving
+ *     mean of u over 2 chatter_h + 1 samples| over the second half of the run, as
+ *     aftc_sym.simulation._chattering defines it; NaN where no window fits, or with chatter_h = 0)
+ *     and the first sample k of a non-finite u (-1: none); energy and index are NaN for a
+ *     trajectory whose state stopped being finite
+ *   work: n_threads * (2 chatter_h + 1) * NU doubles for the moving mean (needed with measures and
+ *     chatter_h > 0)
  *   record: every record_every-th sample (k = 0 included) of every trajectory as rows of
  *     HPS_AFTC_IM_LOOP_RECORD_COLS, record[(j*n_rec + r)*COLS + c], n_rec = n_samples/record_every + 1;
  *     NULL for none
@@ -84,8 +92,8 @@ int hps_aftc_im_loop_sampled(long n_traj, long n_samples, double ts, int substep
                       const double *gains, const double *noise_std, unsigned long long seed,
                       const double *settle_w, long band_from, long record_every, double *record,
                       double *x_final, double *xc_final, double *u_final, double *settle_time, double *band,
-                      double *chatter, long *refused, int *finite, int n_threads, long long *progress,
-                      const volatile int *cancel);
+                      double *chatter, long *refused, int *finite, double *measures, long chatter_h,
+                      double *work, int n_threads, long long *progress, const volatile int *cancel);
 
 /* The measurement noise stream of trajectory traj: n samples x NX values, the noise of sample k
  * at out[k*NX + c], standard deviations std (NX values). */
