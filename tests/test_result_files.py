@@ -170,6 +170,15 @@ def test_montecarlo_npz_keys_are_documented_and_versioned(tmp_path, capsys):
     assert {"x0", "controllers", "scales", "param_h", "settle_time", "b_hat_final"} <= files
     assert meta["schema"] == "aftc.montecarlo" and meta["schema_version"] == 1
     assert meta["settings"] == json.loads((out / "montecarlo.json").read_text())["settings"]
+    # the sampled mode's own keys are documented too
+    out = tmp_path / "mcs"
+    assert main(["montecarlo", "--controllers", "aftc", "--n", "16", "--t-final", "0.5", "--chunk", "16",
+                 "--sampled", "1e-3", "--switch", "implicit", "--out", str(out), "--no-progress", "--no-figures",
+                 "--quiet"]) == 0
+    with np.load(out / "trajectories.npz") as d:
+        files = set(d.files)
+        assert json.loads(str(d["meta"]))["settings"]["sampled"]["switch"] == "implicit"
+    assert {"chatter_index", "refused"} <= files and _undocumented(files, "### montecarlo") == []
 
 
 def test_tqdm_is_the_progress_bar():

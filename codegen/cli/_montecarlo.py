@@ -13,8 +13,8 @@ from aftc_sym import CONTROLLERS, ParameterError
 
 from ._argtypes import finite_float, nonnegative_float, path_with, positive_float, positive_int, seed_int, thread_count
 from ._compare import split_gains
-from ._options import (add_model_options, add_settle_options, check_options_used, settle_from_args,
-                       spec_from_args)
+from ._options import (add_model_options, add_sampled_options, add_settle_options, check_options_used,
+                       noise_from_args, sampled_from_args, settle_from_args, spec_from_args)
 
 __all__ = ["register", "cmd_montecarlo", "parse_spread"]
 
@@ -57,12 +57,22 @@ def cmd_montecarlo(args) -> int:
         if n_ not in CONTROLLERS:
             raise ParameterError(f"--controllers: unknown controller {n_!r}; known: {', '.join(CONTROLLERS)}")
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
+    sampled = sampled_from_args(args)
+    if sampled and args.dt is not None:
+        raise ParameterError(f"--dt {args.dt:g}: the sampled-data loop steps the plant by --sampled TS / --substeps "
+                             f"(here {sampled['ts']:g} s / {sampled['substeps']}); leave out --dt, or set --substeps")
     spec = spec_from_args(args)
     cl = spec.build()
-    if cl.controller.switch == "implicit":
-        raise ParameterError("--switch implicit needs a sample period, and aftc montecarlo runs in continuous time "
-                             "(it has no --sampled mode): compare the laws with aftc sampling --switch "
-                             "sign,boundary,implicit, or run one with aftc simulate|batch --sampled TS")
+    if cl.controller.switch == "implicit" and not sampled:
+        raise ParameterError("--switch implicit needs a sample period (the backward-Euler projection of the sampled "
+                             "controller step), and without one aftc montecarlo runs in continuous time: give "
+                             "--sampled TS")
+    mode = None
+    if sampled:
+        from ..montecarlo import SampledMode
+
+        mode = SampledMode(sampled["ts"], substeps=sampled["substeps"], noise=noise_from_args(args, cl),
+                           noise_seed=sampled["seed"], delay=sampled["delay"])
     gains = split_gains(items, names, cl)
     if args.controllers is None:
         import sys
@@ -88,8 +98,8 @@ def cmd_montecarlo(args) -> int:
     tol, dwell = settle_from_args(args, cl)
     study = Study(spec, tuple(names), n, box=box, x0=x0, seed=args.seed,
                   disturbance_scales=tuple(args.disturbance_scale), param_spread=args.param_spread or {},
-                  t_final=t_final, dt=model_dt(cl, args.dt), precision=args.precision, chunk=args.chunk,
-                  gains=gains, settle_tol=tol, dwell=dwell)
+                  t_final=t_final, dt=model_dt(cl, args.dt) if mode is None else mode.ts / mode.substeps,
+                  precision=args.precision, chunk=args.chunk, gains=gains, settle_tol=tol, dwell=dwell, sampled=mode)
     study.check()
     from ..montecarlo._report import check_map_axes
 
@@ -116,9 +126,11 @@ def cmd_montecarlo(args) -> int:
     if not args.quiet:
         print(format_statistics(doc))
         n_traj = info["trajectories"]
-        steps = int(round(study.t_final / study.dt))
+        period = study.dt if mode is None else mode.ts
+        steps = int(round(study.t_final / period))
+        what = "RK4 steps" if mode is None else f"samples of the firmware loop (Ts = {mode.ts:g} s)"
         print(f"\n{n_traj:,} trajectories ({len(names)} controllers x {len(study.disturbance_scales)} disturbance "
-              f"scales x {n:,}) x {steps:,} RK4 steps in {info['wall_s']:.2f} s ({info['runner']}, "
+              f"scales x {n:,}) x {steps:,} {what} in {info['wall_s']:.2f} s ({info['runner']}, "
               f"{study.precision} precision; kernels {info['kernel_s']:.2f} s, "
               f"{1e9 * info['kernel_s'] / (n_traj * steps):.1f} ns per trajectory-step); {total:.2f} s with the files")
         note = _marginal_note(study, doc, data, marginal_message)
@@ -139,7 +151,9 @@ def _marginal_note(study, doc, data, marginal_message) -> str | None:
     x_final = np.concatenate([data["x_final"][i, j] for i, j in over])
     finite = np.concatenate([data["finite"][i, j] for i, j in over])
     settled = np.concatenate([np.isfinite(data["settle_time"][i, j]) for i, j in over])
-    line = marginal_message(marg, settled, x_final, finite, doc["settings"]["settle_tol"], study.dt, study.t_final)
+    step = study.dt if study.sampled is None else study.sampled.ts     # the grid the settle times are on
+    line = marginal_message(marg, settled, x_final, finite, doc["settings"]["settle_tol"], step, study.t_final,
+                            step="dt" if study.sampled is None else "sampled")
     where = ", ".join(f"{study.controllers[i]} at scale {study.disturbance_scales[j]:g}" for i, j in over)
     return None if line is None else f"{line} ({where})"
 
@@ -158,7 +172,10 @@ def register(sub) -> None:
                     "parameters, metrics and final state) and three figures. Success: a finite trajectory that "
                     "stays below the settle tolerance (--settle-tol) from some time to the end, for at least the "
                     "dwell (--settle-dwell); a marginal trajectory's verdict changes when the tolerance is halved "
-                    "or doubled.",
+                    "or doubled. With --sampled TS every trajectory runs in the generated firmware loop instead "
+                    "(the controller at sample period TS, its output held while the plant advances; optionally "
+                    "noise and a one-sample delay), measured on the way as well, with the chattering index and the "
+                    "refused samples besides; the mode of --switch implicit.",
     )
     add_model_options(p, gain_help="an option of the controllers, repeatable: CONTROLLER.NAME=V[,V...] for one "
                                    "(--gain aftc_fixed.bounds=0.1,0.2, --gain smc.c=3), NAME=V for every controller "
@@ -183,9 +200,11 @@ def register(sub) -> None:
     p.add_argument("--t-final", type=positive_float, default=None, metavar="T",
                    help="horizon in s (default: the model's, hps 10)")
     p.add_argument("--dt", type=positive_float, default=None, metavar="DT",
-                   help="RK4 step (default: the model's, else 1e-3; see the README for why not simulate's 1e-4)")
+                   help="RK4 step; not with --sampled, whose plant steps are TS / --substeps (default: the model's, "
+                        "else 1e-3; see the README for why not simulate's 1e-4)")
     p.add_argument("--precision", choices=("double", "single"), default="double",
-                   help="precision of the SIMD kernel; single runs twice the lanes per vector (default: %(default)s)")
+                   help="precision of the SIMD kernel; single runs twice the lanes per vector; with --sampled, the "
+                        "firmware controller's (default: %(default)s)")
     p.add_argument("--threads", type=thread_count, default=None, metavar="K",
                    help="OpenMP threads per chunk here, at most 1024 (MAX_THREADS) (default: all CPUs available)")
     p.add_argument("--chunk", type=positive_int, default=4096, metavar="K",
@@ -203,4 +222,5 @@ def register(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--quiet", action="store_true", help="no table on the terminal")
     add_settle_options(p)
+    add_sampled_options(p)
     p.set_defaults(func=cmd_montecarlo)

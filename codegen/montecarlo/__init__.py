@@ -4,12 +4,15 @@ Every controller of :data:`aftc_sym.CONTROLLERS` at every disturbance scale,
 from initial states over a box and plant parameters drawn around the nominal
 ones, in the SIMD kernel with per-trajectory metrics computed on the way
 (no trajectory is stored), chunk by chunk here or on a ``dask.distributed``
-cluster, with the same result either way.
+cluster, with the same result either way. With ``sampled=SampledMode(ts)``
+every trajectory runs in the generated firmware loop at sample period ``ts``
+instead, measured on the way as well.
 """
 
 from ._report import FILES, format_statistics, statistics, write_results
 from ._run import assemble, run_study
+from ._sampled import SampledMode
 from ._study import PRECISIONS, Study, Task, run_task
 
-__all__ = ["FILES", "PRECISIONS", "Study", "Task", "assemble", "format_statistics", "run_study", "run_task",
-           "statistics", "write_results"]
+__all__ = ["FILES", "PRECISIONS", "SampledMode", "Study", "Task", "assemble", "format_statistics", "run_study",
+           "run_task", "statistics", "write_results"]

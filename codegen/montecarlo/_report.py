@@ -49,7 +49,12 @@ def success(study: Study, data: dict) -> tuple:
 
 
 def statistics(study: Study, data: dict) -> dict:
-    """``{controller: {scale: {n, success_rate, ...}}}`` as in ``montecarlo.json``."""
+    """``{controller: {scale: {n, success_rate, ...}}}`` as in ``montecarlo.json``.
+
+    In the sampled mode also ``chatter_index_median`` (the chattering index of
+    :mod:`aftc_sym.simulation._chattering`, over the finite trajectories) and
+    ``refused_count`` (trajectories with a sample the firmware refused).
+    """
     ok, margin, singular = success(study, data)
     out = {}
     for i, ctrl in enumerate(study.controllers):
@@ -75,6 +80,10 @@ def statistics(study: Study, data: dict) -> dict:
                 "singular_count": int(singular[i, j].sum()),
                 "diverged_count": int((~fin).sum()),
             }
+            if "chatter_index" in data:         # the sampled mode's own measures
+                out[ctrl][f"{scale:g}"].update(
+                    chatter_index_median=_quantile(data["chatter_index"][i, j][fin], 0.5),
+                    refused_count=int(np.sum(data["refused"][i, j] > 0)))
     return out
 
 
@@ -140,6 +149,11 @@ def format_statistics(doc: dict) -> str:
              "energy median | chatter median | max \\|u\\| p95 | singular | marginal |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
 
+    sampled = any("chatter_index_median" in r for by in doc["results"].values() for r in by.values())
+    if sampled:
+        lines[0] += " chattering index median | refused |"
+        lines[1] += "---|---|"
+
     def f(v, fmt):
         return "--" if v is None else format(v, fmt)
 
@@ -149,7 +163,9 @@ def format_statistics(doc: dict) -> str:
                          f"{100 * r['success_rate_1s_margin']:.1f} % | {f(r['settle_median'], '.3f')} | "
                          f"{f(r['settle_p95'], '.3f')} | {f(r['energy_median'], '.4g')} | "
                          f"{f(r['chatter_median'], '.4g')} | {f(r['u_max_p95'], '.4g')} | {r['singular_count']} | "
-                         f"{100 * r['marginal_rate']:.1f} % |")
+                         f"{100 * r['marginal_rate']:.1f} % |"
+                         + (f" {f(r.get('chatter_index_median'), '.4g')} | {r.get('refused_count', 0)} |"
+                            if sampled else ""))
     return "\n".join(lines)
 
 
@@ -174,7 +190,9 @@ def _figures(study: Study, data: dict, x0: np.ndarray, stats: dict, out_dir: Pat
     a, b = map_axes
     names = (*axis_names("x1", n), *axis_names("x2", n))
     m = min(study.n, 20000)        # a map of more points is a solid colour
-    title = f"{_model_label(study.spec)}: {study.n} trajectories, t_final = {study.t_final:g} s, dt = {study.dt:g} s"
+    step = (f"sampled at Ts = {study.sampled.ts:g} s" + (", noise" if study.sampled.noise else "")
+            + (", delay" if study.sampled.delay else "")) if study.sampled is not None else f"dt = {study.dt:g} s"
+    title = f"{_model_label(study.spec)}: {study.n} trajectories, t_final = {study.t_final:g} s, {step}"
 
     # settle-time map over the box, one panel per controller
     cols = min(C, 4)

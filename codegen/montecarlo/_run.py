@@ -17,6 +17,7 @@ import numpy as np
 from aftc_sym import AftcError
 
 from .._progress import progress_bar
+from ._sampled import SAMPLED_QUANTITIES
 from ._study import Study, run_task
 
 __all__ = ["run_study", "assemble", "ClusterLost"]
@@ -31,7 +32,7 @@ def assemble(study: Study, results: list) -> dict:
 
     Returns ``{"<quantity>": (C, S, N[, k])}`` (controllers, scales, trajectories): settle time, finite,
     late, marginal, energy, chatter, u_max, nonfinite_at, x_final and b_hat_final (NaN columns for a controller with fewer
-    estimates than the most).
+    estimates than the most); in the sampled mode also chatter_index and refused.
     """
     ci = {c: i for i, c in enumerate(study.controllers)}
     si = {s: i for i, s in enumerate(study.disturbance_scales)}
@@ -43,7 +44,7 @@ def assemble(study: Study, results: list) -> dict:
         rows = study.chunk_rows(r["chunk"])
         i, j = ci[r["controller"]], si[r["scale"]]
         for key in ("settle_time", "finite", "late", "marginal", "energy", "chatter", "u_max", "nonfinite_at",
-                    "x_final"):
+                    "x_final", *(k for k in SAMPLED_QUANTITIES if k in r)):
             v = np.asarray(r[key])
             if key not in out:
                 out[key] = np.full((C, S, N) + v.shape[1:], np.nan if v.dtype.kind == "f" else False, dtype=v.dtype)

@@ -22,7 +22,10 @@ import numpy as np
 
 from aftc_sym import CONTROLLERS, ModelSpec, ParameterError, replace_controller
 from aftc_sym.simulation._metrics import SINGULAR_U, check_dwell, check_settle_tol, settle_tol_json
+from aftc_sym.controllers._implicit import require_sample_period
 from aftc_sym.simulation._simulate import check_memory, step_count
+
+from ._sampled import SampledMode, run_sampled_task, sampled_controller
 
 __all__ = ["Study", "Task", "run_task", "PRECISIONS"]
 
@@ -75,6 +78,11 @@ class Study:
     gains : dict
         ``{controller: {option: value}}`` on top of each controller's defaults
         (``{"aftc_fixed": {"bounds": (0.1, 0.2)}}``, needed on a plant without ``d_bound``).
+    sampled : SampledMode, optional
+        Run every trajectory in the generated firmware loop at this sample
+        period (:mod:`codegen.montecarlo._sampled`) instead of the SIMD kernel;
+        ``dt`` is then the plant's step, ``ts / substeps``. The only mode of
+        ``switch="implicit"``.
     """
 
     spec: ModelSpec
@@ -92,6 +100,7 @@ class Study:
     gains: dict = field(default_factory=dict)
     settle_tol: tuple | None = None
     dwell: float | None = None
+    sampled: SampledMode | None = None
 
     def __post_init__(self):
         if not isinstance(self.spec, ModelSpec):
@@ -135,6 +144,8 @@ class Study:
         if isinstance(self.chunk, bool) or not isinstance(self.chunk, (int, np.integer)) or self.chunk < 16 \
                 or self.chunk % 16:
             raise ParameterError(f"chunk must be a multiple of 16 (the kernel's block), got {self.chunk!r}")
+        if self.sampled is not None and not isinstance(self.sampled, SampledMode):
+            raise ParameterError(f"sampled must be a SampledMode, got {type(self.sampled).__name__}")
         if self.x0 is not None:
             x0 = np.asarray(self.x0, dtype=float)
             if x0.shape[0] != self.n:
@@ -160,9 +171,17 @@ class Study:
             box = self.state_box(cl)
             if len(box) != m:
                 raise ParameterError(f"box must have {m} (lo, hi) pairs, one per state, got {len(box)}")
-        for c in self.controllers:
-            replace_controller(cl, c, options=self.gains.get(c))
-        step_count(self.t_final, self.dt)
+        if self.sampled is None:
+            if getattr(cl.controller, "switch", None) == "implicit":
+                require_sample_period(None, "a Monte Carlo study with switch='implicit'")
+            for c in self.controllers:
+                replace_controller(cl, c, options=self.gains.get(c))
+            step_count(self.t_final, self.dt)
+        else:
+            for c in self.controllers:
+                sampled_controller(cl, c, self.gains.get(c))
+            step_count(self.t_final, self.sampled.ts, dt_name="ts")
+            self.sampled.noise_for(m)
         n_traj = self.n * len(self.controllers) * len(self.disturbance_scales)
         # per trajectory: its draws, metrics, final state and estimates, held by the chunk results, the
         # assembled arrays and the written npz (about three copies)
@@ -217,7 +236,8 @@ class Study:
                 "t_final": self.t_final, "dt": self.dt, "precision": self.precision, "chunk": self.chunk,
                 "singular_u": SINGULAR_U, **({"gains": self.gains} if self.gains else {}),
                 "settle_tol": None if self.settle_tol is None else settle_tol_json(self.settle_tol),
-                "settle_dwell": self.dwell}
+                "settle_dwell": self.dwell,
+                "sampled": None if self.sampled is None else self.sampled.to_json(self.spec.build().controller)}
 
 
 @dataclass(frozen=True)
@@ -257,8 +277,11 @@ def _kernel(study: Study, controller: str):
 
 
 def run_task(task: Task, *, threads: int | None = None) -> dict:
-    """Run one chunk in the compiled SIMD batch; per-trajectory results as arrays (no trajectories kept)."""
+    """Run one chunk in the compiled SIMD batch (in the firmware loop in the sampled mode); per-trajectory
+    results as arrays (no trajectories kept)."""
     study = task.study
+    if study.sampled is not None:
+        return run_sampled_task(task, threads=threads)
     cl, kernel = _kernel(study, task.controller)
     x0, spread = study.draws(task.chunk, cl)
     params = {**spread, "d_scale": np.full(x0.shape[0], task.scale)}
