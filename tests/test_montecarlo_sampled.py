@@ -167,3 +167,14 @@ def test_study_refuses_the_implicit_switch_without_a_sample_period():
     st = implicit_study(sampled=None)
     with pytest.raises(A.ParameterError, match="give --sampled TS"):
         st.check()
+
+
+def test_the_marginal_note_of_a_sampled_run_proposes_a_sample_period():
+    from codegen._batch_result import marginal_message
+
+    marginal = np.ones(10, dtype=bool)
+    x_final = np.full((10, 2), 6e-4)          # ||x|| 8.5e-4, on a tolerance of 1e-3
+    line = marginal_message(marginal, np.zeros(10, bool), x_final, np.ones(10, bool), 1e-3, 5e-3, step="sampled")
+    assert "band at Ts = 0.005" in line and "try --sampled 0.001 or" in line and "--dt" not in line
+    assert "try --dt 0.001 or" in marginal_message(marginal, np.zeros(10, bool), x_final, np.ones(10, bool), 1e-3,
+                                                    5e-3)

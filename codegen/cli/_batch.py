@@ -136,7 +136,7 @@ def cmd_batch(args) -> int:
         msg += f", median settle time {_median(res.settle_time[settled]):.3f} s"
     print(msg + f"; late {int(res.late.sum())}, marginal {int(res.marginal.sum())}")
     note = marginal_message(res.marginal, res.settled, res.x_final, res.finite, res.info["settle_tol"], res.info["dt"],
-                            None if sampled else t_final)
+                            None if sampled else t_final, step="sampled" if sampled else "dt")
     if note:
         print("  " + note)
     if sampled:

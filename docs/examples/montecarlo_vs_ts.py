@@ -108,8 +108,8 @@ def table(doc) -> str:
 def figure(doc, path) -> None:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(11, 7.5), layout="constrained")
-    axes = fig.subplots(2, len(VARIANTS), sharex=True, squeeze=False)
+    fig = Figure(figsize=(11, 9.5), layout="constrained")
+    axes = fig.subplots(3, len(VARIANTS), sharex=True, squeeze=False)
     markers = {"sign": "o", "implicit": "s"}
     for c, variant in enumerate(VARIANTS):
         rows = [r for r in doc["rows"] if r["variant"] == variant]
@@ -121,11 +121,14 @@ def figure(doc, path) -> None:
             axes[0, c].plot(ts, [100 * r["success_rate"] for r in rs], **style)
             axes[1, c].plot(ts, [float("nan") if r["settle_median"] is None else r["settle_median"] for r in rs],
                             **style)
+            axes[2, c].plot(ts, [100 * r["marginal_rate"] for r in rs], **style)
         axes[0, c].set_title(f"{variant}", fontsize=10)
         axes[0, c].set_ylim(-3, 103)
         axes[0, c].set_ylabel("settled (%)")
-        axes[1, c].set_ylabel("median settle time of the settled (s)")
-        axes[1, c].set_xlabel("sample period Ts (ms)")
+        axes[1, c].set_ylabel("median settle time\nof the settled (s)")
+        axes[2, c].set_ylim(-3, 103)
+        axes[2, c].set_ylabel("marginal (%): the verdict\nchanges at tol/2 or 2 tol")
+        axes[2, c].set_xlabel("sample period Ts (ms)")
         for ax in axes[:, c]:
             ax.set_xscale("log")
             ax.set_xticks([1e3 * t for t in doc["settings"]["ts"]], [f"{1e3 * t:g}" for t in doc["settings"]["ts"]])
@@ -149,10 +152,15 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--out", type=Path, default=Path("out/mc_vs_ts"))
+    p.add_argument("--replot", action="store_true",
+                   help="draw the table and the figure again from DIR/montecarlo_vs_ts.json, running nothing")
     args = p.parse_args(argv)
-    doc = run(args)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "montecarlo_vs_ts.json").write_text(json.dumps(doc, indent=2) + "\n")
+    if args.replot:
+        doc = json.loads((args.out / "montecarlo_vs_ts.json").read_text())
+    else:
+        doc = run(args)
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "montecarlo_vs_ts.json").write_text(json.dumps(doc, indent=2) + "\n")
     (args.out / "montecarlo_vs_ts.md").write_text(table(doc) + "\n")
     figure(doc, args.out / "montecarlo_vs_ts.png")
     print(table(doc))
