@@ -55,7 +55,8 @@ def figure(rows, path) -> None:
     ax2.set_xlabel("time (h)")
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=8, loc="center right")
+    # one legend, where the lower panel has no data (the colours and styles are the same in both panels)
+    ax2.legend(fontsize=8, loc="center right")
     d = rows[0][0]
     fig.suptitle(f"{d['hours']:g} h at Ts = {d['ts']:g} s with measurement noise std "
                  f"({', '.join(f'{v:g}' for v in d['noise'])}): the sign and the implicit switching laws", fontsize=11)
