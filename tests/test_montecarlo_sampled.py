@@ -113,7 +113,7 @@ def test_every_chunk_has_its_own_noise():
 
 def test_montecarlo_sampled_command(tmp_path, capsys):
     out = tmp_path / "mc"
-    assert main(["montecarlo", "--controllers", "aftc,smc", "--n", "16", "--chunk", "16", "--t-final", "1",
+    assert main(["montecarlo", "--controllers", "aftc,lqr", "--n", "16", "--chunk", "16", "--t-final", "1",
                  "--sampled", "2e-3", "--switch", "implicit", "--adapt", "measured", "--noise", "1e-4", "1e-3",
                  "--delay", "--out", str(out), "--no-progress", "--no-figures"]) == 0
     doc = json.loads((out / "montecarlo.json").read_text())
@@ -178,3 +178,24 @@ def test_the_marginal_note_of_a_sampled_run_proposes_a_sample_period():
     assert "band at Ts = 0.005" in line and "try --sampled 0.001 or" in line and "--dt" not in line
     assert "try --dt 0.001 or" in marginal_message(marginal, np.zeros(10, bool), x_final, np.ones(10, bool), 1e-3,
                                                     5e-3)
+
+
+def test_the_success_against_ts_loop_of_the_docs(tmp_path, capsys):
+    """docs/examples/montecarlo_vs_ts.py: one row per variant, law and period, each that run's own statistics."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "examples" / "montecarlo_vs_ts.py"
+    spec = importlib.util.spec_from_file_location("montecarlo_vs_ts", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "vs"
+    assert mod.main(["--n", "16", "--ts", "1e-3", "2e-3", "--rho", "0.1", "--t-final", "1", "--out", str(out)]) == 0
+    doc = json.loads((out / "montecarlo_vs_ts.json").read_text())
+    assert len(doc["rows"]) == 2 * 3 * 2 and (out / "montecarlo_vs_ts.png").read_bytes()[:4] == b"\x89PNG"
+    row = next(r for r in doc["rows"] if r["variant"] == "noise, delay" and r["law"] == "implicit" and r["ts"] == 2e-3)
+    run = json.loads((out / "noise_delay" / "implicit" / "ts_0.002" / "montecarlo.json").read_text())
+    assert run["settings"]["sampled"] == {"ts": 2e-3, "substeps": 1, "noise": [1e-4, 1e-3], "noise_seed": 0,
+                                          "delay": True, "switch": "implicit", "adapt": "predicted"}
+    assert row["success_rate"] == run["results"]["aftc"]["1"]["success_rate"]
+    assert "| boundary rho=0.1 |" in (out / "montecarlo_vs_ts.md").read_text()
