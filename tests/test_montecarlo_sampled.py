@@ -30,7 +30,7 @@ def _same(a: dict, b: dict) -> None:
 
 def implicit_study(**kw) -> Study:
     base = dict(spec=ModelSpec("hps", options={"switch": "implicit"}), controllers=("aftc", "lqr"), n=6, seed=5,
-                disturbance_scales=(1.5,), param_spread={"h": 0.2}, t_final=2.0, dt=2e-3, chunk=16,
+                disturbance_scales=(1.5,), param_spread={"h": 0.2}, t_final=2.0, chunk=16,
                 settle_tol=1e-2, sampled=SampledMode(2e-3, noise=NOISE, noise_seed=9, delay=True))
     base.update(kw)
     return Study(**base)
@@ -165,8 +165,12 @@ def test_sampled_mode_bad_input(kw, message):
 
 def test_study_refuses_the_implicit_switch_without_a_sample_period():
     st = implicit_study(sampled=None)
+    assert st.dt == 1e-3                     # the continuous study's step
     with pytest.raises(A.ParameterError, match="give --sampled TS"):
         st.check()
+    assert implicit_study(sampled=SampledMode(2e-3, substeps=4)).dt == 5e-4      # the plant's step
+    with pytest.raises(A.ParameterError, match="dt must be ts / substeps = 0.002 s"):
+        implicit_study(dt=1e-3)
 
 
 def test_the_marginal_note_of_a_sampled_run_proposes_a_sample_period():

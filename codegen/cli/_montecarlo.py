@@ -98,7 +98,7 @@ def cmd_montecarlo(args) -> int:
     tol, dwell = settle_from_args(args, cl)
     study = Study(spec, tuple(names), n, box=box, x0=x0, seed=args.seed,
                   disturbance_scales=tuple(args.disturbance_scale), param_spread=args.param_spread or {},
-                  t_final=t_final, dt=model_dt(cl, args.dt) if mode is None else mode.ts / mode.substeps,
+                  t_final=t_final, dt=model_dt(cl, args.dt) if mode is None else None,
                   precision=args.precision, chunk=args.chunk, gains=gains, settle_tol=tol, dwell=dwell, sampled=mode)
     study.check()
     from ..montecarlo._report import check_map_axes

@@ -65,7 +65,10 @@ class Study:
     param_spread : dict
         ``{name: rel}``: the plant parameter ``name`` drawn per trajectory
         uniformly in ``nominal * (1 +- rel)``; the controllers keep ``p_model``.
-    t_final, dt : float
+    t_final : float
+    dt : float, optional
+        The RK4 step (default 1e-3); in the sampled mode the plant's step,
+        ``ts / substeps`` (the default there; another value is refused).
     settle_tol : float or (float, float), optional
         The settle tolerance on ``||x||`` or on ``||x1||`` and ``||x2||``
         (default: the plant's, else :data:`aftc_sym.SETTLE_TOL`).
@@ -94,7 +97,7 @@ class Study:
     disturbance_scales: tuple = (1.0,)
     param_spread: dict = field(default_factory=dict)
     t_final: float = 10.0
-    dt: float = 1e-3
+    dt: float | None = None
     precision: str = "double"
     chunk: int = 4096
     gains: dict = field(default_factory=dict)
@@ -135,7 +138,16 @@ class Study:
                 raise ParameterError(f"param spread {k}={rel!r}: the relative spread must be in [0, 1)")
         object.__setattr__(self, "param_spread", {k: float(v) for k, v in dict(self.param_spread).items()})
         object.__setattr__(self, "t_final", _check_positive("t_final", self.t_final))
-        object.__setattr__(self, "dt", _check_positive("dt", self.dt))
+        if self.sampled is not None and not isinstance(self.sampled, SampledMode):
+            raise ParameterError(f"sampled must be a SampledMode, got {type(self.sampled).__name__}")
+        if self.sampled is None:
+            dt = 1e-3 if self.dt is None else self.dt
+        else:
+            dt = self.sampled.ts / self.sampled.substeps
+            if self.dt is not None and not abs(_check_positive("dt", self.dt) - dt) <= 1e-12 * dt:
+                raise ParameterError(f"dt must be ts / substeps = {dt:g} s in the sampled mode (the plant's step), "
+                                     f"got {self.dt!r}; leave it out")
+        object.__setattr__(self, "dt", _check_positive("dt", dt))
         if self.settle_tol is not None:
             object.__setattr__(self, "settle_tol", check_settle_tol(self.settle_tol))
         object.__setattr__(self, "dwell", check_dwell(self.dwell, self.t_final))
@@ -144,8 +156,6 @@ class Study:
         if isinstance(self.chunk, bool) or not isinstance(self.chunk, (int, np.integer)) or self.chunk < 16 \
                 or self.chunk % 16:
             raise ParameterError(f"chunk must be a multiple of 16 (the kernel's block), got {self.chunk!r}")
-        if self.sampled is not None and not isinstance(self.sampled, SampledMode):
-            raise ParameterError(f"sampled must be a SampledMode, got {type(self.sampled).__name__}")
         if self.x0 is not None:
             x0 = np.asarray(self.x0, dtype=float)
             if x0.shape[0] != self.n:
