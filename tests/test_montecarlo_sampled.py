@@ -161,6 +161,9 @@ def test_montecarlo_sampled_bad_input(argv, message, tmp_path, capsys):
 def test_sampled_mode_bad_input(kw, message):
     with pytest.raises(A.ParameterError, match=message):
         SampledMode(**kw)
+    assert SampledMode(1e-3, noise=1e-4).noise_for(2) == [1e-4, 1e-4]        # one value for every state
+    with pytest.raises(A.ParameterError, match="expected 1 value .* or 2"):
+        SampledMode(1e-3, noise=(1e-4, 1e-3, 1e-2)).noise_for(2)
 
 
 def test_study_refuses_the_implicit_switch_without_a_sample_period():

@@ -97,7 +97,7 @@ class SampledMode:
         if len(self.noise) not in (1, nx):
             raise ParameterError(f"noise: expected 1 value (for every state) or {nx} (one per state), received "
                                  f"{len(self.noise)}")
-        return list(self.noise) * (nx // len(self.noise)) if len(self.noise) == 1 else list(self.noise)
+        return [self.noise[0]] * nx if len(self.noise) == 1 else list(self.noise)
 
     def chunk_seed(self, chunk: int) -> int:
         """The C loop's noise seed of chunk ``chunk``: from ``(noise_seed, chunk)`` alone."""
