@@ -318,10 +318,10 @@ static int arm2_aftc_track_loop_one(long j, long n_samples, double ts, int subst
                     wsum[i] += ud[i];
                 }
                 if (k % ring_len == ring_len - 1) {          /* summed afresh once per window: no drift */
-                    long r;
+                    long w;
                     for (i = 0; i < ARM2_AFTC_TRACK_NU; ++i) wsum[i] = 0;
-                    for (r = 0; r < ring_len; ++r)
-                        for (i = 0; i < ARM2_AFTC_TRACK_NU; ++i) wsum[i] += ring[r * ARM2_AFTC_TRACK_NU + i];
+                    for (w = 0; w < ring_len; ++w)
+                        for (i = 0; i < ARM2_AFTC_TRACK_NU; ++i) wsum[i] += ring[w * ARM2_AFTC_TRACK_NU + i];
                 }
                 /* the window [k - 2h, k] is whole: its centre c = k - h lies inside the run by construction */
                 if (k >= ring_len - 1 && (double)(k - chatter_h) * ts >= half_t) {
