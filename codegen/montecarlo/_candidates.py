@@ -148,6 +148,11 @@ def run_candidates(study: Study, controller: str, candidates, *, scheduler: str 
 
     if controller not in CONTROLLERS:
         raise ParameterError(f"unknown controller {controller!r}; known: {', '.join(CONTROLLERS)}")
+    if getattr(study, "sampled", None) is not None:
+        # the kernel that reads the gains at run time is the continuous-time loop; the firmware loop of the
+        # sampled mode has its gains compiled in
+        raise ParameterError(f"run_candidates runs the continuous-time SIMD kernel; study.sampled must be None, "
+                             f"got {study.sampled!r}")
     base = study.check()
     opts = study.gains.get(controller)
     ctrl = replace_controller(base, controller, options=opts).controller
