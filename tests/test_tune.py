@@ -157,7 +157,9 @@ def test_determinism_heldout_and_interrupt(tmp_path, monkeypatch, capsys):
     (["--budget", "0"], "--budget must be an integer >= 1 (candidate evaluations, the baseline's included), got 0"),
     (["--population", "3"], "--population must be an integer >= 4, got 3"),
     (["--heldout-seed", "0"], "--heldout-seed must differ from --seed"),
-    (["--sampled", "0.001"], "--sampled 0.001: aftc tune evaluates candidates in the continuous-time kernel"),
+    (["--sampled", "0.001", "--dt", "1e-4"], "--dt 0.0001: the sampled-data loop steps the plant by --sampled TS"),
+    (["--substeps", "2"], "--substeps: only with the sampled-data loop"),
+    (["--switch", "implicit"], "--switch implicit needs a sample period"),
     (["--gain", "aftc.k1=3", "--tune", "k1=1:5"], "a gain held fixed cannot also be tuned"),
 ])
 def test_bad_options_one_clear_error(argv, message, tmp_path, capsys):
@@ -222,3 +224,22 @@ def test_local_and_on_a_local_cluster_the_same(tmp_path):
     # the chunks draw from (seed, chunk) and the results are put in order, and on the cluster each population is
     # cut into a group per worker: neither where the chunks ran nor how the candidates were grouped matters
     assert (tmp_path / "local" / "tune.json").read_text() == (tmp_path / "dask" / "tune.json").read_text()
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler on PATH")
+def test_sampled_mode_one_study_per_candidate_replays(tmp_path):
+    # in the firmware loop at 1 kHz, with measurement noise: the search and the held-out runs both take
+    # montecarlo's own path, so both replay exactly
+    study = ["--n", "32", "--t-final", "2", "--chunk", "32", "--sampled", "0.001", "--noise", "1e-4"]
+    out = tmp_path / "t"
+    assert main(["tune", *study, "--tune", "k1=2:12:log,eta=8:30", "--budget", "5", "--population", "4",
+                 "--seed", "2", "--heldout-seed", "5", "--out", str(out), "--no-progress", "--quiet"]) == 0
+    doc = json.loads((out / "tune.json").read_text())
+    assert doc["settings"]["sampled"]["ts"] == 0.001
+    best = doc["best"]
+    for seed, key in ((5, "heldout"), (2, "train")):
+        assert main(["montecarlo", *study, "--seed", str(seed), *best["cli"], "--out", str(tmp_path / key),
+                     "--no-progress", "--quiet", "--no-figures"]) == 0
+        got = json.loads((tmp_path / key / "montecarlo.json").read_text())["results"]["aftc"]["1"]
+        assert got == best[key], key
+    assert best["train"] != best["heldout"]

@@ -13,7 +13,8 @@ from ._argtypes import SEED_MAX, finite_float, nonnegative_float, path_with, pos
     thread_count
 from ._compare import split_gains
 from ._montecarlo import parse_spread
-from ._options import add_model_options, add_settle_options, check_options_used, settle_from_args, spec_from_args
+from ._options import (add_model_options, add_sampled_options, add_settle_options, check_options_used,
+                       noise_from_args, sampled_from_args, settle_from_args, spec_from_args)
 
 __all__ = ["register", "cmd_tune"]
 
@@ -39,17 +40,24 @@ def cmd_tune(args) -> int:
     require_cmaes()                      # before anything runs: one line saying how to install it
     name = "aftc" if args.controller is None else args.controller
     args.controller = None               # the model keeps its own controller; the study runs `name` (montecarlo's way)
-    if args.sampled is not None:
-        raise ParameterError(f"--sampled {args.sampled:g}: aftc tune evaluates candidates in the continuous-time "
-                             "kernel that reads the gains at run time and has no sampled-data mode; leave out "
-                             "--sampled, and check the tuned gains in the sampled-data loop afterwards")
     if (args.n is None) == (args.x0 is None):
         raise ParameterError("give one of --n (initial states drawn from --box) or --x0 FILE")
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controller
+    sampled = sampled_from_args(args)
+    if sampled and args.dt is not None:
+        raise ParameterError(f"--dt {args.dt:g}: the sampled-data loop steps the plant by --sampled TS / --substeps "
+                             f"(here {sampled['ts']:g} s / {sampled['substeps']}); leave out --dt, or set --substeps")
     spec = spec_from_args(args)
     cl = spec.build()
-    if cl.controller.switch == "implicit":
-        raise ParameterError("--switch implicit needs a sample period, and aftc tune runs in continuous time")
+    if cl.controller.switch == "implicit" and not sampled:
+        raise ParameterError("--switch implicit needs a sample period (the backward-Euler projection of the sampled "
+                             "controller step), and without one aftc tune runs in continuous time: give --sampled TS")
+    mode = None
+    if sampled:
+        from ..montecarlo import SampledMode
+
+        mode = SampledMode(sampled["ts"], substeps=sampled["substeps"], noise=noise_from_args(args, cl),
+                           noise_seed=sampled["seed"], delay=sampled["delay"])
     gains = split_gains(items, [name], cl)
     check_options_used(args, cl)
     objective = parse_objective(args.objective)
@@ -73,8 +81,9 @@ def cmd_tune(args) -> int:
     t_final = cl.plant.horizon if args.t_final is None else args.t_final
     tol, dwell = settle_from_args(args, cl)
     study = Study(spec, (name,), n, box=box, x0=x0, seed=args.seed, disturbance_scales=(args.disturbance_scale,),
-                  param_spread=args.param_spread or {}, t_final=t_final, dt=model_dt(cl, args.dt),
-                  precision=args.precision, chunk=args.chunk, gains=gains, settle_tol=tol, dwell=dwell)
+                  param_spread=args.param_spread or {}, t_final=t_final,
+                  dt=model_dt(cl, args.dt) if mode is None else None, precision=args.precision, chunk=args.chunk,
+                  gains=gains, settle_tol=tol, dwell=dwell, sampled=mode)
     ctrl = tuned_controller(study)
     space = parse_tune(args.tune, name, ctrl)
     fixed = set(gains.get(name, {}))
@@ -93,8 +102,10 @@ def cmd_tune(args) -> int:
     total = time.perf_counter() - t0
     if not args.quiet:
         print(format_summary(doc))
-        steps = int(round(study.t_final / study.dt))
-        print(f"\n{doc['evaluations']} evaluations of {n:,} trajectories x {steps:,} RK4 steps (and 2 held out) in "
+        step = study.dt if study.sampled is None else study.sampled.ts
+        steps = f"{int(round(study.t_final / step)):,} " + ("RK4 steps" if study.sampled is None else
+                                                            f"samples of {study.sampled.ts:g} s")
+        print(f"\n{doc['evaluations']} evaluations of {n:,} trajectories x {steps} (and 2 held out) in "
               f"{info['search_s']:.1f} s ({info['kind']}); {total:.1f} s in all")
         print(f"replay the best on the held-out draws: aftc montecarlo <the same study options> --seed {heldout} "
               + " ".join(doc["best"]["cli"]))
@@ -121,6 +132,7 @@ def register(sub) -> None:
                     "success_rate>=0.99). Every candidate runs on the same initial states, plant parameter draws "
                     "and disturbance scale (drawn from --seed); the baseline (the model's own gains) first. The "
                     "baseline and the best are then run on held-out draws (--heldout-seed) the search never saw. "
+                    "With --sampled TS every candidate runs in the generated firmware loop, one study each. "
                     "Writes DIR/tune.json (settings, baseline, best with the aftc montecarlo options that replay it, "
                     "every evaluation), DIR/objective.png and DIR/tradeoff.png. Ctrl-C stops the search and writes "
                     "the best so far.",
@@ -171,14 +183,13 @@ def register(sub) -> None:
     src.add_argument("--t-final", type=positive_float, default=None, metavar="T",
                      help="horizon in s (default: the model's, hps 10)")
     src.add_argument("--dt", type=positive_float, default=None, metavar="DT",
-                     help="RK4 step (default: the model's, else 1e-3)")
+                     help="RK4 step; not with --sampled, whose plant steps are TS / --substeps (default: the model's, "
+                          "else 1e-3)")
     src.add_argument("--precision", choices=("double", "single"), default="double",
                      help="precision of the SIMD kernel (default: %(default)s)")
     src.add_argument("--chunk", type=positive_int, default=4096, metavar="K",
                      help="trajectories per chunk, a multiple of 16; the draws depend on it (default: %(default)s)")
-    src.add_argument("--sampled", type=positive_float, default=None, metavar="TS",
-                     help="the sampled-data loop at period TS: refused, the candidates run in the continuous-time "
-                          "kernel (default: the continuous-time loop)")
+    add_sampled_options(p)
     add_settle_options(p)
     p.add_argument("--threads", type=thread_count, default=None, metavar="K",
                    help="OpenMP threads per chunk here, at most 1024 (default: all CPUs available)")

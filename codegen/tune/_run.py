@@ -105,9 +105,13 @@ def tune(study, space, objective, constraints, *, budget: int, heldout_seed: int
                 from distributed import Client
 
                 client = Client(scheduler)
-            # the search on the kernel that reads the gains at run time, a population per call; the held-out
-            # runs on montecarlo's own path, so that best.cli replays them bit for bit
-            train = CandidateEvaluator(study, threads=threads, client=client)
+            # the search on the kernel that reads the gains at run time, a population per call (in the sampled
+            # mode, whose firmware loop run_candidates does not run, one study per candidate); the held-out runs
+            # on montecarlo's own path, so that best.cli replays them bit for bit
+            if getattr(study, "sampled", None) is None:
+                train = CandidateEvaluator(study, threads=threads, client=client)
+            else:
+                train = StudyEvaluator(study, space, ctrl, threads=threads, client=client)
             held = StudyEvaluator(held_study, space, ctrl, threads=threads, client=client)
             result = search(train, space, objective, constraints, budget=budget, seed=study.seed,
                             population=population, sigma0=sigma0, progress=progress, stream=stream)
