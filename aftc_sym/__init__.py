@@ -18,36 +18,46 @@ The modules sit in subpackages by role, each importing only those before it:
 package's ``__all__``.
 """
 
-from .models._arm2 import arm2
-from .controllers._baselines import (CONTROLLERS, FastTerminalSMC, FixedBoundAFTC, LinearSMC, LQRFeedback,
-                                     NonsingularTSM, SlidingModeBaseline, TerminalSMC, lqr_gains, make_controller)
-from .loop._closed_loop import ClosedLoop
-from .studies._compare import compare
-from .controllers._controller import ControlInputs, Controller, SWITCHES
-from .loop._controller_step import controller_step_function
-from .core._errors import (EXIT_DIVERGED, EXIT_FAILED, EXIT_TOOL, EXIT_USAGE, AftcError, ModelError, ModelTypeError,
-                          ParameterError)
-from .studies._plot import plot_trajectory
-from .core._files import atomic_write
-from .controllers._law import AFTCLaw, REGRESSORS, paper_law
-from .core._layout import Block, StateLayout
-from .studies._lyapunov import LyapunovEstimate, largest_lyapunov_exponent, lyapunov_spectrum, open_loop_trajectory
-from .simulation._metrics import (METRICS, REACH_TOL, SETTLE_DWELL, SETTLE_TOL, SINGULAR_U, check_settle_tol,
-                                  default_dwell, describe_settle_tol, resolve_settle_tol, settle_verdicts,
-                                  trajectory_metrics, verdicts_from_entries)
-from .models._models import (MODELS, ModelSpec, build_model, load_model, paper_closed_loop, parse_model, register_model,
-                             replace_controller)
-from .loop._pycontrol import closed_loop_system, controller_system, plant_system
-from .plants._plants import PLANTS, Plant, hps, pendulum
-from .controllers._power import safe_norm, signed_power
-from .plants._reference import REFERENCES, Quintic, Reference, SetPoint, Sinusoid, make_reference
-from .studies._reproduce import reproduce
-from .simulation._sampled import discrete_closed_loop
-from .simulation._open_loop import simulate_open_loop
-from .simulation._simulate import METHODS, IntegrationError, SignLawNotSupported, simulate
-from .controllers._surface import NTSMSurface
-from .simulation._trajectory import Trajectory, first_time_below
-from .core._version import __version__
+import importlib
+
+# What each module exports. Imported on first use (PEP 562), so that a command that needs a few names
+# (the errors, the settle tolerance) does not load CasADi and every model to get them.
+_EXPORTS = {
+    ".models._arm2": ("arm2",),
+    ".controllers._baselines": ("CONTROLLERS", "FastTerminalSMC", "FixedBoundAFTC", "LinearSMC", "LQRFeedback",
+                                "NonsingularTSM", "SlidingModeBaseline", "TerminalSMC", "lqr_gains",
+                                "make_controller"),
+    ".loop._closed_loop": ("ClosedLoop",),
+    ".studies._compare": ("compare",),
+    ".controllers._controller": ("ControlInputs", "Controller", "SWITCHES"),
+    ".loop._controller_step": ("controller_step_function",),
+    ".core._errors": ("EXIT_DIVERGED", "EXIT_FAILED", "EXIT_TOOL", "EXIT_USAGE", "AftcError", "ModelError",
+                      "ModelTypeError", "ParameterError"),
+    ".studies._plot": ("plot_trajectory",),
+    ".core._files": ("atomic_write",),
+    ".controllers._law": ("AFTCLaw", "REGRESSORS", "paper_law"),
+    ".core._layout": ("Block", "StateLayout"),
+    ".studies._lyapunov": ("LyapunovEstimate", "largest_lyapunov_exponent", "lyapunov_spectrum",
+                           "open_loop_trajectory"),
+    ".simulation._metrics": ("METRICS", "REACH_TOL", "SETTLE_DWELL", "SETTLE_TOL", "SINGULAR_U", "check_settle_tol",
+                             "default_dwell", "describe_settle_tol", "resolve_settle_tol", "settle_verdicts",
+                             "trajectory_metrics", "verdicts_from_entries"),
+    ".models._models": ("MODELS", "ModelSpec", "build_model", "load_model", "paper_closed_loop", "parse_model",
+                        "register_model", "replace_controller"),
+    ".loop._pycontrol": ("closed_loop_system", "controller_system", "plant_system"),
+    ".plants._plants": ("PLANTS", "Plant", "hps", "pendulum"),
+    ".controllers._power": ("safe_norm", "signed_power"),
+    ".plants._reference": ("REFERENCES", "Quintic", "Reference", "SetPoint", "Sinusoid", "make_reference"),
+    ".studies._reproduce": ("reproduce",),
+    ".simulation._sampled": ("discrete_closed_loop",),
+    ".simulation._open_loop": ("simulate_open_loop",),
+    ".simulation._simulate": ("METHODS", "IntegrationError", "SignLawNotSupported", "simulate"),
+    ".controllers._surface": ("NTSMSurface",),
+    ".simulation._trajectory": ("Trajectory", "first_time_below"),
+    ".core._version": ("__version__",),
+}
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
+_SUBPACKAGES = ("controllers", "core", "loop", "models", "plants", "simulation", "studies")
 
 __all__ = [
     "AftcError",
@@ -132,3 +142,18 @@ __all__ = [
     "trajectory_metrics",
     "verdicts_from_entries",
 ]
+
+
+def __getattr__(name):
+    module = _MODULE_OF.get(name)
+    if module is None:
+        if name in _SUBPACKAGES:          # ``aftc_sym.models._models`` after a bare ``import aftc_sym``
+            return importlib.import_module(f".{name}", __name__)
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

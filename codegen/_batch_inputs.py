@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from aftc_sym import ParameterError
-from aftc_sym.simulation._simulate import check_memory as free_memory_check
+from aftc_sym.simulation._steps import check_memory as free_memory_check
 
 from ._tables import load_table
 

@@ -55,6 +55,8 @@ from aftc_sym.controllers._implicit import sampled_only
 from aftc_sym.core._files import atomic_write, result_folder
 from aftc_sym.models._models import parse_model
 
+from ._errors import StaleGenerated
+
 __all__ = ["GENERATORS", "GeneratedFile", "GenerationContext", "Difference", "StaleGenerated", "generate",
            "check_generated", "model_hash", "model_info", "read_manifest", "spec_of_folder", "model_file_of_folder",
            "model_folders",
@@ -75,10 +77,6 @@ CASADI_INT = "int"
 #: Steps per call of ``<m>_sim``. mapaccum unrolls in nested groups of 10,
 #: so 100 steps cost two levels of ten calls each in the C code.
 CHUNK = 100
-
-
-class StaleGenerated(AftcError):
-    """A generated folder does not match the model it is used for (regenerate it)."""
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,7 @@ import casadi as ca
 import numpy as np
 
 from ._controller import SWITCHES, ControlInputs, Controller, sym
+from ..core._catalog import CONTROLLER_TITLES
 from ..core._errors import ParameterError
 from ..core._layout import Block, axis_names
 from ._implicit import implicit_projection, require_sample_period
@@ -611,17 +612,13 @@ def _lqr(base, plant):
 
 #: Controller name -> (builder(model's controller, plant) -> Controller, one line).
 CONTROLLERS = {
-    "aftc": (_aftc, "the proposed law, Eqs. (16), (29)-(31) (the model's own AFTC law)"),
-    "aftc_fixed": (_aftc_fixed, "the AFTC surface and law with the estimates frozen at the plant's true bounds "
-                                "(no adaptation)"),
-    "smc": (_sliding(LinearSMC), "linear sliding surface s = x2 + c x1, c = 2, fixed switching gain K = 1"),
-    "tsm": (_sliding(TerminalSMC), "terminal sliding mode s = x2 + beta x1^[q/p], beta = 2, q/p = 3/5 "
-                                   "(singular at x1 = 0)"),
-    "ftsm": (_sliding(FastTerminalSMC), "fast terminal sliding mode s = x2 + alpha x1 + beta x1^[q/p], alpha = "
-                                        "beta = 2, q/p = 3/5 (singular at x1 = 0)"),
-    "ntsm": (_sliding(NonsingularTSM), "nonsingular TSM of Feng, Yu and Man, s = x1 + (1/beta) x2^[p/q], beta = 2, "
-                                       "p/q = 5/3"),
-    "lqr": (_lqr, "LQR on the feedback-linearised plant, Q = diag(900, 229), R = 1 (poles -2, -15)"),
+    "aftc": (_aftc, CONTROLLER_TITLES["aftc"]),
+    "aftc_fixed": (_aftc_fixed, CONTROLLER_TITLES["aftc_fixed"]),
+    "smc": (_sliding(LinearSMC), CONTROLLER_TITLES["smc"]),
+    "tsm": (_sliding(TerminalSMC), CONTROLLER_TITLES["tsm"]),
+    "ftsm": (_sliding(FastTerminalSMC), CONTROLLER_TITLES["ftsm"]),
+    "ntsm": (_sliding(NonsingularTSM), CONTROLLER_TITLES["ntsm"]),
+    "lqr": (_lqr, CONTROLLER_TITLES["lqr"]),
 }
 
 

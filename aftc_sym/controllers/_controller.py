@@ -26,14 +26,11 @@ from dataclasses import dataclass, replace
 import casadi as ca
 import numpy as np
 
+from ..core._catalog import SWITCHES
 from ..core._layout import Block, StateLayout
 from ..core._validate import ParameterError, as_vector, reject_unknown
 
 __all__ = ["Controller", "ControlInputs", "SWITCHES"]
-
-#: ``implicit`` is the backward-Euler projection of :mod:`aftc_sym.controllers._implicit`, defined only where a sample
-#: period exists (the discrete controller step).
-SWITCHES = ("sign", "boundary", "implicit")
 
 
 def sym(v):

@@ -50,15 +50,11 @@ from __future__ import annotations
 
 import casadi as ca
 
+from ..core._catalog import ADAPTATIONS
 from ..core._errors import ParameterError
 from ._power import safe_norm
 
 __all__ = ["ADAPTATIONS", "implicit_projection", "predicted_surface", "require_sample_period", "sampled_only"]
-
-#: The adaptation variants of the implicit law: the estimates of Eqs. (30)-(31) driven by the measured
-#: ``||S_k||`` (the paper's law, forward Euler) or by the predicted ``||S_{k+1}||`` of (I), the implicit
-#: law's default (``AFTCLaw.adapt``).
-ADAPTATIONS = ("measured", "predicted")
 
 
 def require_sample_period(ts, what: str = "switch='implicit'"):

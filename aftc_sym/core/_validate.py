@@ -14,7 +14,7 @@ import numpy as np
 
 from ._errors import ModelTypeError, ParameterError
 
-__all__ = ["ParameterError", "as_vector", "check_positive", "check_open_unit", "check_nonnegative",
+__all__ = ["ParameterError", "as_vector", "check_bounds", "check_positive", "check_open_unit", "check_nonnegative",
            "check_finite_scalar", "check_int", "reject_unknown"]
 
 
@@ -98,3 +98,35 @@ def reject_unknown(where: str, kwargs: dict, allowed: Iterable[str]) -> None:
     unknown = sorted(set(kwargs) - set(allowed))
     if unknown:
         raise ModelTypeError(f"{where} got unknown keyword(s) {unknown}; allowed: {sorted(allowed)}")
+
+
+def check_bounds(owner: str, bounds, name: str, values, *, what: str = "parameter") -> None:
+    """Refuse values of parameter ``name`` (a number or an array) outside ``bounds = (lo, hi, open)``.
+
+    ``lo`` or ``hi`` may be None (no limit); ``open`` excludes the limits. ``bounds`` None: any value.
+    ``owner`` starts the message (``"plant 'pendulum'"``).
+
+    Examples
+    --------
+    >>> check_bounds("plant 'p'", (0.0, None, True), "m", [0.5, 1.0])
+    >>> check_bounds("plant 'p'", (0.0, None, True), "m", -1.0)
+    Traceback (most recent call last):
+    ...
+    aftc_sym.core._errors.ParameterError: plant 'p': parameter m must be > 0, got -1.0
+    """
+    if bounds is None:
+        return
+    lo, hi, open_ = bounds
+    v = np.asarray(values, dtype=float)
+    bad = np.zeros(v.shape, dtype=bool)
+    if lo is not None:
+        bad |= (v <= lo) if open_ else (v < lo)
+    if hi is not None:
+        bad |= (v >= hi) if open_ else (v > hi)
+    if bad.any():
+        rng = (f"> {lo:g}" if open_ else f">= {lo:g}") if hi is None else \
+            (f"< {hi:g}" if open_ else f"<= {hi:g}") if lo is None else \
+            (f"in ({lo:g}, {hi:g})" if open_ else f"in [{lo:g}, {hi:g}]")
+        got = v[bad].ravel()
+        where = "" if v.ndim == 0 else f" (rows {np.nonzero(bad.ravel())[0][:10].tolist()})"
+        raise ParameterError(f"{owner}: {what} {name} must be {rng}, got {float(got[0])!r}{where}")

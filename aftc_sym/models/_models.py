@@ -29,6 +29,7 @@ from typing import Callable
 from ..controllers._baselines import CONTROLLERS, make_controller
 from ._arm2 import arm2_model
 from ..loop._closed_loop import ClosedLoop
+from ..core._catalog import MODEL_TITLES
 from ..core._errors import ModelError, ModelTypeError
 from ..controllers._law import paper_law
 from ..plants._plants import hps, pendulum
@@ -86,12 +87,9 @@ def _pendulum_model() -> ClosedLoop:
 
 #: Built-in models by name. :func:`register_model` adds one.
 MODELS = {
-    "hps": ModelEntry(_hps_model, "the paper's example: the chaotic HPS of Eq. (50) under the AFTC law with "
-                                  "the gains of Section 4"),
-    "pendulum": ModelEntry(_pendulum_model, "a damped pendulum with input gain 1/(m l^2) under the AFTC law "
-                                            "with the paper's gains"),
-    "arm2": ModelEntry(arm2_model, "a two-link planar manipulator (Remark 4, n = 2) under the AFTC law, "
-                                   "regulation to q = 0 unless given a reference"),
+    "hps": ModelEntry(_hps_model, MODEL_TITLES["hps"]),
+    "pendulum": ModelEntry(_pendulum_model, MODEL_TITLES["pendulum"]),
+    "arm2": ModelEntry(arm2_model, MODEL_TITLES["arm2"]),
 }
 
 

@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from ..core._settle import check_settle_tol
-from ..core._validate import ModelTypeError, ParameterError, check_finite_scalar
+from ..core._validate import ModelTypeError, ParameterError, check_bounds, check_finite_scalar
 
 __all__ = ["Plant", "hps", "pendulum", "PLANTS"]
 
@@ -245,24 +245,7 @@ class Plant:
         ...
         aftc_sym.core._errors.ParameterError: plant 'pendulum': parameter m must be > 0, got -1.0
         """
-        b = self.bounds.get(name)
-        if b is None:
-            return
-        lo, hi, open_ = b
-        v = np.asarray(values, dtype=float)
-        bad = np.zeros(v.shape, dtype=bool)
-        if lo is not None:
-            bad |= (v <= lo) if open_ else (v < lo)
-        if hi is not None:
-            bad |= (v >= hi) if open_ else (v > hi)
-        if bad.any():
-            rng = (f"> {lo:g}" if open_ else f">= {lo:g}") if hi is None else \
-                (f"< {hi:g}" if open_ else f"<= {hi:g}") if lo is None else \
-                (f"in ({lo:g}, {hi:g})" if open_ else f"in [{lo:g}, {hi:g}]")
-            got = v[bad].ravel()
-            where = "" if v.ndim == 0 else f" (rows {np.nonzero(bad.ravel())[0][:10].tolist()})"
-            raise ParameterError(f"plant {self.name!r}: {what} {name} must be {rng}, got "
-                                 f"{float(got[0])!r}{where}")
+        check_bounds(f"plant {self.name!r}", self.bounds.get(name), name, values, what=what)
 
     def expressions(self, x1, x2, t, p):
         """``(F, G, D)`` substituted at the given (symbolic) arguments."""

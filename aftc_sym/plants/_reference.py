@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..core._catalog import REFERENCE_PARAMS
 from ..core._errors import ModelTypeError, ParameterError
 from ..core._validate import reject_unknown
 
@@ -139,7 +140,7 @@ class SetPoint(Reference):
     n: int | None = None
 
     kind = "setpoint"
-    param_names = ("value",)
+    param_names = REFERENCE_PARAMS["setpoint"]
 
     def __post_init__(self):
         self._init({"value": self.value}, self.n)
@@ -183,7 +184,7 @@ class Sinusoid(Reference):
     n: int | None = None
 
     kind = "sine"
-    param_names = ("amplitude", "frequency", "offset", "phase")
+    param_names = REFERENCE_PARAMS["sine"]
 
     def __post_init__(self):
         self._init({k: getattr(self, k) for k in self.param_names}, self.n)
@@ -237,7 +238,7 @@ class Quintic(Reference):
     n: int | None = None
 
     kind = "quintic"
-    param_names = ("start", "end", "duration", "t0")
+    param_names = REFERENCE_PARAMS["quintic"]
 
     def __post_init__(self):
         self._init({k: getattr(self, k) for k in self.param_names}, self.n)

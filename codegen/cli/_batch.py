@@ -23,7 +23,7 @@ from .._batch_inputs import initial_states, param_table
 from .._batch_result import marginal_message
 from ._argtypes import finite_float, path_with, positive_float, positive_int, seed_int, thread_count
 from ._options import (add_model_options, add_sampled_options, add_settle_options, closed_loop_from_args,
-                       sampled_from_args, settle_from_args)
+                       model_option_values, sampled_from_args, settle_from_args)
 
 __all__ = ["register", "cmd_batch", "BACKENDS", "DEFAULT_BACKEND", "make_backend", "model_dt"]
 
@@ -69,9 +69,53 @@ def _median(values: np.ndarray) -> float:
     return float(v[n // 2]) if n % 2 else float(0.5 * (v[n // 2 - 1] + v[n // 2]))
 
 
+def _warm_key(args) -> str | None:
+    """The warm-start key of a batch the SIMD kernel runs with the model's own parameters, else None."""
+    if args.backend not in (None, "simd") or args.sampled is not None or args.params is not None \
+            or args.model_params is not None:
+        return None
+    import os
+
+    from ..simd import _record, _warm
+
+    # the build request too: a record is written with its build record, so one without the other is stale
+    return _warm.loop_key(model_option_values(args), precision=args.precision,
+                          build={"portable": bool(args.portable), "cc": os.environ.get("CC"),
+                                 "cpu": _record.cpu_identity()})
+
+
+def _warm_start(key: str, args):
+    """``(closed loop facts, SimdBatch)`` from the warm-start record of ``key``; ``(None, None)`` without one.
+
+    A record that is there but cannot be used is said in one line on stderr; the caller builds the kernel from
+    the model (and records it again).
+    """
+    import sys
+
+    from .._cache import trusted_root
+    from ..simd import _warm
+    from ..simd._batch import SimdBatch
+
+    try:
+        found = _warm.read(trusted_root(None), key)
+        if found is None:
+            return None, None
+        cl, plan = found
+        return cl, SimdBatch(cl, _plan=plan, precision=args.precision, portable=bool(args.portable))
+    except _warm.StaleRecord as exc:
+        print(f"aftc batch: the kernel's warm-start record is not usable ({exc}); building it from the model",
+              file=sys.stderr)
+        return None, None
+
+
 def cmd_batch(args) -> int:
     check_writable_dir(args.out, what="--out")
-    cl = closed_loop_from_args(args)
+    # A model the SIMD kernel ran before is found again from its options (no CasADi, no SX graph).
+    key = _warm_key(args)
+    cl, model = _warm_start(key, args) if key is not None else (None, None)
+    warm = model is not None
+    if cl is None:
+        cl = closed_loop_from_args(args)
     sampled = sampled_from_args(args)
     backend = args.backend or ("firmware" if sampled else DEFAULT_BACKEND)
     if sampled and backend != "firmware":
@@ -107,7 +151,8 @@ def cmd_batch(args) -> int:
             options = {"portable": True} if args.portable else {}
             if backend == "simd":
                 options["precision"] = args.precision
-            model = make_backend(backend, cl, **options)
+            if model is None:
+                model = make_backend(backend, cl, **options)
             res = model.batch(x0, t_final=t_final, dt=dt, params=params, model_params=model_params,
                               threads=args.threads, progress=not args.no_progress, settle_tol=tol,
                               dwell=dwell)
@@ -116,6 +161,11 @@ def cmd_batch(args) -> int:
                     model_params_file=None if args.model_params is None else str(args.model_params))
     if not sampled:
         res.info["dt"] = dt
+    if key is not None and not warm:
+        from .._cache import trusted_root
+        from ..simd import _warm
+
+        _warm.write(trusted_root(None), key, cl, model.kernel.src)
     res.save(args.out)
     n, steps, wall = res.n_traj, res.info["n_steps"], res.info["wall_s"]
     settled = res.settled

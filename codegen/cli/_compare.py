@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from aftc_sym import CONTROLLERS, METHODS, ParameterError, replace_controller
+from aftc_sym import ParameterError
+from aftc_sym.core._catalog import CONTROLLER_TITLES, METHODS
 
 from ._argtypes import finite_float, positive_float
 from ._options import (add_model_options, add_settle_options, closed_loop_from_args, settle_from_args,
@@ -49,10 +50,10 @@ def cmd_compare(args) -> int:
     from aftc_sym import compare
     from aftc_sym.controllers._baselines import default_controllers
 
-    names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
+    names = list(CONTROLLER_TITLES) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
     for n in names:
-        if n not in CONTROLLERS:
-            raise ParameterError(f"--controllers: unknown controller {n!r}; known: {', '.join(CONTROLLERS)}")
+        if n not in CONTROLLER_TITLES:
+            raise ParameterError(f"--controllers: unknown controller {n!r}; known: {', '.join(CONTROLLER_TITLES)}")
     if args.controller is not None:
         raise ParameterError("--controller picks one controller; aftc compare runs several: use --controllers")
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
@@ -87,7 +88,7 @@ def register(sub) -> None:
         "compare",
         help="every controller (AFTC and the baselines) on one scenario: metrics table and overlay figures",
         description="Run the AFTC law and the controllers the paper argues against -- "
-                    + "; ".join(f"{k}: {v[1]}" for k, v in CONTROLLERS.items())
+                    + "; ".join(f"{k}: {v}" for k, v in CONTROLLER_TITLES.items())
                     + " -- on the same model, initial state and integrator, and write DIR/comparison.json, "
                       "DIR/comparison.md (the same as tables) and overlay figures of the states, the control and "
                       "the sliding variables. Every baseline knows the plant's F and G (from --model-param), has "
@@ -99,7 +100,7 @@ def register(sub) -> None:
                                    "one (--gain smc.c=3, --gain aftc_fixed.bounds=0,0), NAME=V for every controller "
                                    "that has it (--gain k_sw=2) (default: each controller's)")
     p.add_argument("--controllers", default=None, metavar="NAME,...",
-                   help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLERS)})")
+                   help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLER_TITLES)})")
     p.add_argument("--x0", type=finite_float, nargs="+", default=None, metavar="X",
                    help="initial plant state X1(0) X2(0), 2n numbers (default: the model's, hps -2 1)")
     p.add_argument("--method", choices=METHODS, default="rk4",

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from aftc_sym import CONTROLLERS, ParameterError
+from aftc_sym import ParameterError
+from aftc_sym.core._catalog import CONTROLLER_TITLES
 
 from ._argtypes import finite_float, nonnegative_float, path_with, positive_float, positive_int, seed_int, thread_count
 from ._compare import split_gains
@@ -48,14 +49,16 @@ def cmd_montecarlo(args) -> int:
     from ..montecarlo import FILES, Study, format_statistics, run_study, write_results
     from ._batch import model_dt
 
-    names = list(CONTROLLERS) if args.controllers is None else [n.strip() for n in args.controllers.split(",")]
+    names = (list(CONTROLLER_TITLES) if args.controllers is None
+             else [n.strip() for n in args.controllers.split(",")])
     if args.controller is not None:
         raise ParameterError("--controller picks one controller; aftc montecarlo runs several: use --controllers")
     if (args.n is None) == (args.x0 is None):
         raise ParameterError("give one of --n (initial states drawn from --box) or --x0 FILE")
     for n_ in names:
-        if n_ not in CONTROLLERS:
-            raise ParameterError(f"--controllers: unknown controller {n_!r}; known: {', '.join(CONTROLLERS)}")
+        if n_ not in CONTROLLER_TITLES:
+            raise ParameterError(f"--controllers: unknown controller {n_!r}; known: "
+                                 f"{', '.join(CONTROLLER_TITLES)}")
     items, args.gain = args.gain, None   # the model's own options only: --gain goes to the controllers
     spec = spec_from_args(args)
     cl = spec.build()
@@ -164,7 +167,7 @@ def register(sub) -> None:
                                    "(--gain aftc_fixed.bounds=0.1,0.2, --gain smc.c=3), NAME=V for every controller "
                                    "that has it (default: each controller's)")
     p.add_argument("--controllers", default=None, metavar="NAME,...",
-                   help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLERS)}; aftc_fixed "
+                   help=f"which controllers, comma-separated (default: all: {','.join(CONTROLLER_TITLES)}; aftc_fixed "
                         "only where the plant declares d_bound)")
     src = p.add_argument_group("initial states (one of --n or --x0)")
     src.add_argument("--n", type=positive_int, default=None, metavar="N",

@@ -13,15 +13,19 @@ same model can be rebuilt anywhere (a batch worker, a manifest).
 from __future__ import annotations
 
 import argparse
+import sys
 
-from aftc_sym import (CONTROLLERS, MODELS, REFERENCES, REGRESSORS, SWITCHES, ModelSpec, ParameterError,
-                      resolve_settle_tol)
-from aftc_sym.controllers._implicit import ADAPTATIONS
+# The parser is built by every command, before it knows what it builds: names and titles only (no CasADi).
+from aftc_sym import ParameterError
+from aftc_sym.core._catalog import ADAPTATIONS, CONTROLLER_TITLES, MODEL_TITLES, REFERENCE_PARAMS, REGRESSOR_NAMES, \
+    SWITCHES
+from aftc_sym.simulation._metrics import resolve_settle_tol
 
 from ._argtypes import finite_float, name_value, name_values, nonnegative_float, positive_float, positive_int, seed_int
 
 __all__ = ["add_model_options", "add_reference_options", "add_sampled_options", "sampled_from_args", "spec_from_args",
-           "closed_loop_from_args", "check_options_used", "CONTROLLER_OPTIONS", "model_options_given",
+           "closed_loop_from_args", "check_options_used", "CONTROLLER_OPTIONS", "model_option_values",
+           "model_options_given",
            "reject_model_options", "add_settle_options", "settle_from_args"]
 
 #: option name -> (argparse kwargs, help); nargs="+" options take one value or one per axis/regressor
@@ -48,7 +52,7 @@ CONTROLLER_OPTIONS = {
                                             "(the paper's adaptation) or by the predicted |s_k+1|, 0 inside the "
                                             "band |s_k| <= Ts K, which keeps noise below the band from feeding "
                                             "them (predicted with --switch implicit)"),
-    "regressors": dict(choices=sorted(REGRESSORS), help="disturbance-bound regressors: state_norm = (1, ||x||) as "
+    "regressors": dict(choices=sorted(REGRESSOR_NAMES), help="disturbance-bound regressors: state_norm = (1, ||x||) as "
                                                         "in the paper, split_norm = (1, ||X1||, ||X2||) as in "
                                                         "Remark 4"),
     "u_min": dict(type=finite_float, nargs="+", metavar="U", help="lower actuator limit, one value or one per "
@@ -63,14 +67,18 @@ CONTROLLER_OPTIONS = {
 
 
 def _model_help(default) -> str:
-    names = ", ".join(f"{k} ({v.description})" for k, v in sorted(MODELS.items()))
+    titles = dict(MODEL_TITLES)
+    registry = sys.modules.get("aftc_sym.models._models")
+    if registry is not None:            # loaded: it may hold models added by register_model
+        titles.update({k: v.description for k, v in registry.MODELS.items()})
+    names = ", ".join(f"{k} ({v})" for k, v in sorted(titles.items()))
     return (f"the model: a built-in name -- {names} -- or PATH.py:FUNCTION, a Python file whose function "
             "returns an aftc_sym.ClosedLoop (default: "
             + ("%(default)s)" if default is not None else "every model folder under --generated)"))
 
 
 def _reference_help() -> str:
-    params = "; ".join(f"{k}: {', '.join(c.param_names)}" for k, c in REFERENCES.items())
+    params = "; ".join(f"{k}: {', '.join(names)}" for k, names in REFERENCE_PARAMS.items())
     return params
 
 
@@ -78,7 +86,7 @@ def add_reference_options(p: argparse.ArgumentParser) -> None:
     """The reference group: what the closed loop tracks (Remark 4, error coordinates E = X - R)."""
     g = p.add_argument_group("reference", "trajectory tracking: the law of Eq. (46) in E1 = X1 - R, E2 = X2 - R' "
                                           "with the feed-forward R''")
-    g.add_argument("--reference", choices=["none", *REFERENCES], default=None,
+    g.add_argument("--reference", choices=["none", *REFERENCE_PARAMS], default=None,
                    help="what X1 tracks: none = regulation to 0 (the paper's case), setpoint = a constant, sine = "
                         "offset + amplitude sin(2 pi frequency t + phase) per axis (frequency in Hz, phase in rad), "
                         "quintic = a rest-to-rest move from start to end over [t0, t0 + duration] (default: the "
@@ -102,9 +110,9 @@ def add_model_options(p: argparse.ArgumentParser, *, default_model: str = "hps",
     g.add_argument("--name", default=None, metavar="NAME",
                    help="model name and C symbol prefix (default: <plant>_<controller>, _sat added with actuator "
                         "limits, e.g. hps_aftc)")
-    g.add_argument("--controller", default=None, choices=list(CONTROLLERS), metavar="NAME",
+    g.add_argument("--controller", default=None, choices=list(CONTROLLER_TITLES), metavar="NAME",
                    help="the controller, in place of the model's own: "
-                        + "; ".join(f"{k} = {v[1]}" for k, v in CONTROLLERS.items())
+                        + "; ".join(f"{k} = {v}" for k, v in CONTROLLER_TITLES.items())
                         + " (default: the model's, AFTC for the built-in models); a baseline takes over the model's "
                           "eta, switch, rho and actuator limits")
     g.add_argument("--gain", type=name_values, action="append", default=None, metavar="NAME=V[,V...]",
@@ -156,10 +164,24 @@ def _reference(args):
     return {"kind": kind, "params": params}
 
 
+#: The options of the model group besides ``ctl_*``: with those, everything :func:`spec_from_args` reads.
+_MODEL_KEYS = ("name", "controller", "gain", "param", "model_param", "reference", "ref_param")
+
+
+def model_option_values(args) -> dict:
+    """Every value of the model group as parsed (``--model``, controller options, parameters, reference, name).
+
+    What decides the closed loop: :func:`spec_from_args` reads these and nothing else.
+    """
+    out = {k: v for k, v in vars(args).items() if k.startswith("ctl_")}
+    out.update({k: getattr(args, k, None) for k in ("model", *_MODEL_KEYS)})
+    return out
+
+
 def model_options_given(args) -> list:
     """The model options given on the command line besides ``--model`` (``["--eta", "--reference"]``)."""
     given = [f"--{k[4:].replace('_', '-')}" for k, v in vars(args).items() if k.startswith("ctl_") and v is not None]
-    for key in ("name", "controller", "gain", "param", "model_param", "reference", "ref_param"):
+    for key in _MODEL_KEYS:
         if getattr(args, key, None) not in (None, [], ()):
             given.append("--" + key.replace("_", "-"))
     return given
@@ -174,6 +196,8 @@ def reject_model_options(args, why: str) -> None:
 
 def spec_from_args(args) -> ModelSpec:
     """The :class:`~aftc_sym.ModelSpec` of the parsed model options."""
+    from aftc_sym import ModelSpec
+
     options = {key: _value(key, getattr(args, f"ctl_{key}")) for key in CONTROLLER_OPTIONS
                if getattr(args, f"ctl_{key}", None) is not None}
     for key, v in getattr(args, "gain", None) or []:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from aftc_sym import METHODS
+from aftc_sym.core._catalog import METHODS
 from aftc_sym.core._files import check_result_folder
 
 from ._argtypes import positive_float, positive_int

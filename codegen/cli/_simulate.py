@@ -18,10 +18,11 @@ import math
 
 import numpy as np
 
-from aftc_sym import (EXIT_DIVERGED, METHODS, REACH_TOL, SETTLE_TOL, ParameterError, discrete_closed_loop, simulate,
-                      simulate_open_loop)
+from aftc_sym import EXIT_DIVERGED, ParameterError
+from aftc_sym.core._catalog import METHODS
 from aftc_sym.core._files import atomic_write, check_writable_dir
-from aftc_sym.simulation._metrics import check_dwell, describe_settle_tol, settle_tol_json, settle_verdicts
+from aftc_sym.simulation._metrics import (REACH_TOL, SETTLE_TOL, check_dwell, describe_settle_tol, settle_tol_json,
+                                          settle_verdicts)
 
 from ._argtypes import finite_float, path_with, positive_float
 from ._options import (add_model_options, add_sampled_options, add_settle_options, closed_loop_from_args,
@@ -74,6 +75,8 @@ def _summary(tr, tol=(SETTLE_TOL,), dwell=None) -> list:
 
 def cmd_simulate(args) -> int:
     """One closed-loop simulation written to ``--out`` (and plotted to ``--plot``); return the exit code."""
+    from aftc_sym import discrete_closed_loop, simulate, simulate_open_loop
+
     check_writable_dir(args.out, what="--out")          # before the run, not after it
     if args.plot is not None:
         check_writable_dir(args.plot, what="--plot")

@@ -27,17 +27,16 @@ import time
 import warnings
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
-from aftc_sym import ParameterError, paper_closed_loop
-
+from aftc_sym import ParameterError
 from aftc_sym.simulation._metrics import settle_tol_json, settle_weights
 
 from .._batch_result import BatchResult, settle_fields, settle_options
 from .._progress import progress_bar
 from .._threads import available_cpus, resolve_threads
-from ._generate import SIMD_GENERATOR_VERSION, check_precision, plan_simd
+# The SX graph (plan_simd) and CasADi are imported where a kernel is planned: a kernel loaded from its
+# warm-start record (codegen.simd._warm) needs neither.
 from ._kernel import LANES, MAX_BLOCK, Kernel, StaleKernel, aligned, check_vector_width
 
 #: numpy types of the kernel's state and of its settle marks, per precision
@@ -46,6 +45,16 @@ _DTYPES = {"double": (np.float64, np.float64), "single": (np.float32, np.int32)}
 MAX_STEPS_SINGLE = 2**31 - 3
 
 __all__ = ["SimdBatch", "available_cpus"]
+
+
+def _generator_version(src) -> str:
+    """The SIMD generator's version of a kernel (a recorded one carries it; else the generator's own)."""
+    recorded = getattr(src, "generator_version", None)
+    if recorded is not None:
+        return recorded
+    from ._generate import SIMD_GENERATOR_VERSION
+
+    return SIMD_GENERATOR_VERSION
 
 
 class _Progress:
@@ -118,6 +127,10 @@ class SimdBatch:
         Explicit compiler flags (overrides ``portable``).
     cc, cache_dir
         Compiler and build cache, as for :func:`codegen.compile_shared`.
+    _plan : codegen.simd._warm.RecordedPlan, optional
+        The kernel's recorded facts, with ``cl`` a :class:`codegen.simd._warm.RecordedLoop`: the kernel is
+        loaded from its build record or :class:`codegen.simd._warm.StaleRecord` is raised (nothing is
+        planned or built). For the command line's warm start.
 
     Examples
     --------
@@ -133,8 +146,16 @@ class SimdBatch:
 
     def __init__(self, cl=None, *, varying=(), varying_model=(), tie=None, portable: bool = False,
                  precision: str = "double", vector_width=None, cheap_powers: bool = True, name=None, source=None,
-                 flags=None, cc=None, cache_dir=None, metrics: bool = False):
-        self.precision = check_precision(precision)
+                 flags=None, cc=None, cache_dir=None, metrics: bool = False, _plan=None):
+        if _plan is None:
+            from ._generate import check_precision
+
+            self.precision = check_precision(precision)
+        elif precision != _plan.precision or varying or varying_model or metrics or source is not None:
+            raise ParameterError(f"a recorded kernel ({_plan.precision} precision, no varying parameters, no "
+                                 "measures, no source) does not match the options asked for")
+        else:
+            self.precision = _plan.precision
         if metrics not in (True, False):
             raise ParameterError(f"metrics must be True or False, got {metrics!r}")
         if metrics and source is not None:
@@ -149,7 +170,10 @@ class SimdBatch:
         if source is not None and self.precision != "double":
             raise ParameterError(f"source: committed kernels are double precision; precision={self.precision!r} "
                                  "generates its own kernel (leave source out)")
-        cl = paper_closed_loop() if cl is None else cl
+        if cl is None:
+            from aftc_sym import paper_closed_loop
+
+            cl = paper_closed_loop()
         if name is not None and name != cl.name:
             cl = cl.renamed(name)
         self.cl = cl
@@ -165,8 +189,15 @@ class SimdBatch:
         # model's defaults ask for.
         tied = False if source is not None else (tie if tie is not None else
                                                   bool(np.array_equal(cl.p_plant, cl.p_model)) and not varying_model)
-        src = plan_simd(cl, varying=varying, varying_model=() if tied else varying_model, tied=tied,
-                        cheap_powers=self.cheap_powers, precision=self.precision, metrics=self.metrics)
+        if _plan is not None:
+            if _plan.tied != tied:
+                raise ParameterError(f"a recorded kernel (tied={_plan.tied}) does not match tied={tied}")
+            src = _plan
+        else:
+            from ._generate import plan_simd
+
+            src = plan_simd(cl, varying=varying, varying_model=() if tied else varying_model, tied=tied,
+                            cheap_powers=self.cheap_powers, precision=self.precision, metrics=self.metrics)
         source_file = None
         if source is not None:
             source_file = Path(source)
@@ -179,8 +210,10 @@ class SimdBatch:
                 raise StaleKernel(f"{source_file} was generated for hash {m.group(1) if m else '?'}, but the model "
                                   f"and options give {src.digest}; regenerate it (aftc codegen)")
         self._output = None            # the control's Function, for the last sample of measured runs
+        self._recorded = _plan is not None
         self._key = (src.varying, src.varying_model, src.tied, self.metrics)
-        self._kernels = {self._key: Kernel(src, source_file=source_file, **self._opts)}
+        self._kernels = {self._key: Kernel(src, source_file=source_file, record_only=_plan is not None,
+                                           **self._opts)}
 
     # -- facts ----------------------------------------------------------------
     @property
@@ -220,6 +253,11 @@ class SimdBatch:
 
     def _kernel_for(self, key: tuple) -> Kernel:
         if key not in self._kernels:
+            if self._recorded:
+                raise ParameterError("a batch object loaded from a warm-start record runs its recorded kernel only "
+                                     "(the model's own parameters, no measures); build it from the closed loop")
+            from ._generate import plan_simd
+
             src = plan_simd(self.cl, varying=key[0], varying_model=key[1], tied=key[2],
                             cheap_powers=self.cheap_powers, precision=self.precision, metrics=key[3])
             self._kernels[key] = Kernel(src, source_file=None, **self._opts)
@@ -284,7 +322,7 @@ class SimdBatch:
 
     @staticmethod
     def _steps(t_final, dt) -> int:
-        from aftc_sym.simulation._simulate import step_count
+        from aftc_sym.simulation._steps import step_count
 
         for name, v in (("t_final", t_final), ("dt", dt)):
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
@@ -515,7 +553,7 @@ class SimdBatch:
             vector_source=kern.vector.source,
             library=str(kern.library.path), vector_math=kern.vector_math, notes=list(kern.notes),
             varying=list(src.varying), shared=list(src.shared), varying_model=list(src.varying_model), tied=src.tied,
-            generator=f"simd {SIMD_GENERATOR_VERSION}", digest=src.digest,
+            generator=f"simd {_generator_version(src)}", digest=src.digest,
             settle_tol=settle_tol_json(tol), settle_dwell=dwell,
             n_nonfinite=n_bad, wall_s=wall,
             params={nm: (float(row_p[i]) if nm not in vp else "per trajectory") for i, nm in enumerate(names)},
@@ -563,6 +601,8 @@ class SimdBatch:
         xa = hist[inv].astype(np.float64)                # back to the caller's order
         t = np.arange(n_rec) * every * dt
         m = xa.shape[0]
+        import casadi as ca
+
         out = cl.output_function().map(m * n_rec)
         rows = idx_sorted[inv]
         u, s = out(ca.DM(np.tile(t, m)).T, ca.DM(xa.reshape(-1, cl.nxa).T),

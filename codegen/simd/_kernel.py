@@ -47,9 +47,8 @@ from aftc_sym import ParameterError
 
 from .._build import BuildError, Library, compile_shared, find_compiler
 from .._cache import check_trusted, library_problem, subfolder, trusted_root, write_if_changed
-from .._generation import StaleGenerated
+from .._errors import StaleGenerated
 from . import _record
-from ._generate import PRECISIONS
 
 __all__ = ["Kernel", "NATIVE_FLAGS", "PORTABLE_FLAGS", "StaleKernel", "VECTOR_WIDTHS", "VectorChoice", "aligned",
            "choose_vectors", "target_macros", "vector_symbols"]
@@ -202,11 +201,13 @@ class Kernel:
     """One compiled kernel (one choice of per-trajectory parameters and precision) and its build facts.
 
     ``plan`` is a :class:`codegen.simd._generate.SimdPlan` (or a ``SimdSource``); its C is generated only
-    when no build record names a library already built for it.
+    when no build record names a library already built for it. ``record_only``: ``plan`` is a
+    :class:`codegen.simd._warm.RecordedPlan`, which has no C to generate; without a build record whose
+    library proves to be the kernel, :class:`codegen.simd._warm.StaleRecord` is raised instead.
     """
 
     def __init__(self, plan, *, portable: bool, source_file: Path | None, cc, cache_dir, flags,
-                 vector_width: int | None = None):
+                 vector_width: int | None = None, record_only: bool = False):
         self.src = plan
         self.precision = plan.precision
         cc_path = find_compiler(cc)           # a missing compiler is an error, not a reason to fall back
@@ -220,6 +221,12 @@ class Kernel:
         if rec is not None and self._adopt(rec):
             self.from_record = True
             return
+        if record_only:
+            from ._warm import StaleRecord
+
+            raise StaleRecord(f"no build record of kernel {plan.digest} ({plan.stem}) whose library is that kernel"
+                              if rec is None else f"the library of kernel {plan.digest} ({plan.stem}) is gone or "
+                              "is not that kernel")
         self._build(plan, requested, build, source_file, cc_path, cc, cache_dir, root, vector_width)
         _record.write(root, key, {
             "library": str(self.library.path), "command": list(self.library.command),
@@ -324,6 +331,8 @@ class Kernel:
 
     def _probe(self, flags, cc, cache_dir) -> tuple:
         """``(built, vector-math symbols)`` of a small loop of sin and cos in the kernel's precision."""
+        from ._generate import PRECISIONS
+
         single = self.precision == "single"
         text = _PROBE.format(real="float" if single else "double", sin="sinf" if single else "sin",
                              cos="cosf" if single else "cos", two="2.0f" if single else "2.0")
