@@ -124,6 +124,11 @@ def loop_key(options: dict, *, precision: str, build: dict) -> str | None:
         return None         # an option value that is not JSON: no record
 
 
+def _checksum(loop, plan) -> str:
+    """SHA-256 of the facts as written: a record changed or cut short after writing reads as stale."""
+    return hashlib.sha256(json.dumps([loop, plan], sort_keys=True).encode()).hexdigest()
+
+
 def _path(root, key: str) -> Path:
     return Path(root) / _FOLDER / f"loop-{key[:32]}.json"
 
@@ -275,6 +280,8 @@ def read(root, key: str):
         raise StaleRecord(f"{path.name} is not JSON") from None
     if not isinstance(rec, dict) or rec.get("key") != key or rec.get("format") != _FORMAT:
         raise StaleRecord(f"{path.name} is a record of another key or format")
+    if rec.get("sha256") != _checksum(rec.get("loop"), rec.get("plan")):
+        raise StaleRecord(f"{path.name} does not match its checksum (changed since it was written)")
     try:
         return RecordedLoop(rec["loop"]), RecordedPlan(rec["plan"])
     except KeyError as exc:
@@ -290,7 +297,8 @@ def write(root, key: str, cl, plan) -> None:
 
     from .._cache import subfolder
 
-    rec = {"format": _FORMAT, "key": key, "loop": RecordedLoop.facts_of(cl), "plan": RecordedPlan.facts_of(plan)}
+    loop, facts = RecordedLoop.facts_of(cl), RecordedPlan.facts_of(plan)
+    rec = {"format": _FORMAT, "key": key, "sha256": _checksum(loop, facts), "loop": loop, "plan": facts}
     try:
         subfolder(root, _FOLDER)
         atomic_write(_path(root, key), json.dumps(rec, indent=1).encode())

@@ -1,0 +1,184 @@
+"""``aftc batch`` on a warm cache: the kernel found from the model's options, without CasADi or the SX graph.
+
+Every run is a fresh process (as a user starts the command) that reports
+whether CasADi and the symbolic closed loop were imported; results are
+compared bit for bit with the symbolic path's (a cache without the records,
+or an in-process :class:`codegen.SimdBatch` of the closed loop).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from aftc_sym import paper_closed_loop
+
+# The command in a child process; it prints which heavy modules the command imported.
+_CHILD = textwrap.dedent("""
+    import json, sys
+    from codegen.cli import main
+    rc = main(sys.argv[1:])
+    print(json.dumps({"rc": rc, "casadi": "casadi" in sys.modules,
+                      "closed_loop": "aftc_sym.loop._closed_loop" in sys.modules,
+                      "generator": "codegen.simd._generate" in sys.modules}))
+""")
+BATCH = ["batch", "--n", "7", "--seed", "3", "--t-final", "0.05", "--no-progress"]
+ARRAYS = ("x0", "x_final", "settle_time", "finite", "late", "marginal", "b_hat_final", "xc_final_z")
+
+
+def run(cache, args, cwd):
+    proc = subprocess.run([sys.executable, "-c", _CHILD, *args], capture_output=True, text=True, cwd=cwd,
+                          env={**_env(), "AFTC_CACHE_DIR": str(cache)}, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["rc"] == 0, proc.stdout
+    return report, proc.stderr
+
+
+def _env():
+    import os
+
+    return {k: v for k, v in os.environ.items() if k != "AFTC_CACHE_DIR"}
+
+
+def arrays(path) -> dict:
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files if k in ARRAYS or k.startswith("xc_final")}
+
+
+def assert_same(a: dict, b: dict):
+    assert a.keys() == b.keys() and a
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)      # bit for bit, NaN where NaN
+
+
+def loop_records(cache):
+    return sorted((cache / "simd-records").glob("loop-*.json"))
+
+
+@pytest.fixture(scope="module")
+def warm(tmp_path_factory):
+    """A cache after one ``aftc batch`` of the paper's example (the symbolic path, which writes the records)."""
+    d = tmp_path_factory.mktemp("warm")
+    cache = d / "cache"
+    report, err = run(cache, [*BATCH, "--out", str(d / "cold.npz")], d)
+    assert report["casadi"] and report["closed_loop"]       # the check sees CasADi where it is imported
+    assert len(loop_records(cache)) == 1
+    return d, cache, arrays(d / "cold.npz")
+
+
+def test_a_warm_batch_imports_neither_casadi_nor_the_closed_loop_and_gives_the_same_numbers(warm):
+    d, cache, cold = warm
+    report, err = run(cache, [*BATCH, "--out", str(d / "warm.npz")], d)
+    assert not report["casadi"] and not report["closed_loop"] and not report["generator"]
+    assert err == ""
+    assert_same(arrays(d / "warm.npz"), cold)
+    # and the symbolic path in this process, from the closed loop itself
+    sb_res = _symbolic(cold["x0"], 0.05)
+    np.testing.assert_array_equal(sb_res.x_final, cold["x_final"])
+
+
+def _symbolic(x0, t_final, cl=None):
+    from codegen import SimdBatch
+
+    return SimdBatch(paper_closed_loop() if cl is None else cl).batch(x0, t_final=t_final, dt=1e-3, progress=False)
+
+
+def test_help_imports_no_casadi(tmp_path):
+    for args in (["--help"], ["batch", "--help"]):
+        proc = subprocess.run([sys.executable, "-c", "import sys\nfrom codegen.cli import main\ntry:\n main(sys.argv[1:])"
+                               "\nexcept SystemExit:\n pass\nprint('casadi' in sys.modules)", *args],
+                              capture_output=True, text=True, cwd=tmp_path, timeout=120, check=False)
+        assert proc.stdout.strip().splitlines()[-1] == "False", (args, proc.stdout[-300:], proc.stderr)
+
+
+@pytest.mark.parametrize("damage", ["not json", "checksum", "digest", "library gone"])
+def test_a_record_that_cannot_be_used_is_said_in_one_line_and_rebuilt(warm, damage, tmp_path):
+    _, cache_src, cold = warm
+    import shutil
+
+    cache = tmp_path / "cache"
+    shutil.copytree(cache_src, cache)
+    (rec_path,) = loop_records(cache)
+    rec = json.loads(rec_path.read_text())
+    if damage == "not json":
+        rec_path.write_text(rec_path.read_text()[:100])
+    elif damage == "checksum":              # a valid record with another p_plant: caught by its checksum
+        rec["loop"]["p_plant"][0] += 1.0
+        rec_path.write_text(json.dumps(rec))
+    elif damage == "digest":                # a kernel hash no build record has (checksum made to match)
+        from codegen.simd import _warm
+
+        rec["plan"]["digest"] = "0" * 16
+        rec["sha256"] = _warm._checksum(rec["loop"], rec["plan"])
+        rec_path.write_text(json.dumps(rec))
+    else:
+        for lib in cache.rglob("*.so"):
+            if "hps_aftc_simd" in lib.name:
+                lib.unlink()
+    report, err = run(cache, [*BATCH, "--out", str(tmp_path / "again.npz")], tmp_path)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "warm-start record is not usable" in lines[0], err
+    assert report["casadi"]                               # the symbolic path ran
+    assert_same(arrays(tmp_path / "again.npz"), cold)
+    # ... and wrote a good record again: the next run is warm and silent
+    report, err = run(cache, [*BATCH, "--out", str(tmp_path / "next.npz")], tmp_path)
+    assert not report["casadi"] and err == ""
+    assert_same(arrays(tmp_path / "next.npz"), cold)
+
+
+MODEL_FILE = textwrap.dedent("""
+    from aftc_sym import paper_closed_loop
+
+
+    def model():
+        return paper_closed_loop(){change}
+""")
+
+
+def test_a_model_file_whose_text_changed_does_not_use_the_old_record(tmp_path):
+    cache = tmp_path / "cache"
+    f = tmp_path / "mine.py"
+    f.write_text(MODEL_FILE.format(change=""))
+    args = [*BATCH, "--model", f"{f}:model"]
+    first, _ = run(cache, [*args, "--out", str(tmp_path / "a.npz")], tmp_path)
+    again, err = run(cache, [*args, "--out", str(tmp_path / "b.npz")], tmp_path)
+    assert first["casadi"] and not again["casadi"] and err == ""      # the file's own record, used
+    a = arrays(tmp_path / "a.npz")
+    assert_same(arrays(tmp_path / "b.npz"), a)
+    # the same kernel (the initial estimates are its input), other b_hat(0): a stale record would run the
+    # old ones without a word
+    f.write_text(MODEL_FILE.format(change="").replace("paper_closed_loop()", "paper_closed_loop(b_hat0=[0.5, 0.1])"))
+    changed, err = run(cache, [*args, "--out", str(tmp_path / "c.npz")], tmp_path)
+    assert changed["casadi"] and err == ""
+    c = arrays(tmp_path / "c.npz")
+    assert not np.array_equal(c["x_final"], a["x_final"])
+    cl = paper_closed_loop(b_hat0=[0.5, 0.1])
+    np.testing.assert_array_equal(_symbolic(c["x0"], 0.05, cl).x_final, c["x_final"])
+    warm_again, _ = run(cache, [*args, "--out", str(tmp_path / "d.npz")], tmp_path)
+    assert not warm_again["casadi"]
+    assert_same(arrays(tmp_path / "d.npz"), c)
+
+
+def test_model_options_are_part_of_the_key(warm, tmp_path):
+    """Another option is another record, though the kernel is the same (b_hat(0) is the kernel's input)."""
+    _, cache_src, cold = warm
+    import shutil
+
+    cache = tmp_path / "cache"
+    shutil.copytree(cache_src, cache)
+    args = [*BATCH, "--b-hat0", "0.5", "0.1"]
+    report, err = run(cache, [*args, "--out", str(tmp_path / "b.npz")], tmp_path)
+    assert report["casadi"] and err == ""
+    res = _symbolic(cold["x0"], 0.05, paper_closed_loop(b_hat0=[0.5, 0.1]))
+    got = arrays(tmp_path / "b.npz")
+    np.testing.assert_array_equal(got["x_final"], res.x_final)
+    assert not np.array_equal(res.x_final, cold["x_final"])
+    report, err = run(cache, [*args, "--out", str(tmp_path / "b2.npz")], tmp_path)
+    assert not report["casadi"] and err == ""
+    assert_same(arrays(tmp_path / "b2.npz"), got)
