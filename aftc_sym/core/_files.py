@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import ctypes.util
 import fnmatch
 import hashlib
 import os
@@ -169,6 +168,8 @@ def check_result_folder(path, *, files=None, what: str = "--out") -> Path:
 
 def _exchange(a: Path, b: Path) -> bool:
     """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where that is not available."""
+    import ctypes.util          # here, not at the top: it costs every command a few ms (it imports shutil and re)
+
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
         fn = libc.renameat2

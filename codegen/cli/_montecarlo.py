@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import time
 from pathlib import Path
 
@@ -101,6 +100,8 @@ def cmd_montecarlo(args) -> int:
     t0 = time.perf_counter()
     levels = {}
     if args.scheduler is not None:
+        import logging
+
         import distributed  # noqa: F401  (its loggers exist, with their configured levels, once it is imported)
 
         # a lost scheduler is one line (ClusterLost); the client's reconnect attempts would log a traceback each
