@@ -17,6 +17,9 @@ hash without building anything:
 * the installed CasADi (its files' sizes and modification times): the SX graph
   is CasADi's.
 
+The record carries a checksum of its content, so one changed or cut short
+after it was written reads as stale.
+
 The record holds the kernel's facts (:class:`RecordedPlan`: hash, sizes,
 names) and what a batch reads of the closed loop (:class:`RecordedLoop`:
 names, layout, default parameters, ``xc(0)``, box, horizon, settle tolerance,
@@ -70,7 +73,8 @@ def _code_digest() -> str:
 
 @functools.lru_cache(maxsize=1)
 def _casadi_identity() -> list:
-    """Size and modification time of the installed CasADi's files, found without importing it."""
+    """Size and modification time of the installed CasADi's own files (its Python modules, ``_casadi`` and
+    ``libcasadi``, not the solvers it ships), found without importing it."""
     import importlib.util
 
     spec = importlib.util.find_spec("casadi")
@@ -79,7 +83,7 @@ def _casadi_identity() -> list:
     folder = Path(spec.origin).parent
     out = []
     for f in sorted(folder.iterdir()):
-        if f.is_file():
+        if (f.suffix == ".py" or f.name.startswith(("_casadi", "libcasadi."))) and f.is_file():
             st = f.stat()
             out.append([f.name, st.st_size, st.st_mtime_ns])
     return out
