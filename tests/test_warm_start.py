@@ -182,3 +182,87 @@ def test_model_options_are_part_of_the_key(warm, tmp_path):
     report, err = run(cache, [*args, "--out", str(tmp_path / "b2.npz")], tmp_path)
     assert not report["casadi"] and err == ""
     assert_same(arrays(tmp_path / "b2.npz"), got)
+
+
+def test_the_parser_says_what_the_registries_say(tmp_path):
+    """The names the parser reads without CasADi (aftc_sym.core._catalog) are the registries' own: the help of
+    every command is the same text in a process that never loaded the registries as in one that did."""
+    from aftc_sym import CONTROLLERS, MODELS, REFERENCES, REGRESSORS
+    from aftc_sym.core import _catalog
+
+    assert list(CONTROLLERS) == list(_catalog.CONTROLLER_TITLES)
+    assert sorted(REGRESSORS) == sorted(_catalog.REGRESSOR_NAMES)
+    assert {k: c.param_names for k, c in REFERENCES.items()} == _catalog.REFERENCE_PARAMS
+    assert set(_catalog.MODEL_TITLES) <= set(MODELS)
+    script = textwrap.dedent("""
+        import sys
+        if sys.argv[1] == "loaded":
+            import aftc_sym.models._models, aftc_sym.controllers._baselines  # noqa: F401
+        from codegen.cli import COMMAND_MODULES, build_parser
+        parser = build_parser()
+        sub = next(a for a in parser._actions if a.dest == "command")
+        print("casadi" in sys.modules)
+        print(parser.format_help())
+        for name, p in sorted(sub.choices.items()):
+            print(p.format_help())
+    """)
+    out = {}
+    for how in ("lean", "loaded"):
+        proc = subprocess.run([sys.executable, "-c", script, how], capture_output=True, text=True, cwd=tmp_path,
+                              env={**_env(), "COLUMNS": "100"}, timeout=120, check=True)
+        out[how] = proc.stdout
+    assert out["lean"].startswith("False\n") and out["loaded"].startswith("True\n")
+    assert out["lean"].partition("\n")[2] == out["loaded"].partition("\n")[2]
+
+
+@pytest.mark.parametrize("model, options, controller", [
+    ("hps", {}, None), ("hps", {"switch": "boundary", "rho": 0.02}, None), ("hps", {}, "smc"),
+    ("pendulum", {}, None), ("arm2", {}, None)])
+def test_the_recorded_closed_loop_reads_back_what_a_batch_reads(model, options, controller):
+    """Every fact a batch takes from the closed loop, written to JSON and read back, against the closed loop."""
+    from aftc_sym import ModelSpec
+    from codegen._batch_inputs import memory_needed, state_box
+    from codegen.simd._warm import RecordedLoop, StaleRecord
+
+    cl = ModelSpec(model, options=options, controller=controller).build()
+    rec = RecordedLoop(json.loads(json.dumps(RecordedLoop.facts_of(cl))))
+    for attr in ("name", "n", "nx", "nxa", "n_params", "param_names", "state_names"):
+        assert getattr(rec, attr) == getattr(cl, attr), attr
+    for attr in ("p_plant", "p_model"):
+        np.testing.assert_array_equal(getattr(rec, attr), getattr(cl, attr))
+    np.testing.assert_array_equal(rec.initial_state(), cl.initial_state())
+    np.testing.assert_array_equal(rec.initial_state(np.ones(cl.nx)), cl.initial_state(np.ones(cl.nx)))
+    assert [(b.name, b.size, b.labels) for b in rec.layout.blocks] == \
+        [(b.name, b.size, b.labels) for b in cl.layout.blocks]
+    for group in ("x", "xc"):
+        assert rec.layout.slice(group) == cl.layout.slice(group)
+        assert rec.layout.labels(group) == cl.layout.labels(group)
+    np.testing.assert_array_equal(state_box(rec, None), state_box(cl, None))
+    assert memory_needed(rec, 1000) == memory_needed(cl, 1000)
+    pl, rpl = cl.plant, rec.plant
+    assert (rpl.name, rpl.horizon, rpl.dt, tuple(rpl.settle_tol)) == (pl.name, pl.horizon, pl.dt,
+                                                                       tuple(pl.settle_tol))
+    ctl, rctl = cl.controller, rec.controller
+    assert (rctl.kind, rctl.switch, rctl.rho, rctl.describe()) == (ctl.kind, getattr(ctl, "switch", None),
+                                                                  getattr(ctl, "rho", None), ctl.describe())
+    assert rctl.state_blocks() == ctl.state_blocks()
+    assert json.dumps(rec.spec.to_json(), sort_keys=True) == json.dumps(cl.spec.to_json(), sort_keys=True)
+    # the plant's bounds refuse the same values, with the same message
+    for name in cl.param_names:
+        for bad in (-1e9, 0.0, 1e300):
+            try:
+                pl.check_values(name, bad)
+                want = None
+            except ValueError as exc:
+                want = str(exc)
+            try:
+                rpl.check_values(name, bad)
+                got = None
+            except ValueError as exc:
+                got = str(exc)
+            assert got == want, (name, bad)
+    # and a record cut short is refused, not half read
+    broken = RecordedLoop.facts_of(cl)
+    del broken["plant"]["box"]
+    with pytest.raises(StaleRecord, match="do not read"):
+        RecordedLoop(broken)
