@@ -77,8 +77,8 @@ def _child(argv) -> int:
     if found is not None:
         from codegen.simd._batch import SimdBatch
 
-        cl, plan = found
-        model = SimdBatch(cl, _plan=plan, precision=args.precision)
+        cl = found
+        model = SimdBatch(cl, precision=args.precision)
         mark("kernel load")
     else:
         from codegen.cli._options import closed_loop_from_args

@@ -97,11 +97,10 @@ def _warm_start(key: str, args):
     from ..simd._batch import SimdBatch
 
     try:
-        found = _warm.read(trusted_root(None), key)
-        if found is None:
+        cl = _warm.read(trusted_root(None), key)
+        if cl is None:
             return None, None
-        cl, plan = found
-        return cl, SimdBatch(cl, _plan=plan, precision=args.precision, portable=bool(args.portable))
+        return cl, SimdBatch(cl, precision=args.precision, portable=bool(args.portable))
     except _warm.StaleRecord as exc:
         print(f"aftc batch: the kernel's warm-start record is not usable ({exc}); building it from the model",
               file=sys.stderr)

@@ -87,8 +87,12 @@ class SimdBatch:
 
     Parameters
     ----------
-    cl : aftc_sym.ClosedLoop, optional
-        The closed loop; the paper's example (exact ``sign`` law) if omitted.
+    cl : aftc_sym.ClosedLoop or codegen.simd._warm.RecordedLoop, optional
+        The closed loop; the paper's example (exact ``sign`` law) if omitted. A
+        ``RecordedLoop`` (the command line's warm start) brings its kernel's
+        facts: that kernel is loaded from its build record, or
+        :class:`codegen.simd._warm.StaleRecord` is raised; nothing is planned
+        or built, and no other kernel runs.
     varying, varying_model : sequence of str
         Plant (``p_plant``) and controller (``p_model``) parameters the kernel
         reads per trajectory. A batch that varies others gets a kernel that
@@ -127,10 +131,6 @@ class SimdBatch:
         Explicit compiler flags (overrides ``portable``).
     cc, cache_dir
         Compiler and build cache, as for :func:`codegen.compile_shared`.
-    _plan : codegen.simd._warm.RecordedPlan, optional
-        The kernel's recorded facts, with ``cl`` a :class:`codegen.simd._warm.RecordedLoop`: the kernel is
-        loaded from its build record or :class:`codegen.simd._warm.StaleRecord` is raised (nothing is
-        planned or built). For the command line's warm start.
 
     Examples
     --------
@@ -146,7 +146,8 @@ class SimdBatch:
 
     def __init__(self, cl=None, *, varying=(), varying_model=(), tie=None, portable: bool = False,
                  precision: str = "double", vector_width=None, cheap_powers: bool = True, name=None, source=None,
-                 flags=None, cc=None, cache_dir=None, metrics: bool = False, _plan=None):
+                 flags=None, cc=None, cache_dir=None, metrics: bool = False):
+        _plan = getattr(cl, "recorded_plan", None)        # a RecordedLoop brings its kernel's facts
         if _plan is None:
             from ._generate import check_precision
 

@@ -202,6 +202,8 @@ class RecordedLoop:
     reads back to the same doubles.
     """
 
+    recorded_plan = None         # the kernel's facts (RecordedPlan), as read(): SimdBatch loads that kernel
+
     def __init__(self, d: dict):
         try:
             blocks = [Block(b[0], int(b[1]), tuple(b[2])) for b in d["blocks"]]
@@ -267,7 +269,8 @@ class RecordedLoop:
 # -- reading and writing --------------------------------------------------------------------------
 
 def read(root, key: str):
-    """``(RecordedLoop, RecordedPlan)`` stored under ``key``; None if there is none.
+    """The :class:`RecordedLoop` stored under ``key``, its kernel's facts as ``recorded_plan``; None if there
+    is none.
 
     Raises :class:`StaleRecord` for a record that is there but cannot be used.
     """
@@ -287,7 +290,9 @@ def read(root, key: str):
     if rec.get("sha256") != _checksum(rec.get("loop"), rec.get("plan")):
         raise StaleRecord(f"{path.name} does not match its checksum (changed since it was written)")
     try:
-        return RecordedLoop(rec["loop"]), RecordedPlan(rec["plan"])
+        loop = RecordedLoop(rec["loop"])
+        loop.recorded_plan = RecordedPlan(rec["plan"])
+        return loop
     except KeyError as exc:
         raise StaleRecord(f"{path.name} lacks {exc}") from None
     except StaleRecord as exc:
