@@ -266,3 +266,33 @@ def test_the_recorded_closed_loop_reads_back_what_a_batch_reads(model, options, 
     del broken["plant"]["box"]
     with pytest.raises(StaleRecord, match="do not read"):
         RecordedLoop(broken)
+
+
+def test_the_key_covers_options_precision_build_and_the_files_beside_a_model_file(tmp_path):
+    import os
+
+    from codegen.simd._warm import loop_key
+
+    build = {"portable": False, "cc": None, "cpu": "x"}
+    base = loop_key({"model": "hps", "ctl_eta": None}, precision="double", build=build)
+    assert base == loop_key({"model": "hps", "ctl_eta": None}, precision="double", build=build)
+    others = [loop_key({"model": "hps", "ctl_eta": [14.0]}, precision="double", build=build),
+              loop_key({"model": "pendulum", "ctl_eta": None}, precision="double", build=build),
+              loop_key({"model": "hps", "ctl_eta": None}, precision="single", build=build),
+              loop_key({"model": "hps", "ctl_eta": None}, precision="double", build={**build, "portable": True})]
+    assert len({base, *others}) == 5
+    assert loop_key({"model": "no_such_model"}, precision="double", build=build) is None
+    assert loop_key({"model": str(tmp_path / "absent.py:model")}, precision="double", build=build) is None
+    f, helper = tmp_path / "mine.py", tmp_path / "helper.py"
+    f.write_text(MODEL_FILE.format(change=""))
+    helper.write_text("GAIN = 1.0\n")
+    opts = {"model": f"{f}:model"}
+    k1 = loop_key(opts, precision="double", build=build)
+    assert k1 is not None and k1 == loop_key(opts, precision="double", build=build)
+    helper.write_text("GAIN = 2.0\n")                          # a file the model may import, changed
+    st = helper.stat()
+    os.utime(helper, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    k2 = loop_key(opts, precision="double", build=build)
+    f.write_text(MODEL_FILE.format(change="") + "\n# edited\n")
+    k3 = loop_key(opts, precision="double", build=build)
+    assert len({k1, k2, k3}) == 3

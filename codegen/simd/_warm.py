@@ -61,13 +61,17 @@ class StaleRecord(Exception):
 @functools.lru_cache(maxsize=1)
 def _code_digest() -> str:
     """SHA-256 of the toolkit code that turns model options into a kernel (read once a process)."""
+    import aftc_sym
+
+    sym = Path(aftc_sym.__file__).resolve().parent
     here = Path(__file__).resolve().parent
-    top = here.parent.parent
-    files = sorted((top / "aftc_sym").rglob("*.py"))
-    files += [top / "codegen" / "cli" / "_options.py", here / "_generate.py", here / "_batch.py", Path(__file__)]
+    files = [(f, f.relative_to(sym.parent)) for f in sorted(sym.rglob("*.py"))]
+    files += [(f, f.relative_to(here.parent.parent)) for f in (here.parent / "cli" / "_options.py",
+                                                              here / "_generate.py", here / "_batch.py",
+                                                              Path(__file__).resolve())]
     h = hashlib.sha256()
-    for f in files:
-        h.update(str(f.relative_to(top)).encode() + b"\0" + f.read_bytes() + b"\0")
+    for f, name in files:
+        h.update(str(name).encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()
 
 
