@@ -1,1 +1,2 @@
-"""Layer 5: RK4, CVODES, the open and the sampled-data loop, trajectories, metrics; may import layers 1-4."""
+"""Layer 5: RK4, CVODES, the open and the sampled-data loop, trajectories, metrics, step counts and memory checks;
+may import layers 1-4."""

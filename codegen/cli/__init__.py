@@ -2,7 +2,12 @@
 
 Each command module (``_simulate``, ``_reproduce``, ``_codegen``, ``_batch``,
 ``_verify``, ``_embedded``) contributes ``register(subparsers)``; this module
-assembles them and runs the chosen one. The contract with the caller:
+assembles them and runs the chosen one. Every command's parser is built on
+every call, so a command module imports at its top only what its parser
+needs (argument types, the registries' names from
+:mod:`aftc_sym.core._catalog`) and what its command runs inside the command:
+``aftc --help`` and a warm ``aftc batch`` load neither CasADi nor the symbolic
+model. The contract with the caller:
 
 * exit 0: done; exit 1: a check ran and found a difference (``verify``,
   ``codegen --check``, ``embedded``);
