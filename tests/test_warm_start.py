@@ -216,7 +216,7 @@ def test_the_parser_says_what_the_registries_say(tmp_path):
 
 
 @pytest.mark.parametrize("model, options, controller", [
-    ("hps", {}, None), ("hps", {"switch": "boundary", "rho": 0.02}, None), ("hps", {}, "smc"),
+    ("hps", {}, None), ("hps", {"switch": "boundary", "rho": 0.02}, None), ("hps", {}, "smc"), ("hps", {}, "lqr"),
     ("pendulum", {}, None), ("arm2", {}, None)])
 def test_the_recorded_closed_loop_reads_back_what_a_batch_reads(model, options, controller):
     """Every fact a batch takes from the closed loop, written to JSON and read back, against the closed loop."""
@@ -246,6 +246,20 @@ def test_the_recorded_closed_loop_reads_back_what_a_batch_reads(model, options, 
     assert (rctl.kind, rctl.switch, rctl.rho, rctl.describe()) == (ctl.kind, getattr(ctl, "switch", None),
                                                                   getattr(ctl, "rho", None), ctl.describe())
     assert rctl.state_blocks() == ctl.state_blocks()
+    try:
+        layout = ctl.gain_layout()
+    except NotImplementedError:
+        with pytest.raises(NotImplementedError):
+            rctl.gain_layout()
+    else:
+        assert rctl.gain_layout() == layout and rctl.gain_labels() == ctl.gain_labels()
+        assert rctl.n_gains == ctl.n_gains
+        np.testing.assert_array_equal(rctl.gain_vector(), ctl.gain_vector())
+        assert rctl.gains().keys() == ctl.gains().keys()
+        for k, v in ctl.gains().items():
+            np.testing.assert_array_equal(rctl.gains()[k], np.atleast_1d(v))
+        for a, b in zip(rctl.gain_minimum_vector(), ctl.gain_minimum_vector()):
+            np.testing.assert_array_equal(a, b)
     assert json.dumps(rec.spec.to_json(), sort_keys=True) == json.dumps(cl.spec.to_json(), sort_keys=True)
     # the plant's bounds refuse the same values, with the same message
     for name in cl.param_names:

@@ -48,6 +48,7 @@ __all__ = ["RecordedLoop", "RecordedPlan", "StaleRecord", "loop_key", "read", "w
 
 _FOLDER = "simd-records"          # beside the build records: removing the folder forgets both
 _FORMAT = 1
+#: Facts of a kernel a record must hold; every other public value of the plan is recorded too.
 _PLAN_FIELDS = ("name", "nxa", "n_norm", "state_names", "param_names", "varying", "varying_model", "digest", "tied",
                 "precision", "metrics", "n_u", "shared", "shared_model", "dims", "stem", "c_name", "h_name")
 
@@ -148,18 +149,28 @@ class RecordedPlan:
 
     def __init__(self, facts: dict):
         missing = [k for k in _PLAN_FIELDS if k not in facts]
-        if missing:
-            raise StaleRecord(f"the kernel facts lack {missing}")
-        for k in _PLAN_FIELDS:
-            v = facts[k]
+        if missing or not isinstance(facts.get("generator_version"), str):
+            raise StaleRecord(f"the kernel facts lack {missing or ['generator_version']}")
+        for k, v in facts.items():
             setattr(self, k, tuple(v) if isinstance(v, list) else v)
-        self.generator_version = facts.get("generator_version")
 
     @staticmethod
     def facts_of(plan) -> dict:
+        """Every public value of ``plan`` (fields and derived names) that JSON can hold."""
         from ._generate import SIMD_GENERATOR_VERSION
 
-        out = {k: getattr(plan, k) for k in _PLAN_FIELDS}
+        out = {}
+        for k in dir(plan):
+            if k.startswith("_"):
+                continue
+            v = getattr(plan, k)
+            if callable(v):
+                continue
+            try:
+                json.dumps(v)
+            except (TypeError, ValueError):
+                continue
+            out[k] = v
         out["generator_version"] = SIMD_GENERATOR_VERSION
         return out
 
@@ -180,6 +191,32 @@ class _RecordedPlant(_Namespace):
 class _RecordedController(_Namespace):
     def describe(self) -> str:
         return self.description
+
+    # the run-time gains (Controller.gain_layout order), recorded as the controller gave them
+    def _gains(self):
+        if self.gain_facts is None:
+            raise NotImplementedError(f"controller {self.kind!r} has no run-time gain layout")
+        return self.gain_facts
+
+    def gain_layout(self) -> tuple:
+        return tuple((nm, int(size)) for nm, size in self._gains()["layout"])
+
+    def gains(self) -> dict:
+        return {nm: np.array(v, dtype=float) for nm, v in self._gains()["gains"].items()}
+
+    def gain_vector(self) -> np.ndarray:
+        return np.array(self._gains()["vector"], dtype=float)
+
+    def gain_labels(self) -> tuple:
+        return tuple(self._gains()["labels"])
+
+    def gain_minimum_vector(self) -> tuple:
+        g = self._gains()
+        return np.array(g["minimum"], dtype=float), np.array(g["strict"], dtype=bool)
+
+    @property
+    def n_gains(self) -> int:
+        return len(self._gains()["vector"])
 
     def state_blocks(self) -> tuple:
         return self.blocks
@@ -231,7 +268,8 @@ class RecordedLoop:
             by_name = {b.name: b for b in blocks}
             self.controller = _RecordedController(
                 kind=c["kind"], switch=c["switch"], rho=c["rho"], description=c["description"],
-                blocks=tuple(by_name[nm] for nm in c["blocks"]), xc0=list(c["xc0"]), n_state=len(c["xc0"]))
+                blocks=tuple(by_name[nm] for nm in c["blocks"]), xc0=list(c["xc0"]), n_state=len(c["xc0"]),
+                gain_facts=c["gains"])
             self.spec = None if d["spec"] is None else _RecordedSpec(d["spec"])
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
             raise StaleRecord(f"the closed loop's facts do not read ({type(exc).__name__}: {exc})") from None
@@ -265,9 +303,25 @@ class RecordedLoop:
                       "x0": floats(pl.x0), "description": pl.description},
             "controller": {"kind": ctl.kind, "switch": getattr(ctl, "switch", None),
                            "rho": getattr(ctl, "rho", None), "description": ctl.describe(),
-                           "blocks": [b.name for b in ctl.state_blocks()], "xc0": floats(ctl.initial_state())},
+                           "blocks": [b.name for b in ctl.state_blocks()], "xc0": floats(ctl.initial_state()),
+                           "gains": _gain_facts(ctl)},
             "spec": cl.spec.to_json() if cl.spec is not None else None,
         }
+
+
+def _gain_facts(ctl):
+    """The controller's run-time gains as JSON (layout, values, packed vector, labels, lower bounds), or None
+    for a controller without a gain layout."""
+    try:
+        layout = ctl.gain_layout()
+    except NotImplementedError:
+        return None
+    low, strict = ctl.gain_minimum_vector()
+    return {"layout": [[nm, int(size)] for nm, size in layout],
+            "gains": {nm: [float(x) for x in np.atleast_1d(np.asarray(v, dtype=float))]
+                      for nm, v in ctl.gains().items()},
+            "vector": [float(x) for x in ctl.gain_vector()], "labels": list(ctl.gain_labels()),
+            "minimum": [float(x) for x in low], "strict": [bool(x) for x in strict]}
 
 
 # -- reading and writing --------------------------------------------------------------------------
