@@ -89,10 +89,20 @@ def _symbolic(x0, t_final, cl=None):
     return SimdBatch(paper_closed_loop() if cl is None else cl).batch(x0, t_final=t_final, dt=1e-3, progress=False)
 
 
+_HELP_CHILD = textwrap.dedent("""
+    import sys
+    from codegen.cli import main
+    try:
+        main(sys.argv[1:])
+    except SystemExit:
+        pass
+    print("casadi" in sys.modules)
+""")
+
+
 def test_help_imports_no_casadi(tmp_path):
     for args in (["--help"], ["batch", "--help"]):
-        proc = subprocess.run([sys.executable, "-c", "import sys\nfrom codegen.cli import main\ntry:\n main(sys.argv[1:])"
-                               "\nexcept SystemExit:\n pass\nprint('casadi' in sys.modules)", *args],
+        proc = subprocess.run([sys.executable, "-c", _HELP_CHILD, *args],
                               capture_output=True, text=True, cwd=tmp_path, timeout=120, check=False)
         assert proc.stdout.strip().splitlines()[-1] == "False", (args, proc.stdout[-300:], proc.stderr)
 
