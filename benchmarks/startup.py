@@ -66,7 +66,7 @@ def _child(argv) -> int:
     from codegen.cli import build_parser
     from codegen.cli._batch import _warm_key, make_backend
     mark("imports")
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv[0]).parse_args(argv)     # as main() does: the command's parser alone
     mark("parser")
     from codegen._cache import trusted_root
     from codegen.simd import _warm

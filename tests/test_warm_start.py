@@ -320,3 +320,20 @@ def test_the_key_covers_options_precision_build_and_the_files_beside_a_model_fil
     f.write_text(MODEL_FILE.format(change="") + "\n# edited\n")
     k3 = loop_key(opts, precision="double", build=build)
     assert len({k1, k2, k3}) == 3
+
+
+def test_one_command_parser_is_the_full_parsers_command():
+    """``aftc CMD`` builds CMD's parser alone (COMMANDS): the same help and the same parse as in the full parser,
+    and every command of the full parser is in COMMANDS under the module that registers it."""
+    from codegen.cli import COMMANDS, build_parser
+
+    full = build_parser()
+    sub = next(a for a in full._actions if a.dest == "command")
+    assert sorted(sub.choices) == sorted(COMMANDS), "add the command to codegen.cli.COMMANDS"
+    for name, module in COMMANDS.items():
+        alone = build_parser(name)
+        one = next(a for a in alone._actions if a.dest == "command")
+        assert list(one.choices) == [n for n, m in COMMANDS.items() if m == module]
+        assert one.choices[name].format_help() == sub.choices[name].format_help()
+    argv = ["batch", "--n", "5", "--out", "x.npz", "--eta", "14", "--switch", "boundary"]
+    assert vars(build_parser("batch").parse_args(argv)) == vars(full.parse_args(argv))

@@ -33,7 +33,7 @@ from aftc_sym import AftcError, __version__
 
 from ._argtypes import Parser
 
-__all__ = ["main", "build_parser", "COMMAND_MODULES", "EXIT_INTERRUPTED"]
+__all__ = ["main", "build_parser", "COMMAND_MODULES", "COMMANDS", "EXIT_INTERRUPTED"]
 
 COMMAND_MODULES = (
     "codegen.cli._simulate",
@@ -46,10 +46,30 @@ COMMAND_MODULES = (
     "codegen.cli._compare",
     "codegen.cli._montecarlo",
 )
+#: Command -> the module that registers it: ``aftc batch ...`` imports and registers that module alone
+#: (a command missing here still runs, with every module registered).
+COMMANDS = {
+    "simulate": "codegen.cli._simulate",
+    "reproduce": "codegen.cli._reproduce",
+    "codegen": "codegen.cli._codegen",
+    "batch": "codegen.cli._batch",
+    "verify": "codegen.cli._verify",
+    "embedded": "codegen.cli._embedded",
+    "memcheck": "codegen.cli._embedded",
+    "sampling": "codegen.cli._studies",
+    "drift": "codegen.cli._studies",
+    "compare": "codegen.cli._compare",
+    "montecarlo": "codegen.cli._montecarlo",
+}
 EXIT_INTERRUPTED = 130
 
 
-def build_parser() -> Parser:
+def build_parser(command: str | None = None) -> Parser:
+    """The ``aftc`` parser: every command, or with ``command`` (a key of :data:`COMMANDS`) that one alone.
+
+    The one command's parser is the same as in the full one (its help, its errors); building the others
+    costs a command's start-up milliseconds of imports and argument definitions it never uses.
+    """
     parser = Parser(
         prog="aftc",
         description="Adaptive finite-time sliding-mode control: symbolic model (CasADi), reference simulation, "
@@ -59,7 +79,7 @@ def build_parser() -> Parser:
     parser.add_argument("--version", action="version", version=f"aftc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for mod in COMMAND_MODULES:
+    for mod in (COMMANDS[command],) if command in COMMANDS else COMMAND_MODULES:
         importlib.import_module(mod).register(sub)
     return parser
 
@@ -69,7 +89,9 @@ def _sigterm(signum, frame):
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # the first word names the command (options before it, --help, --version: every command)
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     args = parser.parse_args(argv)
     previous = signal.signal(signal.SIGTERM, _sigterm) if hasattr(signal, "SIGTERM") else None
     try:
