@@ -11,24 +11,26 @@ hash without building anything:
   SHA-256 of its text and the size and modification time of every other
   ``.py`` file in its folder (a file it imports from there);
 * the kernel options (precision; the command's kernel varies nothing per
-  trajectory and measures nothing);
+  trajectory and measures nothing) and the build request (portable or
+  native, ``$CC``, the CPU), so that a record is written with its build record
+  and one found without the other is stale;
 * the bytes of the toolkit code that turns them into the kernel: every module
-  of :mod:`aftc_sym`, the option resolver, the SIMD generator, this module;
+  of :mod:`aftc_sym`, the option resolver, the SIMD generator and batch, this
+  module;
 * the installed CasADi (its files' sizes and modification times): the SX graph
   is CasADi's.
 
-The record carries a checksum of its content, so one changed or cut short
-after it was written reads as stale.
-
 The record holds the kernel's facts (:class:`RecordedPlan`: hash, sizes,
-names) and what a batch reads of the closed loop (:class:`RecordedLoop`:
-names, layout, default parameters, ``xc(0)``, box, horizon, settle tolerance,
-descriptions, the spec). With them, :class:`codegen.SimdBatch` looks up the
-ordinary build record under the recorded hash and loads its library, which
-still proves what it is (:func:`codegen._cache.library_problem`, its ``_dims``
-and ``_digest``). Nothing here is trusted blindly: a record that does not
-parse, or whose library is gone or is not the kernel, is reported in one line
-and the symbolic path builds the kernel again and writes a new record.
+names, the generator's version) and what a batch reads of the closed loop
+(:class:`RecordedLoop`: names, layout, default parameters, ``xc(0)``, box,
+horizon, step, settle tolerance, parameter bounds, the controller's
+description and run-time gains, the spec), with a checksum of both. With
+them, :class:`codegen.SimdBatch` looks up the ordinary build record under the
+recorded hash and loads its library, which still proves what it is
+(:func:`codegen._cache.library_problem`, its ``_dims`` and ``_digest``).
+Nothing here is trusted blindly: a record that does not parse or fails its
+checksum, or whose library is gone or is not the kernel, is reported in one
+line and the symbolic path builds the kernel again and writes a new record.
 """
 
 from __future__ import annotations
