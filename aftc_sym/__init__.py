@@ -53,6 +53,7 @@ _EXPORTS = {
     ".simulation._open_loop": ("simulate_open_loop",),
     ".simulation._simulate": ("METHODS", "IntegrationError", "SignLawNotSupported", "simulate"),
     ".controllers._surface": ("NTSMSurface",),
+    ".controllers._tunable": ("RANGE_FACTOR", "TunableGain"),
     ".simulation._trajectory": ("Trajectory", "first_time_below"),
     ".core._version": ("__version__",),
 }
@@ -140,6 +141,8 @@ __all__ = [
     "TerminalSMC",
     "Trajectory",
     "trajectory_metrics",
+    "TunableGain",
+    "RANGE_FACTOR",
     "verdicts_from_entries",
 ]
 

@@ -270,6 +270,13 @@ def test_the_recorded_closed_loop_reads_back_what_a_batch_reads(model, options, 
             np.testing.assert_array_equal(rctl.gains()[k], np.atleast_1d(v))
         for a, b in zip(rctl.gain_minimum_vector(), ctl.gain_minimum_vector()):
             np.testing.assert_array_equal(a, b)
+    try:
+        tunable = ctl.tunable_gains()
+    except NotImplementedError:
+        with pytest.raises(NotImplementedError):
+            rctl.tunable_gains()
+    else:
+        assert rctl.tunable_gains() == tunable
     assert json.dumps(rec.spec.to_json(), sort_keys=True) == json.dumps(cl.spec.to_json(), sort_keys=True)
     # the plant's bounds refuse the same values, with the same message
     for name in cl.param_names:

@@ -22,7 +22,10 @@ import numpy as np
 
 from aftc_sym import CONTROLLERS, ModelSpec, ParameterError, replace_controller
 from aftc_sym.simulation._metrics import SINGULAR_U, check_dwell, check_settle_tol, settle_tol_json
+from aftc_sym.controllers._implicit import require_sample_period
 from aftc_sym.simulation._simulate import check_memory, step_count
+
+from ._sampled import SampledMode, run_sampled_task, sampled_controller
 
 __all__ = ["Study", "Task", "run_task", "PRECISIONS"]
 
@@ -62,7 +65,10 @@ class Study:
     param_spread : dict
         ``{name: rel}``: the plant parameter ``name`` drawn per trajectory
         uniformly in ``nominal * (1 +- rel)``; the controllers keep ``p_model``.
-    t_final, dt : float
+    t_final : float
+    dt : float, optional
+        The RK4 step (default 1e-3); in the sampled mode the plant's step,
+        ``ts / substeps`` (the default there; another value is refused).
     settle_tol : float or (float, float), optional
         The settle tolerance on ``||x||`` or on ``||x1||`` and ``||x2||``
         (default: the plant's, else :data:`aftc_sym.SETTLE_TOL`).
@@ -74,7 +80,14 @@ class Study:
         Trajectories per chunk (a multiple of 16, the kernel's block).
     gains : dict
         ``{controller: {option: value}}`` on top of each controller's defaults
-        (``{"aftc_fixed": {"bounds": (0.1, 0.2)}}``, needed on a plant without ``d_bound``).
+        (``{"aftc_fixed": {"bounds": (0.1, 0.2)}}``, needed on a plant without ``d_bound``); a tunable gain
+        may be named on its own (``{"aftc": {"kappa0": 2.0, "b_hat0_1": 0.1}}``), as
+        :func:`~codegen.montecarlo.run_candidates` names them.
+    sampled : SampledMode, optional
+        Run every trajectory in the generated firmware loop at this sample
+        period (:mod:`codegen.montecarlo._sampled`) instead of the SIMD kernel;
+        ``dt`` is then the plant's step, ``ts / substeps``. The only mode of
+        ``switch="implicit"``.
     """
 
     spec: ModelSpec
@@ -86,12 +99,13 @@ class Study:
     disturbance_scales: tuple = (1.0,)
     param_spread: dict = field(default_factory=dict)
     t_final: float = 10.0
-    dt: float = 1e-3
+    dt: float | None = None
     precision: str = "double"
     chunk: int = 4096
     gains: dict = field(default_factory=dict)
     settle_tol: tuple | None = None
     dwell: float | None = None
+    sampled: SampledMode | None = None
 
     def __post_init__(self):
         if not isinstance(self.spec, ModelSpec):
@@ -126,7 +140,16 @@ class Study:
                 raise ParameterError(f"param spread {k}={rel!r}: the relative spread must be in [0, 1)")
         object.__setattr__(self, "param_spread", {k: float(v) for k, v in dict(self.param_spread).items()})
         object.__setattr__(self, "t_final", _check_positive("t_final", self.t_final))
-        object.__setattr__(self, "dt", _check_positive("dt", self.dt))
+        if self.sampled is not None and not isinstance(self.sampled, SampledMode):
+            raise ParameterError(f"sampled must be a SampledMode, got {type(self.sampled).__name__}")
+        if self.sampled is None:
+            dt = 1e-3 if self.dt is None else self.dt
+        else:
+            dt = self.sampled.ts / self.sampled.substeps
+            if self.dt is not None and not abs(_check_positive("dt", self.dt) - dt) <= 1e-12 * dt:
+                raise ParameterError(f"dt must be ts / substeps = {dt:g} s in the sampled mode (the plant's step), "
+                                     f"got {self.dt!r}; leave it out")
+        object.__setattr__(self, "dt", _check_positive("dt", dt))
         if self.settle_tol is not None:
             object.__setattr__(self, "settle_tol", check_settle_tol(self.settle_tol))
         object.__setattr__(self, "dwell", check_dwell(self.dwell, self.t_final))
@@ -160,9 +183,17 @@ class Study:
             box = self.state_box(cl)
             if len(box) != m:
                 raise ParameterError(f"box must have {m} (lo, hi) pairs, one per state, got {len(box)}")
-        for c in self.controllers:
-            replace_controller(cl, c, options=self.gains.get(c))
-        step_count(self.t_final, self.dt)
+        if self.sampled is None:
+            if getattr(cl.controller, "switch", None) == "implicit":
+                require_sample_period(None, "a Monte Carlo study with switch='implicit'")
+            for c in self.controllers:
+                replace_controller(cl, c, options=self.gains.get(c))
+            step_count(self.t_final, self.dt)
+        else:
+            for c in self.controllers:
+                sampled_controller(cl, c, self.gains.get(c))
+            step_count(self.t_final, self.sampled.ts, dt_name="ts")
+            self.sampled.noise_for(m)
         n_traj = self.n * len(self.controllers) * len(self.disturbance_scales)
         # per trajectory: its draws, metrics, final state and estimates, held by the chunk results, the
         # assembled arrays and the written npz (about three copies)
@@ -217,7 +248,8 @@ class Study:
                 "t_final": self.t_final, "dt": self.dt, "precision": self.precision, "chunk": self.chunk,
                 "singular_u": SINGULAR_U, **({"gains": self.gains} if self.gains else {}),
                 "settle_tol": None if self.settle_tol is None else settle_tol_json(self.settle_tol),
-                "settle_dwell": self.dwell}
+                "settle_dwell": self.dwell,
+                "sampled": None if self.sampled is None else self.sampled.to_json(self.spec.build().controller)}
 
 
 @dataclass(frozen=True)
@@ -257,8 +289,11 @@ def _kernel(study: Study, controller: str):
 
 
 def run_task(task: Task, *, threads: int | None = None) -> dict:
-    """Run one chunk in the compiled SIMD batch; per-trajectory results as arrays (no trajectories kept)."""
+    """Run one chunk in the compiled SIMD batch (in the firmware loop in the sampled mode); per-trajectory
+    results as arrays (no trajectories kept)."""
     study = task.study
+    if study.sampled is not None:
+        return run_sampled_task(task, threads=threads)
     cl, kernel = _kernel(study, task.controller)
     x0, spread = study.draws(task.chunk, cl)
     params = {**spread, "d_scale": np.full(x0.shape[0], task.scale)}

@@ -220,6 +220,13 @@ class _RecordedController(_Namespace):
     def n_gains(self) -> int:
         return len(self._gains()["vector"])
 
+    def tunable_gains(self) -> tuple:
+        from aftc_sym.controllers._tunable import TunableGain
+
+        if self.tunable is None:
+            raise NotImplementedError(f"controller {self.kind!r} has no tunable gains")
+        return tuple(TunableGain(**g) for g in self.tunable)
+
     def state_blocks(self) -> tuple:
         return self.blocks
 
@@ -271,7 +278,7 @@ class RecordedLoop:
             self.controller = _RecordedController(
                 kind=c["kind"], switch=c["switch"], rho=c["rho"], description=c["description"],
                 blocks=tuple(by_name[nm] for nm in c["blocks"]), xc0=list(c["xc0"]), n_state=len(c["xc0"]),
-                gain_facts=c["gains"])
+                gain_facts=c["gains"], tunable=c["tunable"])
             self.spec = None if d["spec"] is None else _RecordedSpec(d["spec"])
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
             raise StaleRecord(f"the closed loop's facts do not read ({type(exc).__name__}: {exc})") from None
@@ -306,7 +313,7 @@ class RecordedLoop:
             "controller": {"kind": ctl.kind, "switch": getattr(ctl, "switch", None),
                            "rho": getattr(ctl, "rho", None), "description": ctl.describe(),
                            "blocks": [b.name for b in ctl.state_blocks()], "xc0": floats(ctl.initial_state()),
-                           "gains": _gain_facts(ctl)},
+                           "gains": _gain_facts(ctl), "tunable": _tunable_facts(ctl)},
             "spec": cl.spec.to_json() if cl.spec is not None else None,
         }
 
@@ -324,6 +331,17 @@ def _gain_facts(ctl):
                       for nm, v in ctl.gains().items()},
             "vector": [float(x) for x in ctl.gain_vector()], "labels": list(ctl.gain_labels()),
             "minimum": [float(x) for x in low], "strict": [bool(x) for x in strict]}
+
+
+def _tunable_facts(ctl):
+    """The controller's tunable gains (:class:`aftc_sym.TunableGain` fields) as JSON, or None without any."""
+    import dataclasses
+
+    try:
+        tun = ctl.tunable_gains()
+    except NotImplementedError:
+        return None
+    return [dataclasses.asdict(g) for g in tun]
 
 
 # -- reading and writing --------------------------------------------------------------------------
