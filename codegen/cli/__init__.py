@@ -61,6 +61,7 @@ COMMANDS = {
     "drift": "codegen.cli._studies",
     "compare": "codegen.cli._compare",
     "montecarlo": "codegen.cli._montecarlo",
+    "tune": "codegen.cli._tune",
 }
 EXIT_INTERRUPTED = 130
 

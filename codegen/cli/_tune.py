@@ -7,7 +7,8 @@ import sys
 import time
 from pathlib import Path
 
-from aftc_sym import CONTROLLERS, ParameterError
+from aftc_sym import ParameterError
+from aftc_sym.core._catalog import CONTROLLER_TITLES
 
 from ._argtypes import SEED_MAX, finite_float, nonnegative_float, path_with, positive_float, positive_int, seed_int, \
     thread_count
@@ -142,7 +143,7 @@ def register(sub) -> None:
                                    "controller's)")
     # the model options' --controller names the controller tuned here (the model keeps its own)
     p._option_string_actions["--controller"].help = (
-        "the controller whose gains are tuned, one of " + ", ".join(CONTROLLERS) + " (default: aftc, the model's "
+        "the controller whose gains are tuned, one of " + ", ".join(CONTROLLER_TITLES) + " (default: aftc, the model's "
         "AFTC law); a baseline takes over the model's eta, switch, rho and actuator limits, as in aftc montecarlo")
     t = p.add_argument_group("tuning")
     t.add_argument("--tune", default=None, metavar="NAME=LO:HI[:log],...",
