@@ -45,6 +45,7 @@ COMMAND_MODULES = (
     "codegen.cli._studies",
     "codegen.cli._compare",
     "codegen.cli._montecarlo",
+    "codegen.cli._tune",
 )
 #: Command -> the module that registers it: ``aftc batch ...`` imports and registers that module alone
 #: (a command missing here still runs, with every module registered).
@@ -60,6 +61,7 @@ COMMANDS = {
     "drift": "codegen.cli._studies",
     "compare": "codegen.cli._compare",
     "montecarlo": "codegen.cli._montecarlo",
+    "tune": "codegen.cli._tune",
 }
 EXIT_INTERRUPTED = 130
 
