@@ -107,7 +107,7 @@ def initial_states(cl, n_traj: int, seed: int) -> np.ndarray:
 def measure_time(cl, x0, steps: int, threads: int, repeats: int) -> dict:
     import codegen
 
-    model = codegen.SimdBatch.for_closed_loop(cl)
+    model = codegen.SimdBatch(cl)
     model.batch(x0[:16], t_final=10e-3, dt=1e-3, threads=threads, progress=False)       # build, untimed
     ts = []
     for _ in range(repeats):
