@@ -18,7 +18,7 @@ The modules sit in subpackages by role, each importing only those before it:
 package's ``__all__``.
 """
 
-import importlib
+from .core._lazy import lazy_exports
 
 # What each module exports. Imported on first use (PEP 562), so that a command that needs a few names
 # (the errors, the settle tolerance) does not load CasADi and every model to get them.
@@ -57,7 +57,6 @@ _EXPORTS = {
     ".simulation._trajectory": ("Trajectory", "first_time_below"),
     ".core._version": ("__version__",),
 }
-_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
 _SUBPACKAGES = ("controllers", "core", "loop", "models", "plants", "simulation", "studies")
 
 __all__ = [
@@ -147,16 +146,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name):
-    module = _MODULE_OF.get(name)
-    if module is None:
-        if name in _SUBPACKAGES:          # ``aftc_sym.models._models`` after a bare ``import aftc_sym``
-            return importlib.import_module(f".{name}", __name__)
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, _SUBPACKAGES)

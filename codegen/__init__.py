@@ -13,7 +13,7 @@ Builds on :mod:`aftc_sym` (never the other way round). Layout, one floor per fol
 * ``cli/``: the ``aftc`` command line.
 """
 
-import importlib
+from aftc_sym.core._lazy import lazy_exports
 
 # What each floor exports. Imported on first use (PEP 562), so that a command loads only the
 # floors it runs: ``aftc batch`` needs neither CasADi's generator nor the firmware.
@@ -27,19 +27,7 @@ _EXPORTS = {
     ".simd": ("NATIVE_FLAGS", "PORTABLE_FLAGS", "SIMD_GENERATOR_VERSION", "SimdBatch", "SimdSource", "StaleKernel",
               "UnsupportedOperation", "generate_simd", "simd_generator"),
 }
-_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
-
-__all__ = sorted(_MODULE_OF)
+__all__ = sorted(name for names in _EXPORTS.values() for name in names)
 
 
-def __getattr__(name):
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
