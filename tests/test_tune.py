@@ -154,6 +154,9 @@ def test_determinism_heldout_and_interrupt(tmp_path, monkeypatch, capsys):
     (["--constraint", "u_max_p95<3"], "expected METRIC>=V, METRIC<=V or METRIC<=F*baseline"),
     (["--constraint", "u_max_p95<=0*baseline"], "the factor of the baseline must be a finite number > 0, got 0"),
     (["--controller", "smc", "--constraint", "b_hat_final_max<=1"], "controller 'smc' has no estimates"),
+    (["--constraint", "success_rate>=99"], "success_rate is a fraction, so its bound must be in [0, 1] (0.99 for "
+                                            "99 %), got 99"),
+    (["--constraint", "u_max_p95<=-5"], "u_max_p95 is >= 0, so an upper bound must be >= 0, got -5"),
     (["--budget", "0"], "--budget must be an integer >= 1 (candidate evaluations, the baseline's included), got 0"),
     (["--population", "3"], "--population must be an integer >= 4, got 3"),
     (["--heldout-seed", "0"], "--heldout-seed must differ from --seed"),
@@ -180,6 +183,22 @@ def test_without_the_tune_group_one_line_says_how_to_install(monkeypatch, capsys
     rc = main(["tune", "--n", "16", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip()
     assert rc == 3 and len(err.splitlines()) == 1 and "pip install 'aftc[tune]'" in err
+
+
+def test_satisfiable_bounds_are_accepted():
+    # the edges of the ranges are bounds a candidate can meet
+    assert [c.text for c in parse_constraints(["success_rate>=1", "marginal_rate<=0", "u_max_p95<=0"])] == \
+        ["success_rate>=1", "marginal_rate<=0", "u_max_p95<=0"]
+
+
+@pytest.mark.skipif(not HAS_CC, reason="no C compiler on PATH")
+def test_no_feasible_candidate_exits_1_and_writes_the_closest(tmp_path, capsys):
+    out = tmp_path / "t"
+    rc = main(["tune", "--n", "16", "--t-final", "1", "--tune", "k1=2:12:log", "--budget", "4", "--population", "4",
+               "--constraint", "settle_p95<=1e-6", "--out", str(out), "--no-progress", "--quiet", "--no-figures"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "no candidate met settle_p95<=1e-06" in err
+    assert json.loads((out / "tune.json").read_text())["best"]["feasible"] is False
 
 
 @pytest.mark.skipif(not HAS_CC, reason="no C compiler on PATH")
@@ -216,7 +235,7 @@ def test_end_to_end_replay_through_montecarlo(tmp_path):
 def test_local_and_on_a_local_cluster_the_same(tmp_path):
     distributed = pytest.importorskip("distributed")
     argv = ["tune", "--n", "32", "--t-final", "2", "--chunk", "16", "--tune", "k1=2:12:log,eta=8:30", "--budget", "5",
-            "--population", "4", "--seed", "1", "--no-progress", "--quiet", "--no-figures"]
+            "--population", "4", "--seed", "1", "--constraint", "none", "--no-progress", "--quiet", "--no-figures"]
     assert main([*argv, "--out", str(tmp_path / "local")]) == 0
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   silence_logs=40) as cluster:
@@ -233,7 +252,8 @@ def test_sampled_mode_one_study_per_candidate_replays(tmp_path):
     study = ["--n", "32", "--t-final", "2", "--chunk", "32", "--sampled", "0.001", "--noise", "1e-4"]
     out = tmp_path / "t"
     assert main(["tune", *study, "--tune", "k1=2:12:log,eta=8:30", "--budget", "5", "--population", "4",
-                 "--seed", "2", "--heldout-seed", "5", "--out", str(out), "--no-progress", "--quiet"]) == 0
+                 "--seed", "2", "--heldout-seed", "5", "--constraint", "none", "--out", str(out), "--no-progress",
+                 "--quiet"]) == 0
     doc = json.loads((out / "tune.json").read_text())
     assert doc["settings"]["sampled"]["ts"] == 0.001
     best = doc["best"]

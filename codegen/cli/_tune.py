@@ -111,15 +111,17 @@ def cmd_tune(args) -> int:
         print(f"replay the best on the held-out draws: aftc montecarlo <the same study options> --seed {heldout} "
               + " ".join(doc["best"]["cli"]))
         print(f"wrote {args.out}/tune.json" + ("" if args.no_figures else ", objective.png and tradeoff.png"))
-    if not doc["best"]["feasible"]:
-        print(f"aftc tune: warning: no candidate met {', '.join(doc['settings']['constraints'])}; the best is the "
-              "one closest to it", file=sys.stderr)
     if info["stopped"] == "interrupted":
         print(f"aftc tune: interrupted after {doc['evaluations']} evaluations; wrote the best so far",
               file=sys.stderr)
         from . import EXIT_INTERRUPTED
 
         return EXIT_INTERRUPTED
+    if not doc["best"]["feasible"]:
+        # the files are written (what was closest is worth seeing), but a script must not take them for a result
+        print(f"aftc tune: no candidate met {', '.join(doc['settings']['constraints'])}; tune.json holds the one "
+              "closest to it (exit 1)", file=sys.stderr)
+        return 1
     return 0
 
 

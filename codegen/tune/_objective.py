@@ -157,6 +157,7 @@ def parse_constraints(items) -> tuple:
                                  f"{', '.join(CONSTRAINT_METRICS)}")
         if m.group(3) is not None:
             c = Constraint(m.group(1), m.group(2), float(m.group(3)))
+            _check_satisfiable(item, c)
         else:
             factor = 1.0 if m.group(4) is None else float(m.group(4))
             if not (math.isfinite(factor) and factor > 0):
@@ -167,6 +168,20 @@ def parse_constraints(items) -> tuple:
             raise ParameterError(f"--constraint: {c.metric}{c.op} given twice")
         out.append(c)
     return tuple(out)
+
+
+def _check_satisfiable(item: str, c: Constraint) -> None:
+    """Refuse an absolute bound no candidate can meet: rates lie in [0, 1], every other statistic is >= 0 (a
+    percent typed for a rate, ``success_rate>=99``, would otherwise run the whole budget for nothing)."""
+    if not math.isfinite(c.bound):
+        raise ParameterError(f"--constraint {item}: the bound must be a finite number, got {c.bound!r}")
+    if c.metric.endswith("_rate"):
+        if not 0.0 <= c.bound <= 1.0:
+            raise ParameterError(f"--constraint {item}: {c.metric} is a fraction, so its bound must be in [0, 1] "
+                                 f"(0.99 for 99 %), got {c.bound:g}")
+    elif c.op == "<=" and c.bound < 0:
+        raise ParameterError(f"--constraint {item}: {c.metric} is >= 0, so an upper bound must be >= 0, got "
+                             f"{c.bound:g}")
 
 
 def assess(metrics: dict, objective: Objective, constraints) -> dict:
