@@ -50,7 +50,7 @@ def _nice_step(target: float, t_final: float | None) -> float:
 
 
 def marginal_message(marginal, settled, x_final, finite, tol, dt: float, t_final: float | None = None, *,
-                     step: str = "dt") -> str | None:
+                     step: str = "dt", of: str = "the trajectories") -> str | None:
     """One line when more than :data:`MARGINAL_WARN` of the trajectories are marginal, else None.
 
     The sign law keeps the state in a band whose width grows with the step;
@@ -64,7 +64,7 @@ def marginal_message(marginal, settled, x_final, finite, tol, dt: float, t_final
     step ``k`` times smaller, puts half the tolerance above the band; the step
     proposed is the next 1, 2 or 5 x 10^k below that (dividing ``t_final``).
     ``step`` names the step and its option (``"sampled"``: the sample period of
-    ``--sampled TS``).
+    ``--sampled TS``); ``of`` names what the share is of.
     """
     marginal = np.asarray(marginal, dtype=bool)
     if not marginal.size or marginal.mean() <= MARGINAL_WARN:
@@ -77,8 +77,8 @@ def marginal_message(marginal, settled, x_final, finite, tol, dt: float, t_final
     k = max(4.0 * b, 4.0)
     band = " and ".join(f"{b * t:.2g}" for t in tol)
     what = "||x||" if len(tol) == 1 else "||x1||, ||x2||"
-    return (f"note: {100 * marginal.mean():.1f} % of the trajectories are marginal (settled or not depending on "
-            f"halving or doubling the settle tolerance): their residual {what} at the end, the sign law's band "
+    return (f"note: {100 * marginal.mean():.1f} % of {of} are marginal (settled or not depending on "
+            f"halving or doubling the settle tolerance): their residual {what} at the end, the switching term's band "
             f"at {'Ts' if step == 'sampled' else step} = {dt:g}, is about {band} (99th percentile of the final "
             f"states), against a tolerance of {' and '.join(f'{t:g}' for t in tol)}; to resolve it try "
             f"--{step} {_nice_step(dt / k, t_final):g} or "

@@ -157,7 +157,8 @@ def _marginal_note(study, doc, data, marginal_message) -> str | None:
     settled = np.concatenate([np.isfinite(data["settle_time"][i, j]) for i, j in over])
     step = study.dt if study.sampled is None else study.sampled.ts     # the grid the settle times are on
     line = marginal_message(marg, settled, x_final, finite, doc["settings"]["settle_tol"], step, study.t_final,
-                            step="dt" if study.sampled is None else "sampled")
+                            step="dt" if study.sampled is None else "sampled",
+                            of=f"the trajectories of the {len(over)} entries listed at the end")
     where = ", ".join(f"{study.controllers[i]} at scale {study.disturbance_scales[j]:g}" for i, j in over)
     return None if line is None else f"{line} ({where})"
 

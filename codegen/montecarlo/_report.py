@@ -190,7 +190,9 @@ def _figures(study: Study, data: dict, x0: np.ndarray, stats: dict, out_dir: Pat
     a, b = map_axes
     names = (*axis_names("x1", n), *axis_names("x2", n))
     m = min(study.n, 20000)        # a map of more points is a solid colour
-    step = (f"sampled at Ts = {study.sampled.ts:g} s" + (", noise" if study.sampled.noise else "")
+    # the switching law is named in sampled mode, where sign, boundary and implicit runs differ by it alone
+    switch = study.spec.options.get("switch", "sign")
+    step = (f"sampled at Ts = {study.sampled.ts:g} s, switch {switch}" + (", noise" if study.sampled.noise else "")
             + (", delay" if study.sampled.delay else "")) if study.sampled is not None else f"dt = {study.dt:g} s"
     title = f"{_model_label(study.spec)}: {study.n} trajectories, t_final = {study.t_final:g} s, {step}"
 
