@@ -13,7 +13,7 @@ from aftc_sym.simulation._steps import check_memory as free_memory_check
 
 from ._tables import load_table
 
-__all__ = ["state_box", "memory_needed", "check_memory", "initial_states", "param_table"]
+__all__ = ["state_box", "memory_needed", "check_memory", "initial_states", "param_table", "named_rows"]
 
 #: Bytes per trajectory a batch holds at once, besides the state: parameters, results, padding.
 _BYTES_PER_VALUE = 8
@@ -81,3 +81,41 @@ def param_table(cl, path, n_traj: int, what: str):
     if rows.shape[0] != n_traj:
         raise ParameterError(f"{path}: expected {n_traj} rows (one per trajectory), got {rows.shape[0]}")
     return {h: rows[:, j] for j, h in enumerate(names)}
+
+
+def named_rows(base, names, values: dict, n_traj: int, *, label: str, unknown) -> np.ndarray:
+    """``base`` with the named entries of ``values`` set: one row ``(m,)`` where every value is a number, else
+    ``(n_traj, m)`` with the per-trajectory ones (``(n_traj,)`` arrays) in their columns.
+
+    The dict form of a batch's ``params``, ``model_params`` and ``gains`` (a batch of a million trajectories
+    with shared values then holds no million-row copies). ``label`` names a value in errors (``gains`` ->
+    ``gains['k1']``); ``unknown(bad)`` is the error's text for the sorted names ``bad`` not in ``names``.
+
+    Examples
+    --------
+    >>> named_rows([1.0, 2.0], ("a", "b"), {"b": [3.0, 4.0]}, 2, label="params", unknown=str).tolist()
+    [[1.0, 3.0], [1.0, 4.0]]
+    """
+    bad = sorted(set(values) - set(names))
+    if bad:
+        raise ParameterError(unknown(bad))
+    row, per = np.array(base, dtype=float), {}
+    for k, v in values.items():
+        try:
+            arr = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{label}[{k!r}] must be a number or an array of shape ({n_traj},), got "
+                                 f"{v!r}") from None
+        if arr.ndim == 0:
+            row[names.index(k)] = arr
+        elif arr.shape == (n_traj,):
+            per[names.index(k)] = arr
+        else:
+            raise ParameterError(f"{label}[{k!r}] must be a number or have shape ({n_traj},), got shape "
+                                 f"{arr.shape}")
+    if not per:
+        return row
+    out = np.tile(row, (n_traj, 1))
+    for i, arr in per.items():
+        out[:, i] = arr
+    return out

@@ -14,6 +14,8 @@ import numpy as np
 
 from aftc_sym import ParameterError
 
+from ._batch_inputs import named_rows
+
 __all__ = ["gain_rows", "split_gains"]
 
 
@@ -34,28 +36,9 @@ def gain_rows(ctrl, gains, n_traj: int):
         return None, names
     base = np.array([g.default for g in tun], dtype=float)
     if isinstance(gains, dict):
-        unknown = sorted(set(gains) - set(names))
-        if unknown:
-            raise ParameterError(f"unknown gain(s) {unknown} of controller {ctrl.kind!r}; tunable: {list(names)}")
-        row, per = base.copy(), {}
-        for k, v in gains.items():
-            try:
-                arr = np.asarray(v, dtype=float)
-            except (TypeError, ValueError):
-                raise ParameterError(f"gains[{k!r}] must be a number or an array of shape ({n_traj},), got "
-                                     f"{v!r}") from None
-            if arr.ndim == 0:
-                row[names.index(k)] = arr
-            elif arr.shape == (n_traj,):
-                per[names.index(k)] = arr
-            else:
-                raise ParameterError(f"gains[{k!r}] must be a number or have shape ({n_traj},), got shape "
-                                     f"{arr.shape}")
-        G = row
-        if per:
-            G = np.tile(row, (n_traj, 1))
-            for i, arr in per.items():
-                G[:, i] = arr
+        G = named_rows(base, names, gains, n_traj, label="gains",
+                       unknown=lambda bad: f"unknown gain(s) {bad} of controller {ctrl.kind!r}; tunable: "
+                                           f"{list(names)}")
     else:
         try:
             G = np.array(gains, dtype=float)

@@ -32,6 +32,7 @@ import numpy as np
 from aftc_sym import ParameterError
 from aftc_sym.simulation._metrics import settle_tol_json, settle_weights
 
+from .._batch_inputs import named_rows
 from .._batch_result import BatchResult, settle_fields, settle_options
 from .._progress import progress_bar
 from .._threads import available_cpus, resolve_threads
@@ -285,27 +286,9 @@ class SimdBatch:
         if params is None:
             return np.array(base, dtype=float)
         if isinstance(params, dict):
-            unknown = sorted(set(params) - set(names))
-            if unknown:
-                raise ParameterError(f"unknown {what} parameter(s) {unknown} for plant {self.cl.plant.name!r}; "
-                                     f"known: {list(names)}")
-            row = np.array(base, dtype=float)
-            per = {}
-            for k, v in params.items():
-                arr = np.asarray(v, dtype=float)
-                if arr.ndim == 0:
-                    row[names.index(k)] = arr
-                elif arr.shape == (n_traj,):
-                    per[names.index(k)] = arr
-                else:
-                    raise ParameterError(f"{what} params[{k!r}] must be a number or have shape ({n_traj},), got "
-                                         f"shape {arr.shape}")
-            if not per:
-                return row
-            out = np.tile(row, (n_traj, 1))
-            for i, arr in per.items():
-                out[:, i] = arr
-            return out
+            return named_rows(base, names, params, n_traj, label=f"{what} params",
+                              unknown=lambda bad: f"unknown {what} parameter(s) {bad} for plant "
+                                                  f"{self.cl.plant.name!r}; known: {list(names)}")
         arr = np.asarray(params, dtype=float)
         if arr.shape == (len(names),):
             return arr.copy()
