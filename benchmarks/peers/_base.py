@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +47,29 @@ class Peer:
 
     def setup(self, problem) -> None:
         """Build, compile or import what the peer needs (not timed); raise Unavailable."""
+
+    def build_c(self, sources, name: str, flags, ldflags=None) -> ctypes.CDLL:
+        """Compile C ``sources`` with ``flags`` through the toolkit's build cache and load the library.
+
+        ``ldflags`` default: OpenMP's and ``-lm`` where ``flags`` ask for OpenMP, else ``-lm``. Records the
+        flags, the library and the compiler command; raises :class:`Unavailable` where codegen does not import or
+        the build fails.
+        """
+        try:
+            from codegen import BuildError, compile_shared
+        except ImportError as exc:
+            raise Unavailable(f"codegen not importable: {exc}") from None
+        flags = tuple(flags)
+        if ldflags is None:
+            ldflags = ("-fopenmp", "-lm") if "-fopenmp" in flags else ("-lm",)
+        try:
+            lib = compile_shared(list(sources), name=name, flags=flags, ldflags=ldflags)
+        except BuildError as exc:
+            raise Unavailable(f"build failed: {exc}") from None
+        self.flags = " ".join(flags)
+        self.info["library"] = str(lib.path)
+        self.info["command"] = " ".join(lib.command)
+        return ctypes.CDLL(str(lib.path))
 
     def bind(self, problem, x0: np.ndarray, n_steps: int):
         """Prepare a run over ``x0`` for ``n_steps`` steps (not timed); return a callable

@@ -70,7 +70,6 @@ class CasadiC(Peer):
 
     def setup(self, problem) -> None:
         try:
-            from codegen import BuildError, compile_shared
             from codegen._build import cache_root
         except ImportError as exc:
             raise Unavailable(f"codegen not importable: {exc}") from None
@@ -83,13 +82,7 @@ class CasadiC(Peer):
         src = folder / "bench_casadi_c.c"
         if not src.exists():
             src.write_text(code)
-        ldflags = ("-fopenmp", "-lm") if "-fopenmp" in self.cflags else ("-lm",)
-        try:
-            lib = compile_shared([src], name="bench_casadi_c", flags=self.cflags, ldflags=ldflags)
-        except BuildError as exc:
-            raise Unavailable(f"build failed: {exc}") from None
-        self.flags = " ".join(self.cflags)
-        self._lib = ctypes.CDLL(str(lib.path))
+        self._lib = self.build_c([src], "bench_casadi_c", self.cflags)
         fn = self._lib.bench_batch
         fn.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_double, _DBL, _DBL, ctypes.c_double, ctypes.c_int,
                        _DBL, _DBL]

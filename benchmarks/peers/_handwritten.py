@@ -30,19 +30,8 @@ class HandwrittenC(Peer):
         want = dict(k1=5.0, k2=10.0, k3=10.0, k4=5.0, alpha1=0.5, eta=15.0, kappa0=1.0, kappa1=0.05)
         if any(abs(g[k] - v) > 0 for k, v in want.items()):
             raise Unavailable(f"the hand-written C hard-codes the paper's gains {want}, the model has {g}")
-        try:
-            from codegen import BuildError, compile_shared
-        except ImportError as exc:
-            raise Unavailable(f"codegen not importable: {exc}") from None
         flags = tuple(self.cflags) + tuple(f"-D{d}" for d in self.defines)
-        try:
-            lib = compile_shared([SOURCE], name="bench_handwritten", flags=flags)
-        except BuildError as exc:
-            raise Unavailable(f"build failed: {exc}") from None
-        self.flags = " ".join(flags)
-        self.info["library"] = str(lib.path)
-        self.info["command"] = " ".join(lib.command)
-        self._lib = ctypes.CDLL(str(lib.path))
+        self._lib = self.build_c([SOURCE], "bench_handwritten", flags, ldflags=("-lm",))     # one thread: no OpenMP
         fn = self._lib.handwritten_batch
         fn.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_double, _DBL, _DBL, ctypes.c_long,
                        ctypes.c_double, _DBL, _DBL]

@@ -60,19 +60,7 @@ class HandwrittenArmSimd(Peer):
             raise Unavailable(f"the hand-written C hard-codes arm2_law's gains {ARM2_GAINS}, got {_gains_of(law)}")
         if not np.array_equal(np.asarray(cl.p_plant, float), np.asarray(cl.p_model, float)):
             raise Unavailable("the hand-written C shares M(q) between plant and controller: p_model must be p_plant")
-        try:
-            from codegen import BuildError, compile_shared
-        except ImportError as exc:
-            raise Unavailable(f"codegen not importable: {exc}") from None
-        flags = tuple(self.cflags)
-        ld = ("-fopenmp", "-lm") if "-fopenmp" in flags else ("-lm",)
-        try:
-            lib = compile_shared([SOURCE_ARM2_SIMD], name="bench_handwritten_arm2_simd", flags=flags, ldflags=ld)
-        except BuildError as exc:
-            raise Unavailable(f"build failed: {exc}") from None
-        self.flags = " ".join(flags)
-        self.info["library"] = str(lib.path)
-        self._lib = ctypes.CDLL(str(lib.path))
+        self._lib = self.build_c([SOURCE_ARM2_SIMD], "bench_handwritten_arm2_simd", self.cflags)
         fn = self._lib.hwarm2_batch
         fn.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p,
                        ctypes.c_double, ctypes.c_void_p, ctypes.c_int, ctypes.c_long]

@@ -51,21 +51,8 @@ class HandwrittenSimd(Peer):
         want = dict(k1=5.0, k2=10.0, k3=10.0, k4=5.0, alpha1=0.5, eta=15.0, kappa0=1.0, kappa1=0.05)
         if any(abs(g[k] - v) > 0 for k, v in want.items()):
             raise Unavailable(f"the hand-written C hard-codes the paper's gains {want}, the model has {g}")
-        try:
-            from codegen import BuildError, compile_shared
-        except ImportError as exc:
-            raise Unavailable(f"codegen not importable: {exc}") from None
         real, mark, symbol, defines = _PRECISIONS[self.precision]
-        flags = tuple(self.cflags) + defines
-        ld = ("-fopenmp", "-lm") if "-fopenmp" in flags else ("-lm",)
-        try:
-            lib = compile_shared([SOURCE_SIMD], name="bench_handwritten_simd", flags=flags, ldflags=ld)
-        except BuildError as exc:
-            raise Unavailable(f"build failed: {exc}") from None
-        self.flags = " ".join(flags)
-        self.info["library"] = str(lib.path)
-        self.info["command"] = " ".join(lib.command)
-        self._lib = ctypes.CDLL(str(lib.path))
+        self._lib = self.build_c([SOURCE_SIMD], "bench_handwritten_simd", tuple(self.cflags) + defines)
         fn = getattr(self._lib, symbol)
         fn.argtypes = [ctypes.c_long, ctypes.c_long, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p,
                        ctypes.c_double, ctypes.c_void_p, ctypes.c_int, ctypes.c_long]
