@@ -82,25 +82,25 @@ def table(doc) -> str:
     for variant in VARIANTS:
         rows = [r for r in doc["rows"] if r["variant"] == variant]
         laws = list(dict.fromkeys(r["law"] for r in rows))
-        out += [f"### {variant}", "", "Success (median settle time, s):", "",
-                "| law | " + " | ".join(f"{t * 1e3:g} ms" for t in ts) + " |",
-                "|---|" + "---|" * len(ts)]
-        for law in laws:
-            cells = []
-            for t in ts:
-                r = next(r for r in rows if r["law"] == law and r["ts"] == t)
-                med = "--" if r["settle_median"] is None else f"{r['settle_median']:.3f}"
-                cells.append(f"{100 * r['success_rate']:.1f} % ({med})")
-            out.append(f"| {law} | " + " | ".join(cells) + " |")
-        out += ["", "Marginal share and median chattering index:", "",
-                "| law | " + " | ".join(f"{t * 1e3:g} ms" for t in ts) + " |", "|---|" + "---|" * len(ts)]
-        for law in laws:
-            cells = []
-            for t in ts:
-                r = next(r for r in rows if r["law"] == law and r["ts"] == t)
-                ci = "--" if r["chatter_index_median"] is None else f"{r['chatter_index_median']:.2e}"
-                cells.append(f"{100 * r['marginal_rate']:.0f} %, {ci}")
-            out.append(f"| {law} | " + " | ".join(cells) + " |")
+
+        def grid(title, cell):
+            lines = [title, "", "| law | " + " | ".join(f"{t * 1e3:g} ms" for t in ts) + " |",
+                     "|---|" + "---|" * len(ts)]
+            for law in laws:
+                cells = [cell(next(r for r in rows if r["law"] == law and r["ts"] == t)) for t in ts]
+                lines.append(f"| {law} | " + " | ".join(cells) + " |")
+            return lines
+
+        def success(r):
+            med = "--" if r["settle_median"] is None else f"{r['settle_median']:.3f}"
+            return f"{100 * r['success_rate']:.1f} % ({med})"
+
+        def marginal(r):
+            ci = "--" if r["chatter_index_median"] is None else f"{r['chatter_index_median']:.2e}"
+            return f"{100 * r['marginal_rate']:.0f} %, {ci}"
+
+        out += [f"### {variant}", "", *grid("Success (median settle time, s):", success), "",
+                *grid("Marginal share and median chattering index:", marginal)]
         out.append("")
     return "\n".join(out)
 
