@@ -14,7 +14,6 @@ here or on a ``dask.distributed`` cluster, with the same numbers either way.
 
 from __future__ import annotations
 
-import time
 import warnings
 from dataclasses import dataclass, replace
 
@@ -213,28 +212,14 @@ def replay_options(controller: str, gains: dict) -> list:
 
 def _on_cluster(tasks, scheduler, dask_client, bar) -> list:
     """The tasks on a Dask cluster (as ``run_study`` runs its chunks); results in any order."""
-    from concurrent.futures import CancelledError
+    from ._run import on_cluster
 
-    from distributed import Client, as_completed
-    from distributed.comm import CommClosedError
-
-    from ._run import ClusterLost
-
-    client = dask_client if dask_client is not None else Client(scheduler)
-    address = scheduler or client.scheduler.address
     results = []
-    t0 = time.perf_counter()
-    try:
-        futures = client.map(run_candidate_task, tasks, pure=False, retries=2)
-        for fut in as_completed(futures):
-            r = fut.result()
-            results.append(r)
-            bar.update(next(t.rows for t in tasks if t.chunk == r["chunk"]))
-    except (CancelledError, CommClosedError) as exc:
-        raise ClusterLost(f"the Dask scheduler at {address} went away after {time.perf_counter() - t0:.1f} s "
-                          f"({type(exc).__name__}); {len(results)} of {len(tasks)} chunks were done; run the "
-                          "candidates again") from None
-    finally:
-        if dask_client is None:
-            client.close()
+
+    def collect(r):
+        results.append(r)
+        bar.update(next(t.rows for t in tasks if t.chunk == r["chunk"]))
+
+    on_cluster(run_candidate_task, tasks, scheduler=scheduler, dask_client=dask_client, on_result=collect,
+               what="the candidates")
     return results

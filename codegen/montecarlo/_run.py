@@ -64,6 +64,40 @@ def _draws(study: Study, cl) -> tuple:
     return np.vstack(x0), {k: np.concatenate(v) for k, v in spread.items()}
 
 
+def on_cluster(fn, tasks, *, scheduler, dask_client, on_result, what: str) -> str:
+    """``fn`` over ``tasks`` on a ``dask.distributed`` cluster, ``on_result(r)`` for each result as it arrives
+    (in any order); returns the scheduler's address.
+
+    ``scheduler`` is an address, or ``dask_client`` a connected ``Client`` (kept open). A scheduler that goes
+    away is :class:`ClusterLost`, one line that names ``what`` to run again.
+    """
+    from concurrent.futures import CancelledError
+
+    from distributed import Client, as_completed
+    from distributed.comm import CommClosedError
+
+    client = dask_client if dask_client is not None else Client(scheduler)
+    address = scheduler or client.scheduler.address
+    done = 0
+    t0 = time.perf_counter()
+    try:
+        # pure=False: a chunk is run again (not taken from a dead worker's memory) when its worker dies;
+        # retries only for errors raised by the task itself, the scheduler reschedules lost ones
+        for fut in as_completed(client.map(fn, tasks, pure=False, retries=2)):
+            on_result(fut.result())
+            done += 1
+    except (CancelledError, CommClosedError) as exc:
+        # a dead scheduler cancels every future (FutureCancelledError): not a bug of the study
+        raise ClusterLost(f"the Dask scheduler at {address} went away after {time.perf_counter() - t0:.1f} s "
+                          f"({type(exc).__name__}: {str(exc).splitlines()[0][:160] if str(exc) else 'no reason'}"
+                          f"); {done} of {len(tasks)} chunks were done, nothing was written; run {what} "
+                          "again") from None
+    finally:
+        if dask_client is None:
+            client.close()
+    return address
+
+
 def run_study(study: Study, *, threads: int | None = None, scheduler: str | None = None, progress: bool = True,
               dask_client=None) -> tuple:
     """Run every task; returns ``(assembled arrays, x0, spread values, info)``.
@@ -88,32 +122,15 @@ def run_study(study: Study, *, threads: int | None = None, scheduler: str | None
                 bar.update(t.rows)
             where = "local"
         else:
-            from concurrent.futures import CancelledError
+            def collect(r):
+                nonlocal kernel_s
+                kernel_s += r["wall_s"]
+                results.append(r)
+                bar.update(study.chunk_rows(r["chunk"]).stop - study.chunk_rows(r["chunk"]).start)
 
-            from distributed import Client, as_completed
-            from distributed.comm import CommClosedError
-
-            client = dask_client if dask_client is not None else Client(scheduler)
-            address = scheduler or client.scheduler.address
-            try:
-                # pure=False: a chunk is run again (not taken from a dead worker's memory) when its worker dies;
-                # retries only for errors raised by the task itself, the scheduler reschedules lost ones
-                futures = client.map(run_task, tasks, pure=False, retries=2)
-                for fut in as_completed(futures):
-                    r = fut.result()
-                    kernel_s += r["wall_s"]
-                    results.append(r)
-                    bar.update(study.chunk_rows(r["chunk"]).stop - study.chunk_rows(r["chunk"]).start)
-                where = f"dask {address}"
-            except (CancelledError, CommClosedError) as exc:
-                # a dead scheduler cancels every future (FutureCancelledError): not a bug of the study
-                raise ClusterLost(f"the Dask scheduler at {address} went away before the study finished "
-                                  f"({type(exc).__name__}: {str(exc).splitlines()[0][:160] if str(exc) else 'no reason'}"
-                                  f"); {len(results)} of {len(tasks)} chunks were done, nothing was written; "
-                                  "run the study again") from None
-            finally:
-                if dask_client is None:
-                    client.close()
+            address = on_cluster(run_task, tasks, scheduler=scheduler, dask_client=dask_client, on_result=collect,
+                                 what="the study")
+            where = f"dask {address}"
     finally:
         bar.close()
     wall = time.perf_counter() - t0
